@@ -310,6 +310,37 @@ def bench_memory(n_rows: int, work: Path) -> dict:
     return result
 
 
+def bench_cli_start(repeats: int) -> dict:
+    """Wall time of ``faultwatch --version`` / ``--help`` in fresh processes (median).
+
+    Uses the installed ``faultwatch`` script next to this interpreter when there is
+    one (what a user runs), else ``python -m faultwatch.cli`` on ``src``. A bare
+    ``python -c pass`` is timed too, for the interpreter's own start-up.
+    """
+    script = Path(sys.executable).with_name("faultwatch")
+    if script.exists():
+        command, how = [str(script)], str(script.name)
+    else:
+        command, how = [sys.executable, "-m", "faultwatch.cli"], "python -m faultwatch.cli"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(HERE.parent / "src"), *filter(None, [os.environ.get("PYTHONPATH")])]))
+
+    def median_run(argv: list[str]) -> float:
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            subprocess.run(argv, capture_output=True, check=True, env=env)
+            times.append(time.perf_counter() - start)
+        return statistics.median(times)
+
+    seconds = {
+        "python -c pass": median_run([sys.executable, "-c", "pass"]),
+        "faultwatch --version": median_run([*command, "--version"]),
+        "faultwatch --help": median_run([*command, "--help"]),
+    }
+    return {"seconds": seconds, "repeats": repeats, "how": how}
+
+
 def bench_single_thread_matmul(n_score: int) -> float | None:
     """The bare matmul again with one BLAS thread (context for the ratio)."""
     snippet = textwrap.dedent(
@@ -378,6 +409,11 @@ def evaluate_targets(r: dict) -> list[dict]:
         targets.append({"target": f"chunks of 1000 >= 2 M rows/s ({kind})",
                         "value": f"{rate / 1e6:.2f} M rows/s", "ok": rate >= 2e6,
                         "by": None if rate >= 2e6 else f"{2e6 / rate:.2f}x short"})
+    for name, sec in r.get("cli_start", {}).get("seconds", {}).items():
+        if name.startswith("faultwatch"):
+            targets.append({"target": f"`{name}` starts in under 0.3 s",
+                            "value": f"{sec:.3f} s", "ok": sec < 0.3,
+                            "by": None if sec < 0.3 else f"{sec / 0.3:.2f}x over"})
     mem = r["memory"]["max_rss_mb"]
     targets.append({"target": f"out-of-core fit of {r['memory']['n_rows']:,} x 52 "
                               "Parquet under 500 MB peak",
@@ -438,6 +474,13 @@ def to_markdown(r: dict) -> str:
     for v in r["online"].values():
         lines.append(f"| {v['threshold']} | {v['chunk']} | {v['rows_per_second']:,.0f} | "
                      f"{v['median_us']:.1f} | {v['p99_us']:.1f} |")
+    cs = r.get("cli_start")
+    if cs:
+        lines += ["", "## Command-line start-up (fresh process, median of "
+                  f"{cs['repeats']}; run as `{cs['how']}`)", "",
+                  "| command | seconds (median) |", "| --- | --- |"]
+        for name, sec in cs["seconds"].items():
+            lines.append(f"| `{name}` | {sec:.3f} |")
     mem = r["memory"]
     lines += ["", "## Out-of-core fit from Parquet", "",
               f"{mem['n_rows']:,} x 52 rows ({mem['file_mb']:.0f} MB file), "
@@ -480,6 +523,7 @@ def main(argv: list[str] | None = None) -> int:
     # process' ru_maxrss across fork + exec, so a big parent would inflate it
     steps = [
         ("memory", lambda: bench_memory(sizes["memory"], work)),
+        ("cli_start", lambda: bench_cli_start(3 if quick else 7)),
         ("scoring", lambda: bench_scoring(sizes["fit"], sizes["score"], repeats, peer_repeats)),
         ("fitting", lambda: bench_fitting(sizes["fit"], repeats, peer_repeats)),
         ("thresholds", lambda: bench_thresholds(sizes["threshold"], repeats)),

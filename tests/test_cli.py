@@ -143,7 +143,7 @@ def test_subprocess_exit_code_and_one_line(tmp_path):
 
 
 def test_recommended_detector_through_the_cli(tmp_path, capsys):
-    from faultwatch.scenarios import training_runs
+    from faultwatch.studies.suite import training_runs
     from faultwatch import plants as P
 
     runs = training_runs(scale=0.5, plants=("motor",))["motor"]["envelope"]
@@ -163,9 +163,72 @@ def test_recommended_detector_through_the_cli(tmp_path, capsys):
     out = tmp_path / "out.csv"
     assert main(["monitor", str(model), str(data), "-o", str(out)]) == 0
     results = pd.read_csv(out)
-    assert {"time", "t2", "t2_limit", "q", "q_limit", "alarm", "residual_speed"} <= set(results)
+    assert {"time", "t2", "t2_limit", "q", "q_limit", "alarm", "blame_speed"} <= set(results)
     assert results["alarm"][:900].mean() < 0.01
     assert results["alarm"][1000:].mean() > 0.95
     assert main(["contributions", str(model), str(data), "--rows", "1000:2000"]) == 0
-    assert _run_error(["monitor", str(model), str(data), "-o", str(out),
-                       "--threshold", "vsa"], capsys).count("residual detector")
+    assert "do not apply to a ResidualMonitor" in _run_error(
+        ["monitor", str(model), str(data), "-o", str(out), "--threshold", "vsa"], capsys)
+
+
+NO_COMMAND_METHODS = {
+    "pca": [],
+    "dpca": ["--param", "lags=1"],
+    "cva": ["--param", "lags=2"],
+    "calibrated-cva": ["--param", "lags=2", "--param", "window=5"],
+}
+
+
+@pytest.mark.parametrize("method", sorted(NO_COMMAND_METHODS))
+def test_every_detector_fits_monitors_and_streams_through_the_cli(
+    method, files, capsys, tmp_path
+):
+    """``fit --method M``, ``monitor`` and ``watch`` (with checkpoint and resume)."""
+    from faultwatch.io import load_model
+
+    folder, train, test = files
+    model = folder / f"{method}.json"
+    assert main(["fit", str(train), "--method", method, "-o", str(model),
+                 *NO_COMMAND_METHODS[method]]) == 0
+    assert f"fitted {method}" in capsys.readouterr().out
+    out = folder / f"{method}.csv"
+    assert main(["monitor", str(model), str(test), "-o", str(out)]) == 0
+    results = pd.read_csv(out)
+    assert len(results) == 600 and "alarm" in results
+    assert results["alarm"][350:].mean() > 0.8 and results["alarm"][:300].mean() < 0.1
+    capsys.readouterr()
+    assert main(["contributions", str(model), str(test), "--rows", "350:600"]) == 0
+    assert "outlet_temperature" in capsys.readouterr().out.splitlines()[2]
+    # watch: the first half, a stop, then the rest resumes from the checkpoint
+    frame = pd.read_parquet(test)
+    half, whole = tmp_path / "half.csv", tmp_path / "whole.csv"
+    frame.iloc[:250].to_csv(half, index=False)
+    frame.to_csv(whole, index=False)
+    db, stream = tmp_path / "alarms.sqlite", tmp_path / "stream.csv"
+    common = ["watch", str(model), "--alarms", str(db), "--out", str(stream),
+              "--batch-rows", "40"]
+    assert main([*common, "--input", str(half)]) == 0
+    assert main([*common, "--input", str(whole)]) == 0
+    streamed = pd.read_csv(stream)
+    batch = load_model(model).monitor.evaluate(frame.drop(columns="time"))
+    np.testing.assert_array_equal(streamed["alarm"], batch.alarm.astype(int))
+    first_statistic = next(iter(batch.statistics))
+    np.testing.assert_allclose(streamed[first_statistic], batch.statistics[first_statistic],
+                               rtol=1e-10)
+
+
+def test_unknown_method_lists_the_registered_ones(files, capsys):
+    folder, train, _ = files
+    err = _run_error(["fit", str(train), "--method", "nope", "-o",
+                      str(folder / "m.json")], capsys)
+    assert "calibrated-cva" in err and "dpca" in err
+
+
+def test_options_of_other_detectors_are_refused(files, capsys):
+    folder, train, _ = files
+    err = _run_error(["fit", str(train), "--method", "cva", "--components", "2", "-o",
+                      str(folder / "m.json")], capsys)
+    assert "--components does not apply to --method cva" in err
+    err = _run_error(["fit", str(train), "--method", "cva", "--param", "nope=1", "-o",
+                      str(folder / "m.json")], capsys)
+    assert "not a parameter" in err

@@ -7,7 +7,12 @@ import pandas as pd
 import pytest
 
 from faultwatch.cli import main
-from faultwatch.experiments import MethodTrace, fault_time_intervals, score_trace, transient_mask
+from faultwatch.studies.thesis import (
+    MethodTrace,
+    fault_time_intervals,
+    score_trace,
+    transient_mask,
+)
 
 
 def test_experiment_command_writes_every_file(tmp_path, capsys):
@@ -36,7 +41,7 @@ def test_experiment_command_writes_every_file(tmp_path, capsys):
 
 def test_fixed_limits_alarm_in_the_transient_test(tmp_path):
     # 5.2.1 experiment 3: steady-state training, square-wave input, no fault
-    from faultwatch.experiments import run_thesis
+    from faultwatch.studies.thesis import run_thesis
 
     paths = run_thesis(tmp_path, names=["5.2.1-exp3"], progress=lambda s: None)
     metrics = pd.read_csv(paths["metrics"]).set_index("method")

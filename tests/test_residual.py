@@ -41,7 +41,7 @@ def test_detects_a_speed_sensor_bias_in_closed_loop_without_false_alarms(motor_m
     assert inside[first:].all()  # the closed loop hides the bias; the command does not
     edges = np.diff(np.concatenate([[0], inside.astype(int), [0]]))
     assert (edges == 1).sum() == 1  # one unbroken alarm
-    assert result.residuals.abs().iloc[1200:2000].mean().idxmax() in {"speed", "current"}
+    assert result.blame.abs().iloc[1200:2000].mean().idxmax() in {"speed", "current"}
 
 
 @settings(max_examples=15, deadline=None)

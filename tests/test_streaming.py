@@ -14,6 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from faultwatch import DataError, PCAMonitor
+from faultwatch._base import Detector, Result
 from faultwatch.alarms import alarm_events, apply_alarm_delays
 from faultwatch.streaming import (
     OnlineMonitor,
@@ -175,36 +176,58 @@ def test_causal_denoiser_matches_batch_and_offline_is_refused():
         OnlineMonitor(model, denoiser=WaveletDenoiser().fit(TRAIN))
 
 
-class _ThresholdDetector:
+class _CountState:
+    def __init__(self, count: int) -> None:
+        self.count = count
+
+    def to_dict(self):
+        return {"count": self.count}
+
+    @classmethod
+    def from_dict(cls, data):
+        return cls(data["count"])
+
+
+class _ThresholdDetector(Detector):
     """A minimal detector of the protocol: alarm when the row sum exceeds a limit."""
 
-    def __init__(self, limit: float) -> None:
+    method = "row-sum-test"
+    state_type = _CountState
+    fitted_attribute = "feature_names_in_"
+
+    def __init__(self, limit: float = 1.0) -> None:
         self.limit = limit
 
-    def evaluate(self, X, *, state=None):
-        from types import SimpleNamespace
+    def fit(self, X, y=None):
+        self.feature_names_in_ = [f"x{i}" for i in range(np.shape(X)[1])]
+        return self
 
+    def evaluate(self, X, *, state=None):
         X = np.asarray(X, dtype=float)
         count = 0 if state is None else state.count
-        alarm = X.sum(axis=1) > self.limit
+        total = X.sum(axis=1)
+        return Result(
+            statistics={"sum": total},
+            limits={"sum": self.limit},
+            exceed={"sum": total > self.limit},
+            alarm=total > self.limit,
+            rule="sum",
+            state=_CountState(count + len(X)),
+            blame=pd.DataFrame(X, columns=self.feature_names_in_),
+        )
 
-        class _State:
-            def __init__(self, count: int) -> None:
-                self.count = count
+    def to_dict(self):
+        return {"limit": self.limit, "variables": self.feature_names_in_}
 
-            def to_dict(self):
-                return {"count": self.count}
-
-            @classmethod
-            def from_dict(cls, data):
-                return cls(data["count"])
-
-        frame = lambda: pd.DataFrame({"alarm": alarm.astype(np.int8)})  # noqa: E731
-        return SimpleNamespace(alarm=alarm, state=_State(count + len(X)), to_frame=frame)
+    @classmethod
+    def from_dict(cls, data):
+        detector = cls(data["limit"])
+        detector.feature_names_in_ = list(data["variables"])
+        return detector
 
 
 def test_any_detector_of_the_protocol_plugs_in():
-    online = OnlineMonitor(_ThresholdDetector(55.0))
+    online = OnlineMonitor(_ThresholdDetector(55.0).fit(TEST), contributions=True)
     parts = _feed(online, TEST, [1, 10, 100])
     expected = TEST.sum(axis=1) > 55.0
     np.testing.assert_array_equal(np.concatenate([p.alarm for p in parts]), expected)

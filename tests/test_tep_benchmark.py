@@ -1,4 +1,4 @@
-"""Tests of the Tennessee Eastman benchmark (faultwatch.tep_benchmark)."""
+"""Tests of the Tennessee Eastman benchmark (faultwatch.studies.tep, ``benchmark tep``)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import faultwatch.tep_benchmark as tb
+import faultwatch.studies.tep as tb
 from faultwatch import PCAMonitor
 from faultwatch.datasets import load_tep
 
@@ -116,7 +116,9 @@ def test_detection_delay_needs_consecutive_alarms():
 
 def test_cli_command(tmp_path, capsys):
     parser = argparse.ArgumentParser(prog="faultwatch")
-    tb.add_parser(parser.add_subparsers(dest="command"))
+    from faultwatch.cli import benchmark
+
+    benchmark.add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(
         ["benchmark", "tep", "--out", str(tmp_path), "--faults", "6",
          "--no-tradeoff", "--no-html"]

@@ -18,7 +18,12 @@ import pytest
 from faultwatch import PCAMonitor
 from faultwatch.io import save_model
 from faultwatch.streaming import OnlineMonitor
-from faultwatch.watch import main as watch_main
+from faultwatch.cli import main as cli_main
+
+
+def watch_main(argv: list[str]) -> int:
+    """``faultwatch watch ARGV`` in this process."""
+    return cli_main(["watch", *argv])
 
 N_VARS = 6
 NAMES = [f"v{i}" for i in range(N_VARS)]
@@ -70,7 +75,7 @@ def _state(db: Path) -> dict | None:
 
 def _cmd(model: Path, data: Path, db: Path, out: Path, *extra: str) -> list[str]:
     return [
-        sys.executable, "-m", "faultwatch.watch", str(model), "--input", str(data),
+        sys.executable, "-m", "faultwatch.cli", "watch", str(model), "--input", str(data),
         "--alarms", str(db), "--out", str(out), "--batch-rows", "50",
         "--checkpoint-every", "300", "--checkpoint-seconds", "3600", "--poll", "0.02",
         "--threshold", "fixed", "--statistic", "q", "--on-delay", "2", "--off-delay", "2",
@@ -155,7 +160,7 @@ def test_stdin_and_restart_without_rescoring(tmp_path, model_file):
     frame = _data(400, seed=4, faults=[(100, 150, 2)])
     text = frame.to_csv(index=False)
     db, out = tmp_path / "alarms.sqlite", tmp_path / "out.csv"
-    cmd = [sys.executable, "-m", "faultwatch.watch", str(model_path), "--input", "-",
+    cmd = [sys.executable, "-m", "faultwatch.cli", "watch", str(model_path), "--input", "-",
            "--alarms", str(db), "--out", str(out)]
     first = "".join(text.splitlines(keepends=True)[:201])
     subprocess.run(cmd, input=first, text=True, check=True, capture_output=True)
@@ -255,14 +260,14 @@ def test_watch_errors_are_one_line(tmp_path, model_file, capsys):
     assert "missing from the header" in capsys.readouterr().err
 
 
-def test_add_parser_registers_the_command(monkeypatch):
+def test_the_cli_registers_the_command():
     import faultwatch.cli as cli
+    from faultwatch.cli.watch import run_watch
 
-    monkeypatch.setattr(cli, "_EXTRA_COMMAND_MODULES", ("watch",))
     args = cli.build_parser().parse_args(
         ["watch", "m.json", "--input", "-", "--alarms", "a.sqlite", "--follow"]
     )
-    assert args.follow and args.handler.__name__ == "run_watch"
+    assert args.follow and args.handler is run_watch
 
 
 def test_sigint_stops_cleanly(tmp_path, model_file):
@@ -271,7 +276,7 @@ def test_sigint_stops_cleanly(tmp_path, model_file):
     data.write_text("".join(_csv_lines(_data(100, seed=8))))
     db, out = tmp_path / "a.sqlite", tmp_path / "out.csv"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "faultwatch.watch", str(model_path), "--input",
+        [sys.executable, "-m", "faultwatch.cli", "watch", str(model_path), "--input",
          str(data), "--alarms", str(db), "--out", str(out), "--follow", "--poll",
          "0.02", "--checkpoint-seconds", "3600"],
         stderr=subprocess.PIPE, text=True,

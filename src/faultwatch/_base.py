@@ -1,11 +1,47 @@
-"""The scikit-learn parameter protocol, written once for every estimator."""
+"""The detector protocol: the contract every detector implements, and its result.
+
+This module holds
+
+- :class:`ParamsMixin`: scikit-learn's ``get_params`` / ``set_params`` / ``repr``
+  from the ``__init__`` signature;
+- :class:`Detector`: the abstract base of every detector (``fit``, a pure
+  ``evaluate(X, *, state=None) -> Result``, ``to_dict`` / ``from_dict``,
+  ``blame``, ``fingerprint``);
+- :class:`Result`: the one result type of every detector;
+- the registry (:func:`register_detector`, :func:`detector_class`,
+  :func:`detector_methods`), which maps a saved model's ``kind`` and a CLI
+  ``--method`` name to its class. Nothing else in faultwatch dispatches on
+  detector types.
+
+It may import NumPy, pandas and :mod:`faultwatch.exceptions` only; the detector
+modules import it, never the reverse (the registry imports them lazily).
+"""
 
 from __future__ import annotations
 
+import hashlib
+import importlib
 import inspect
-from typing import Any
+import json
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, TypeVar
 
-__all__ = ["ParamsMixin"]
+import numpy as np
+import pandas as pd
+
+from .exceptions import DataError, ModelFileError, NotFittedError
+
+__all__ = [
+    "Detector",
+    "ParamsMixin",
+    "Result",
+    "as_runs",
+    "detector_class",
+    "detector_methods",
+    "register_detector",
+]
 
 
 class ParamsMixin:
@@ -46,7 +82,8 @@ class ParamsMixin:
         for name, value in params.items():
             if name not in valid:
                 raise TypeError(
-                    f"{name!r} is not a parameter of {type(self).__name__}; valid: {valid}."
+                    f"{name!r} is not a parameter of {type(self).__name__}; "
+                    f"valid: {valid}."
                 )
             setattr(self, name, value)
         return self
@@ -59,3 +96,416 @@ class ParamsMixin:
             if default is inspect.Parameter.empty or value != default:
                 changed.append(f"{name}={value!r}")
         return f"{type(self).__name__}({', '.join(changed)})"
+
+
+# ---------------------------------------------------------------------------
+# the result
+# ---------------------------------------------------------------------------
+
+
+def _column(values: object, n: int, name: str) -> np.ndarray:
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim == 0:
+        return np.full(n, float(array))
+    if array.shape != (n,):
+        raise ValueError(f"{name} has shape {array.shape}; expected ({n},).")
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """Statistics, limits and alarms of each scored sample: every detector's output.
+
+    Attributes
+    ----------
+    statistics : dict of str to ndarray of shape (n,)
+        The monitoring statistics, by name (``t2``, ``q``, ...).
+    limits : dict of str to ndarray of shape (n,)
+        The limit in force at each sample, one per statistic (a scalar given
+        here is broadcast to an array).
+    exceed : dict of str to ndarray of bool
+        ``statistic > limit`` per statistic (False where the detector does not
+        alarm yet, e.g. while warming up).
+    alarm : ndarray of bool, shape (n,)
+        The detector's alarm after its own rule and alarm logic.
+    rule : str
+        How ``alarm`` follows from the statistics (``either``, ``t2``, ...).
+    state : object
+        What to pass as ``state=`` with the next chunk of the same series; it has
+        ``to_dict()`` and its class ``from_dict()``.
+    blame : DataFrame or None
+        Per-sample, per-variable blame (columns are variable names) when the
+        detector computes it while scoring; else None (see
+        :meth:`Detector.blame`).
+    columns : dict of str to ndarray
+        Further per-sample outputs (e.g. ``activity``, ``warming_up``).
+    index : pandas.Index or None
+        The input's index when a DataFrame was given.
+    threshold : str
+        The threshold kind (``fixed`` unless a time-varying threshold was used).
+
+    Every entry is also an attribute: ``result.t2``, ``result.t2_limit``,
+    ``result.alarm_t2`` and ``result.warming_up`` work as in earlier versions.
+    """
+
+    statistics: Mapping[str, np.ndarray]
+    limits: Mapping[str, np.ndarray]
+    exceed: Mapping[str, np.ndarray]
+    alarm: np.ndarray
+    rule: str
+    state: Any = None
+    blame: pd.DataFrame | None = None
+    columns: Mapping[str, np.ndarray] = field(default_factory=dict)
+    index: pd.Index | None = None
+    threshold: str = "fixed"
+
+    def __post_init__(self) -> None:
+        alarm = np.asarray(self.alarm, dtype=bool)
+        n = alarm.size
+        stats = {k: np.asarray(v, dtype=np.float64) for k, v in self.statistics.items()}
+        if set(self.limits) != set(stats) or set(self.exceed) != set(stats):
+            raise ValueError("statistics, limits and exceed must have the same names.")
+        limits = {k: _column(self.limits[k], n, f"limit {k!r}") for k in stats}
+        exceed = {k: np.asarray(self.exceed[k], dtype=bool) for k in stats}
+        object.__setattr__(self, "alarm", alarm)
+        object.__setattr__(self, "statistics", stats)
+        object.__setattr__(self, "limits", limits)
+        object.__setattr__(self, "exceed", exceed)
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__"):
+            raise AttributeError(name)
+        fields = object.__getattribute__(self, "__dict__")
+        stats = fields.get("statistics", {})
+        if name in stats:
+            return stats[name]
+        if name.endswith("_limit") and name[: -len("_limit")] in stats:
+            return fields["limits"][name[: -len("_limit")]]
+        if name.startswith("alarm_") and name[len("alarm_") :] in stats:
+            return fields["exceed"][name[len("alarm_") :]]
+        if name == "alarm_rule":
+            return fields["rule"]
+        extra = fields.get("columns", {})
+        if name in extra:
+            return extra[name]
+        raise AttributeError(
+            f"{type(self).__name__} has no {name!r}; statistics: {list(stats)}, "
+            f"columns: {list(extra)}."
+        )
+
+    def __len__(self) -> int:
+        return int(self.alarm.size)
+
+    @property
+    def severity(self) -> np.ndarray:
+        """How far each sample is into alarm: the statistic the rule names, or the
+        largest ``statistic / limit`` when the rule combines several."""
+        if self.rule in self.statistics:
+            return self.statistics[self.rule]
+        ratios = [self.statistics[k] / self.limits[k] for k in self.statistics]
+        if not ratios:
+            return self.alarm.astype(np.float64)
+        return np.maximum.reduce(ratios)
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per sample: each statistic and its limit, each statistic's
+        ``alarm_<name>`` (0/1), ``alarm``, further columns, then ``blame_<variable>``.
+        """
+        data: dict[str, np.ndarray] = {}
+        for name, values in self.statistics.items():
+            data[name] = values
+            data[f"{name}_limit"] = self.limits[name]
+        for name in self.statistics:
+            data[f"alarm_{name}"] = self.exceed[name].astype(np.int8)
+        data["alarm"] = self.alarm.astype(np.int8)
+        for name, values in self.columns.items():
+            values = np.asarray(values)
+            data[name] = values.astype(np.int8) if values.dtype == bool else values
+        frame = pd.DataFrame(data)
+        if self.blame is not None:
+            blame = self.blame.add_prefix("blame_").reset_index(drop=True)
+            frame = pd.concat([frame, blame], axis=1)
+        if self.index is not None:
+            frame.index = self.index
+        return frame
+
+
+# ---------------------------------------------------------------------------
+# the detector
+# ---------------------------------------------------------------------------
+
+
+def as_runs(X: object) -> list[Any]:
+    """Training data as a list of runs: one array/DataFrame, or a list of them.
+
+    Parameters
+    ----------
+    X : array-like, DataFrame, or list/tuple of them
+        One run, or several runs (each contiguous in time; no dynamic model
+        links the end of one run to the start of the next).
+
+    Returns
+    -------
+    list
+        The runs, in order.
+    """
+    if isinstance(X, list | tuple) and X and all(
+        isinstance(x, pd.DataFrame | np.ndarray) for x in X
+    ):
+        return list(X)
+    if isinstance(X, list | tuple) and not X:
+        raise DataError("No training runs given (an empty list).")
+    return [X]
+
+
+class Detector(ParamsMixin, ABC):
+    """What every faultwatch detector implements.
+
+    A detector follows scikit-learn's conventions: ``__init__`` stores
+    parameters, :meth:`fit` learns normal operation and sets attributes ending in
+    ``_``, and nothing else changes the fitted model. :meth:`evaluate` is pure: it
+    returns a :class:`Result` whose ``state`` continues the series, so a stream
+    scored chunk by chunk gives the batch numbers.
+
+    Subclasses set the class attributes below and register with
+    :func:`register_detector`; the conformance suite
+    (``tests/test_conformance.py``) then checks them.
+
+    Attributes
+    ----------
+    method : str
+        Its name for ``faultwatch fit --method``.
+    state_type : type
+        The class of ``Result.state`` (has ``from_dict``).
+    needs_commands : bool
+        True if the detector must be told which columns are commanded inputs.
+    fitted_attribute : str
+        An attribute that exists once fitted.
+    blame_methods : tuple of str
+        Names :meth:`blame` accepts as ``method`` (empty: only its default).
+    """
+
+    method: ClassVar[str] = ""
+    state_type: ClassVar[type] = type(None)
+    needs_commands: ClassVar[bool] = False
+    fitted_attribute: ClassVar[str] = ""
+    blame_methods: ClassVar[tuple[str, ...]] = ()
+
+    @abstractmethod
+    def fit(self, X: object, y: object = None) -> Detector:
+        """Learn normal operation from one run or a list of runs."""
+
+    @abstractmethod
+    def evaluate(self, X: object, *, state: Any = None) -> Result:
+        """Score ``X``; pure (the detector is not changed)."""
+
+    @abstractmethod
+    def to_dict(self) -> dict[str, Any]:
+        """Parameters and fitted arrays as JSON-able data."""
+
+    @classmethod
+    @abstractmethod
+    def from_dict(cls, data: dict[str, Any]) -> Detector:
+        """Rebuild a fitted detector from :meth:`to_dict` output."""
+
+    # -- shared behaviour ---------------------------------------------------------
+    @property
+    def kind(self) -> str:
+        """The name a saved model records (the class name)."""
+        return type(self).__name__
+
+    def is_fitted(self) -> bool:
+        """True once :meth:`fit` has run."""
+        return hasattr(self, self.fitted_attribute)
+
+    def check_fitted(self) -> None:
+        """Raise :class:`NotFittedError` unless fitted."""
+        if not self.is_fitted():
+            raise NotFittedError(
+                f"This {type(self).__name__} is not fitted yet; call fit(X) first."
+            )
+
+    def fingerprint(self) -> str:
+        """SHA-256 of the kind and :meth:`to_dict`: identifies a fitted model."""
+        text = json.dumps(
+            {"kind": self.kind, "model": self.to_dict()}, sort_keys=True, allow_nan=False
+        )
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    @property
+    def variables_(self) -> list[str]:
+        """The columns the detector reads, in order."""
+        self.check_fitted()
+        return [str(v) for v in self.feature_names_in_]  # type: ignore[attr-defined]
+
+    def blame_names(self) -> list[str]:
+        """Names of the columns of :meth:`blame` (default: the variables)."""
+        return self.variables_
+
+    def with_params(self, **params: Any) -> Detector:
+        """A copy of this fitted detector with some parameters changed.
+
+        Only parameters that act at scoring time may be changed this way (for
+        PCA: ``threshold``, ``window``, ``adaptive_confidence``,
+        ``alarm_rule``); None values are ignored.
+
+        Raises
+        ------
+        DataError
+            If a name is not a parameter of this detector.
+        """
+        import copy
+
+        given = {k: v for k, v in params.items() if v is not None}
+        if not given:
+            return self
+        unknown = sorted(set(given) - set(self._param_names()))
+        if unknown:
+            raise DataError(
+                f"{unknown} do not apply to a {self.kind} model (its parameters: "
+                f"{self._param_names()})."
+            )
+        return copy.deepcopy(self).set_params(**given)
+
+    def blame(
+        self,
+        X: object,
+        *,
+        state: Any = None,
+        method: str | None = None,
+        reference: object = None,
+    ) -> pd.DataFrame:
+        """Per-sample, per-variable blame of ``X``: which variable is to blame.
+
+        The default takes ``evaluate(X, state=state).blame``; detectors that do
+        not compute blame while scoring, or offer several kinds
+        (``blame_methods``), override this.
+        """
+        if method is not None or reference is not None:
+            raise DataError(
+                f"A {self.kind} model has one kind of blame; --method and --train "
+                "apply to PCA models."
+            )
+        result = self.evaluate(X, state=state)
+        if result.blame is None:  # pragma: no cover - every detector provides one
+            raise NotImplementedError(f"{self.kind} gives no per-variable blame.")
+        return result.blame
+
+    def row_scorer(self) -> Callable[[np.ndarray, Any], tuple[Result, Any]] | None:
+        """An optional fast path for one row at a time (see OnlineMonitor).
+
+        Returns None (the default) or an object the online monitor may use to
+        score single rows faster than :meth:`evaluate`; it must give the same
+        numbers.
+        """
+        return None
+
+    def summary(self) -> str:
+        """One line describing the fitted model (printed by ``faultwatch fit``)."""
+        self.check_fitted()
+        return f"{self.kind} on {len(self.variables_)} variable(s)"
+
+
+# ---------------------------------------------------------------------------
+# the registry
+# ---------------------------------------------------------------------------
+
+D = TypeVar("D", bound=type)
+
+_REGISTRY: dict[str, type[Detector]] = {}
+_BY_METHOD: dict[str, type[Detector]] = {}
+
+#: Modules that define the built-in detectors; imported on first registry use,
+#: so that importing faultwatch (and starting the CLI) stays fast.
+_BUILTIN_MODULES: tuple[str, ...] = (
+    "faultwatch.monitor",
+    "faultwatch.dynamic",
+    "faultwatch.cva",
+    "faultwatch.residual",
+    "faultwatch.drift",
+)
+
+
+def register_detector(cls: D) -> D:
+    """Class decorator: make a detector known by its class name and ``method``.
+
+    Raises
+    ------
+    TypeError
+        If the class is not a :class:`Detector`, or lacks ``method``,
+        ``state_type`` or ``fitted_attribute``, or its names are taken.
+    """
+    if not (isinstance(cls, type) and issubclass(cls, Detector)):
+        raise TypeError(f"{cls!r} is not a Detector subclass.")
+    if not cls.method or not cls.fitted_attribute or cls.state_type is type(None):
+        raise TypeError(
+            f"{cls.__name__} must set method, fitted_attribute and state_type."
+        )
+    name = cls.__name__
+    for table, key in ((_REGISTRY, name), (_BY_METHOD, cls.method)):
+        other = table.get(key)
+        if other is not None and other.__qualname__ != cls.__qualname__:
+            raise TypeError(f"{key!r} is already registered by {other.__name__}.")
+        table[key] = cls
+    return cls
+
+
+def _load_builtins() -> None:
+    for module in _BUILTIN_MODULES:
+        importlib.import_module(module)
+
+
+def detector_class(kind: str) -> type[Detector]:
+    """The registered detector class of a saved model's ``kind`` (class name).
+
+    Raises
+    ------
+    ModelFileError
+        If no detector of that kind is registered.
+    """
+    _load_builtins()
+    try:
+        return _REGISTRY[kind]
+    except KeyError:
+        raise ModelFileError(
+            f"unknown model kind {kind!r}; this faultwatch knows {sorted(_REGISTRY)}."
+        ) from None
+
+
+def detector_methods() -> dict[str, type[Detector]]:
+    """``--method`` name -> detector class, for every registered detector."""
+    _load_builtins()
+    return dict(sorted(_BY_METHOD.items()))
+
+
+def detector_for_method(method: str) -> type[Detector]:
+    """The detector class of a ``--method`` name.
+
+    Raises
+    ------
+    DataError
+        If the name is unknown.
+    """
+    methods = detector_methods()
+    if method not in methods:
+        raise DataError(f"unknown method {method!r}; expected one of {list(methods)}.")
+    return methods[method]
+
+
+def check_columns(
+    names: Sequence[str], expected: Sequence[str], *, source: str = "X"
+) -> None:
+    """Raise :class:`DataError` naming missing and unexpected variables."""
+    missing = [c for c in expected if c not in names]
+    extra = [c for c in names if c not in expected]
+    if missing or extra:
+        parts = []
+        if missing:
+            parts.append(f"missing {missing}")
+        if extra:
+            parts.append(f"unexpected {extra}")
+        raise DataError(
+            f"{source}: the data's variables do not match the model's: "
+            + "; ".join(parts)
+            + f". The model expects {list(expected)}."
+        )

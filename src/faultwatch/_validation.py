@@ -8,7 +8,14 @@ import numpy as np
 
 from .exceptions import DataError, NotFittedError
 
-__all__ = ["check_array", "check_is_fitted", "check_statistic", "frame_to_array"]
+__all__ = [
+    "as_named_array",
+    "check_array",
+    "check_int",
+    "check_is_fitted",
+    "check_statistic",
+    "frame_to_array",
+]
 
 
 def _describe_location(mask: np.ndarray, names: Sequence[str] | None) -> str:
@@ -80,6 +87,32 @@ def check_array(
     return array
 
 
+def check_int(value: object, name: str, minimum: int | None = None) -> int:
+    """Return ``value`` as an int, or raise.
+
+    Parameters
+    ----------
+    value : object
+        Must be an integer (a bool is refused).
+    name : str
+        The parameter's name, for messages.
+    minimum : int, optional
+        Smallest accepted value.
+
+    Raises
+    ------
+    TypeError
+        If ``value`` is not an integer.
+    DataError
+        If it is below ``minimum``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise TypeError(f"{name} must be an int; got {type(value).__name__}.")
+    if minimum is not None and value < minimum:
+        raise DataError(f"{name} must be at least {minimum}; got {value}.")
+    return int(value)
+
+
 def check_statistic(values: object, *, name: str = "statistic") -> np.ndarray:
     """Return a finite 1-D float array (a monitoring statistic), or raise."""
     array = np.asarray(values, dtype=np.float64)
@@ -127,3 +160,54 @@ def frame_to_array(frame: object, *, name: str = "X") -> np.ndarray:
     return frame.apply(pd.to_numeric, errors="coerce").to_numpy(
         dtype=np.float64, na_value=np.nan
     )
+
+
+def as_named_array(
+    X: object, names: Sequence[str] | None = None, *, name: str = "X"
+) -> tuple[np.ndarray, object, list[str]]:
+    """A detector's input as a finite float array with its variable names.
+
+    Parameters
+    ----------
+    X : array-like or DataFrame of shape (n, m)
+        A DataFrame's columns are matched to ``names`` by name (any order; a
+        missing or unexpected column is an error); an array must have the
+        columns of ``names`` in that order.
+    names : sequence of str, optional
+        The fitted model's variables; None when fitting (a DataFrame's columns,
+        else ``x0, x1, ...``).
+    name : str
+        Name used in messages.
+
+    Returns
+    -------
+    array : ndarray of shape (n, m)
+    index : pandas.Index or None
+        The DataFrame's index.
+    names : list of str
+
+    Raises
+    ------
+    DataError
+        Wrong variables, non-numeric text, NaN or inf (naming row and column).
+    """
+    import pandas as pd
+
+    from ._base import check_columns
+
+    expected = None if names is None else [str(v) for v in names]
+    if isinstance(X, pd.DataFrame):
+        columns = [str(c) for c in X.columns]
+        if expected is not None and columns != expected:
+            check_columns(columns, expected, source=name)
+            X = X[expected]
+            columns = expected
+        array = check_array(frame_to_array(X, name=name), name=name, feature_names=columns)
+        return array, X.index, columns
+    array = check_array(
+        X,
+        name=name,
+        n_features=None if expected is None else len(expected),
+        feature_names=expected,
+    )
+    return array, None, expected or [f"x{i}" for i in range(array.shape[1])]

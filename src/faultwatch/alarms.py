@@ -12,12 +12,13 @@ output.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
-from ._validation import check_statistic
+from ._validation import check_int, check_statistic
 from .exceptions import DataError
 
 __all__ = [
@@ -27,6 +28,7 @@ __all__ = [
     "alarm_events",
     "alarm_runs",
     "apply_alarm_delays",
+    "combine_alarms",
     "k_of_n",
 ]
 
@@ -79,14 +81,6 @@ def _check_time(time: object, n: int) -> np.ndarray:
             f"not exceed time[{index - 1}] = {array[index - 1]}."
         )
     return array
-
-
-def _check_count(value: object, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise TypeError(f"{name} must be an int; got {type(value).__name__}.")
-    if value < minimum:
-        raise DataError(f"{name} must be at least {minimum}; got {value}.")
-    return int(value)
 
 
 # ---------------------------------------------------------------------------
@@ -274,6 +268,43 @@ def _run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
     return index - last_false
 
 
+def _hysteresis_kernel(
+    exceed: np.ndarray,
+    release: np.ndarray,
+    on_delay: int,
+    off_delay: int,
+    active: bool,
+    run_exceed: int,
+    run_release: int,
+) -> tuple[np.ndarray, bool, int, int]:
+    """On-delay, hysteresis and off-delay, causal, with carried state.
+
+    An alarm is raised after ``on_delay + 1`` consecutive samples in ``exceed``
+    and cleared after ``off_delay + 1`` consecutive samples in ``release``; the
+    latest trigger decides, a raise wins over a clear at the same sample, and
+    before any trigger the carried state ``active`` holds. With
+    ``release = ~exceed`` these are the classic on/off delays.
+
+    Returns
+    -------
+    alarm, active, run_exceed, run_release
+        The alarm and the state to carry (run lengths capped at delay + 1).
+    """
+    exceed_runs = _run_lengths(exceed, run_exceed)
+    release_runs = _run_lengths(release, run_release)
+    raise_ = exceed_runs > on_delay
+    clear = (release_runs > off_delay) & ~raise_
+    trigger = np.where(raise_, 1, np.where(clear, 0, -1))
+    index = np.arange(exceed.size)
+    latest = np.maximum.accumulate(np.where(trigger >= 0, index, -1))
+    alarm = np.where(latest >= 0, trigger[np.maximum(latest, 0)] == 1, active)
+    if exceed.size:
+        active = bool(alarm[-1])
+        run_exceed = min(int(exceed_runs[-1]), on_delay + 1)
+        run_release = min(int(release_runs[-1]), off_delay + 1)
+    return alarm, active, run_exceed, run_release
+
+
 def _delays_kernel(
     exceed: np.ndarray,
     on_delay: int,
@@ -282,22 +313,48 @@ def _delays_kernel(
     run_exceed: int,
     run_normal: int,
 ) -> tuple[np.ndarray, bool, int, int]:
-    exceed_runs = _run_lengths(exceed, run_exceed)
-    normal_runs = _run_lengths(~exceed, run_normal)
-    # Raising (exceedance run longer than on_delay) and clearing (normal run
-    # longer than off_delay) can never happen at the same sample, so the alarm
-    # state is simply the latest trigger, or the carried state before any.
-    trigger = np.where(
-        exceed_runs > on_delay, 1, np.where(normal_runs > off_delay, 0, -1)
+    """On/off delays: :func:`_hysteresis_kernel` with ``release = ~exceed``."""
+    return _hysteresis_kernel(
+        exceed, ~exceed, on_delay, off_delay, active, run_exceed, run_normal
     )
-    index = np.arange(exceed.size)
-    latest = np.maximum.accumulate(np.where(trigger >= 0, index, -1))
-    alarm = np.where(latest >= 0, trigger[np.maximum(latest, 0)] == 1, active)
-    if exceed.size:
-        active = bool(alarm[-1])
-        run_exceed = min(int(exceed_runs[-1]), on_delay + 1)
-        run_normal = min(int(normal_runs[-1]), off_delay + 1)
-    return alarm, active, run_exceed, run_normal
+
+
+def combine_alarms(exceed: Mapping[str, np.ndarray], rule: str) -> np.ndarray:
+    """Combine per-statistic exceedances into one alarm by a rule.
+
+    Parameters
+    ----------
+    exceed : dict of str to bool ndarray
+        ``statistic > limit`` of each statistic, all of the same length.
+    rule : str
+        A statistic's name (that statistic alone); ``"either"`` or ``"any"``
+        (any statistic); ``"both"`` or ``"all"`` (every statistic); or names
+        joined by ``"-or-"`` (e.g. ``"t2_residual-or-q"``).
+
+    Returns
+    -------
+    ndarray of bool
+
+    Raises
+    ------
+    DataError
+        If the rule names an unknown statistic.
+    """
+    names = list(exceed)
+    if rule in ("either", "any"):
+        chosen, how = names, "any"
+    elif rule in ("both", "all"):
+        chosen, how = names, "all"
+    else:
+        chosen, how = rule.split("-or-"), "any"
+    unknown = [name for name in chosen if name not in exceed]
+    if unknown or not chosen:
+        raise DataError(
+            f"Unknown alarm rule {rule!r}; expected a statistic of {names}, names "
+            "joined by '-or-', 'either'/'any' or 'both'/'all'."
+        )
+    stacked = np.vstack([np.asarray(exceed[name], dtype=bool) for name in chosen])
+    return stacked.any(axis=0) if how == "any" else stacked.all(axis=0)
 
 
 def _k_of_n_kernel(
@@ -437,8 +494,8 @@ class AlarmDelayFilter:
     """
 
     def __init__(self, *, on_delay: int = 0, off_delay: int = 0) -> None:
-        self.on_delay = _check_count(on_delay, "on_delay", 0)
-        self.off_delay = _check_count(off_delay, "off_delay", 0)
+        self.on_delay = check_int(on_delay, "on_delay", 0)
+        self.off_delay = check_int(off_delay, "off_delay", 0)
         self.reset()
 
     def reset(self) -> AlarmDelayFilter:
@@ -526,8 +583,8 @@ class AlarmDelayFilter:
             )
         if not isinstance(active, bool):
             raise DataError(f"state 'active' must be a bool; got {active!r}.")
-        self._run_exceed = _check_count(run_e, "run_exceed", 0)
-        self._run_normal = _check_count(run_n, "run_normal", 0)
+        self._run_exceed = check_int(run_e, "run_exceed", 0)
+        self._run_normal = check_int(run_n, "run_normal", 0)
         self._active = active
         return self
 
@@ -552,8 +609,8 @@ class KOfNFilter:
     """
 
     def __init__(self, *, k: int, n: int) -> None:
-        self.n = _check_count(n, "n", 1)
-        self.k = _check_count(k, "k", 1)
+        self.n = check_int(n, "n", 1)
+        self.k = check_int(k, "k", 1)
         if self.k > self.n:
             raise DataError(
                 f"k must not exceed n (at least k of the last n samples); got "

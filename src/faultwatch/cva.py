@@ -35,9 +35,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ._base import ParamsMixin
-from ._validation import check_array, check_is_fitted, frame_to_array
-from .dynamic import LagExpander, LagState, select_lags_ku
+from ._base import Detector, Result, as_runs, check_columns, register_detector
+from ._validation import as_named_array, check_int, check_is_fitted
+from .alarms import combine_alarms
+from .dynamic import LagExpander, LaggedState, LagState, select_lags_ku
 from .exceptions import DataError
 from .stats import spe_limit, t2_limit
 
@@ -51,8 +52,20 @@ __all__ = [
     "CalibratedCVAState",
 ]
 
-#: Statistics a :class:`CVAMonitor` alarm may be raised on.
-CVA_ALARM_RULES = ("t2s", "t2r", "q", "t2r-or-q", "any")
+#: Statistics a :class:`CVAMonitor` alarm may be raised on, and the rule of
+#: :func:`faultwatch.alarms.combine_alarms` each stands for.
+_CVA_RULES = {
+    "t2s": "t2_states",
+    "t2r": "t2_residual",
+    "q": "q",
+    "t2r-or-q": "t2_residual-or-q",
+    "any": "any",
+}
+CVA_ALARM_RULES = tuple(_CVA_RULES)
+
+#: Earlier names of :class:`faultwatch.Result` for CVA results (kept one release).
+CVAResult = Result
+CalibratedCVAResult = Result
 
 #: Eigenvalues of Σpp or Σff below this share of the largest are floored there
 #: before the inverse square root (a rank-deficient covariance stays finite).
@@ -75,104 +88,42 @@ def _hankel(Z: np.ndarray, past: int, future: int) -> tuple[np.ndarray, np.ndarr
     return P, F
 
 
-def _as_array(X: object, names: list[str] | None) -> tuple[np.ndarray, pd.Index | None, list[str]]:
-    if isinstance(X, pd.DataFrame):
-        columns = [str(c) for c in X.columns]
-        if names is not None and columns != names:
-            missing = [c for c in names if c not in columns]
-            extra = [c for c in columns if c not in names]
-            if missing or extra:
-                raise DataError(
-                    f"The data's variables do not match the model's: missing {missing}, "
-                    f"unexpected {extra}. The model expects {names}."
-                )
-            X = X[names]
-            columns = names
-        array = check_array(frame_to_array(X), name="X", feature_names=columns)
-        return array, X.index, columns
-    array = check_array(
-        X, name="X", n_features=None if names is None else len(names), feature_names=names
-    )
-    return array, None, names or [f"x{i}" for i in range(array.shape[1])]
+def _as_array(
+    X: object, names: list[str] | None
+) -> tuple[np.ndarray, pd.Index | None, list[str]]:
+    return as_named_array(X, names)  # type: ignore[return-value]
 
 
-@dataclass
-class CVAState:
-    """Stream state of a :class:`CVAMonitor`: the last ``h`` autoscaled rows."""
-
-    lag: LagState
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able form."""
-        return {"lag": self.lag.to_dict()}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> CVAState:
-        """Inverse of :meth:`to_dict`."""
-        try:
-            return cls(lag=LagState.from_dict(data["lag"]))
-        except (KeyError, TypeError) as exc:
-            raise DataError(f"Corrupt CVA state: {exc!r}.") from None
-
-
-@dataclass(frozen=True, slots=True)
-class CVAResult:
-    """Statistics, limits and alarms of each sample scored by :class:`CVAMonitor`.
-
-    Attributes
-    ----------
-    t2_states, t2_residual, q : ndarray of shape (n,)
-        ``T²_s``, ``T²_r`` and ``Q``.
-    t2_states_limit, t2_residual_limit, q_limit : float
-        Fixed limits.
-    alarm_t2_states, alarm_t2_residual, alarm_q : ndarray of bool
-        Each statistic strictly above its limit (False while warming up).
-    alarm : ndarray of bool
-        The combination named by ``alarm_rule``.
-    alarm_rule : str
-    warming_up : ndarray of bool
-        The first ``h`` rows of a stream, whose past is edge-padded; no alarms.
-    index : pandas.Index or None
-    state : CVAState
-    """
-
+@dataclass(frozen=True)
+class _CVAScores:
+    blame: np.ndarray
     t2_states: np.ndarray
     t2_residual: np.ndarray
     q: np.ndarray
-    t2_states_limit: float
-    t2_residual_limit: float
-    q_limit: float
-    alarm_t2_states: np.ndarray
-    alarm_t2_residual: np.ndarray
-    alarm_q: np.ndarray
-    alarm: np.ndarray
-    alarm_rule: str
+    errors: np.ndarray
     warming_up: np.ndarray
-    index: pd.Index | None = None
-    state: CVAState = field(default_factory=lambda: CVAState(LagState(0)))
-
-    def to_frame(self) -> pd.DataFrame:
-        """One row per sample: statistics, limits, alarms (0/1) and warm-up flag."""
-        n = self.q.size
-        return pd.DataFrame(
-            {
-                "t2_states": self.t2_states,
-                "t2_states_limit": np.full(n, self.t2_states_limit),
-                "t2_residual": self.t2_residual,
-                "t2_residual_limit": np.full(n, self.t2_residual_limit),
-                "q": self.q,
-                "q_limit": np.full(n, self.q_limit),
-                "alarm_t2_states": self.alarm_t2_states.astype(np.int8),
-                "alarm_t2_residual": self.alarm_t2_residual.astype(np.int8),
-                "alarm_q": self.alarm_q.astype(np.int8),
-                "alarm": self.alarm.astype(np.int8),
-                "warming_up": self.warming_up.astype(np.int8),
-            },
-            index=self.index,
-        )
+    state: CVAState
+    index: pd.Index | None
 
 
-class CVAMonitor(ParamsMixin):
+def _runs_as_arrays(X: object) -> tuple[list[np.ndarray], list[str]]:
+    """Training runs as arrays with one set of variable names."""
+    runs = as_runs(X)
+    array, _, names = _as_array(runs[0], None)
+    arrays = [array]
+    for number, run in enumerate(runs[1:], start=1):
+        if isinstance(run, pd.DataFrame):
+            check_columns([str(c) for c in run.columns], names, source=f"run {number}")
+        arrays.append(_as_array(run, names)[0])
+    return arrays, names
+
+
+class CVAState(LaggedState):
+    """Stream state of a :class:`CVAMonitor`: the last ``h`` autoscaled rows."""
+
+
+@register_detector
+class CVAMonitor(Detector):
     """Canonical variate analysis monitor (Russell, Chiang and Braatz 2000).
 
     Parameters
@@ -265,14 +216,19 @@ class CVAMonitor(ParamsMixin):
         self.confidence = confidence
         self.alarm_rule = alarm_rule
 
+    method = "cva"
+    state_type = CVAState
+    fitted_attribute = "state_matrix_"
+
     # -- fitting ----------------------------------------------------------------
     def fit(self, X: object, y: object = None) -> CVAMonitor:
         """Learn the CVA model and its limits from normal training data.
 
         Parameters
         ----------
-        X : array-like or DataFrame of shape (n_samples, n_features)
-            Fault-free data, oldest row first.
+        X : array-like or DataFrame of shape (n_samples, n_features), or a list
+            Fault-free data, oldest row first; a list of runs is fitted without
+            any past/future pair spanning two runs.
         y : ignored
 
         Returns
@@ -285,12 +241,12 @@ class CVAMonitor(ParamsMixin):
             NaN/inf, a constant variable, bad parameters, or too few samples
             for the horizons and the number of states.
         """
-        array, _, names = _as_array(X, None)
-        return self._fit_segments([array], names)
+        arrays, names = _runs_as_arrays(X)
+        return self._fit_segments(arrays, names)
 
     def _fit_segments(self, segments: list[np.ndarray], names: list[str]) -> CVAMonitor:
         """Fit on one or more contiguous segments (no past/future pair spans two)."""
-        if self.alarm_rule not in CVA_ALARM_RULES:
+        if self.alarm_rule not in _CVA_RULES:
             raise DataError(
                 f"Unknown alarm rule {self.alarm_rule!r}; expected one of {CVA_ALARM_RULES}."
             )
@@ -383,10 +339,7 @@ class CVAMonitor(ParamsMixin):
         return int(rule)
 
     # -- scoring ----------------------------------------------------------------
-    def statistics(
-        self, X: object, *, state: CVAState | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, CVAState, pd.Index | None]:
-        """``T²_s``, ``T²_r``, ``Q``, warm-up flags, new state and index of ``X``."""
+    def _score(self, X: object, state: CVAState | None) -> _CVAScores:
         check_is_fitted(self, "state_matrix_")
         array, index, _ = _as_array(X, self.feature_names_in_)
         Z = (array - self.mean_) / self.scale_
@@ -397,13 +350,53 @@ class CVAMonitor(ParamsMixin):
         past = lagged.values[:, m:]
         states = past @ self.state_matrix_.T
         residual = past @ self.residual_matrix_.T
-        t2s = np.einsum("ij,ij->i", states, states)
-        t2r = np.einsum("ij,ij->i", residual, residual)
         errors = current - states @ self.output_matrix_
-        q = np.einsum("ij,ij->i", errors, errors)
-        return t2s, t2r, q, lagged.warming_up, CVAState(lagged.state), index
+        return _CVAScores(
+            blame=self._bias_blame(residual, errors),
+            t2_states=np.einsum("ij,ij->i", states, states),
+            t2_residual=np.einsum("ij,ij->i", residual, residual),
+            q=np.einsum("ij,ij->i", errors, errors),
+            errors=errors,
+            warming_up=lagged.warming_up,
+            state=CVAState(lagged.state),
+            index=index,
+        )
 
-    def evaluate(self, X: object, *, state: CVAState | None = None) -> CVAResult:
+    def _bias_blame(self, residual: np.ndarray, errors: np.ndarray) -> np.ndarray:
+        """Reconstruction-based contribution of a persistent bias on each variable.
+
+        A bias ``β`` on variable ``j`` moves the current sample by ``β ξ_j`` and
+        every lag of the past by the same (``β s_j``). So the residual canonical
+        variates move along ``g_j = L s_j`` and the prediction error along
+        ``d_j = ξ_j - Cᵀ J s_j``. The blame of ``j`` is how much ``T²_r`` and
+        ``Q`` fall, each relative to its limit, when that bias is reconstructed
+        (Alcala & Qin 2009, with the fault's signature as direction):
+        ``(g_jᵀ r)² / (g_jᵀ g_j) / l_r + (d_jᵀ e)² / (d_jᵀ d_j) / l_q``. A sensor
+        fault that the past carries into the other predictions is so blamed on
+        its own sensor.
+        """
+        m = self.n_features_in_
+        stacked = np.tile(np.eye(m), (self.lags_, 1))  # s_j as columns
+        total = np.zeros((errors.shape[0], m))
+        parts = (
+            (residual, self.residual_matrix_ @ stacked, self.t2_residual_limit_),
+            (errors, np.eye(m) - self.output_matrix_.T @ (self.state_matrix_ @ stacked),
+             self.q_limit_),
+        )
+        for values, directions, limit in parts:
+            norms = np.einsum("ij,ij->j", directions, directions)
+            norms = np.where(norms > 1e-12 * max(norms.max(), 1e-300), norms, np.inf)
+            total += (values @ directions) ** 2 / norms / limit
+        return total
+
+    def statistics(
+        self, X: object, *, state: CVAState | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, CVAState, pd.Index | None]:
+        """``T²_s``, ``T²_r``, ``Q``, warm-up flags, new state and index of ``X``."""
+        s = self._score(X, state)
+        return s.t2_states, s.t2_residual, s.q, s.warming_up, s.state, s.index
+
+    def evaluate(self, X: object, *, state: CVAState | None = None) -> Result:
         """Statistics, limits and alarms of each sample of ``X``.
 
         Parameters
@@ -415,36 +408,101 @@ class CVAMonitor(ParamsMixin):
 
         Returns
         -------
-        CVAResult
+        Result
+            Statistics ``t2_states``, ``t2_residual``, ``q``; column
+            ``warming_up`` (the first ``h`` rows of a stream, whose past is
+            edge-padded: no alarms); blame: the reconstruction-based
+            contribution of a bias on each variable to ``T²_r`` and ``Q``.
         """
-        t2s, t2r, q, warming, new_state, index = self.statistics(X, state=state)
-        live = ~warming
-        a_s = (t2s > self.t2_states_limit_) & live
-        a_r = (t2r > self.t2_residual_limit_) & live
-        a_q = (q > self.q_limit_) & live
-        alarm = {
-            "t2s": a_s,
-            "t2r": a_r,
-            "q": a_q,
-            "t2r-or-q": a_r | a_q,
-            "any": a_s | a_r | a_q,
-        }[self.alarm_rule]
-        return CVAResult(
-            t2_states=t2s,
-            t2_residual=t2r,
-            q=q,
-            t2_states_limit=self.t2_states_limit_,
-            t2_residual_limit=self.t2_residual_limit_,
-            q_limit=self.q_limit_,
-            alarm_t2_states=a_s,
-            alarm_t2_residual=a_r,
-            alarm_q=a_q,
-            alarm=alarm,
-            alarm_rule=self.alarm_rule,
-            warming_up=warming,
-            index=index,
-            state=new_state,
+        s = self._score(X, state)
+        live = ~s.warming_up
+        statistics = {"t2_states": s.t2_states, "t2_residual": s.t2_residual, "q": s.q}
+        limits = {
+            "t2_states": self.t2_states_limit_,
+            "t2_residual": self.t2_residual_limit_,
+            "q": self.q_limit_,
+        }
+        exceed = {name: (statistics[name] > limits[name]) & live for name in statistics}
+        return Result(
+            statistics=statistics,
+            limits=limits,
+            exceed=exceed,
+            alarm=combine_alarms(exceed, _CVA_RULES[self.alarm_rule]),
+            rule=self.alarm_rule,
+            state=s.state,
+            blame=pd.DataFrame(s.blame, columns=self.feature_names_in_),
+            columns={"warming_up": s.warming_up},
+            index=s.index,
         )
+
+    def summary(self) -> str:
+        """One line describing the fitted model."""
+        self.check_fitted()
+        return (
+            f"CVA on {self.n_features_in_} variables and {self.n_samples_} samples: "
+            f"{self.lags_} lag(s), {self.n_states_} state(s)"
+        )
+
+    # -- persistence ------------------------------------------------------------
+    _ARRAYS = (
+        "mean_",
+        "scale_",
+        "canonical_correlations_",
+        "state_matrix_",
+        "residual_matrix_",
+        "output_matrix_",
+    )
+    _SCALARS = (
+        "lags_",
+        "future_lags_",
+        "n_states_",
+        "n_samples_",
+        "n_pairs_",
+        "n_features_in_",
+        "t2_states_limit_",
+        "t2_residual_limit_",
+        "q_limit_",
+    )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Parameters and fitted arrays as plain JSON-able data."""
+        self.check_fitted()
+        data: dict[str, Any] = {
+            "params": self.get_params(),
+            "variables": list(self.feature_names_in_),
+            "lag_selection": None
+            if self.lag_selection_ is None
+            else self.lag_selection_.to_dict(),
+        }
+        for name in self._ARRAYS:
+            data[name.rstrip("_")] = getattr(self, name).tolist()
+        for name in self._SCALARS:
+            data[name.rstrip("_")] = getattr(self, name)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CVAMonitor:
+        """Rebuild a fitted monitor from :meth:`to_dict` output."""
+        monitor = cls(**data["params"])
+        monitor.feature_names_in_ = [str(v) for v in data["variables"]]
+        monitor.lag_selection_ = None
+        if data.get("lag_selection") is not None:
+            from .dynamic import LagSelection
+
+            monitor.lag_selection_ = LagSelection.from_dict(data["lag_selection"])
+        for name in cls._ARRAYS:
+            setattr(monitor, name, np.asarray(data[name.rstrip("_")], dtype=np.float64))
+        for name in cls._SCALARS:
+            value = data[name.rstrip("_")]
+            setattr(monitor, name, float(value) if name.endswith("limit_") else int(value))
+        m, k = monitor.n_features_in_, monitor.n_states_
+        dim = monitor.lags_ * m
+        if monitor.state_matrix_.shape != (k, dim) or monitor.output_matrix_.shape != (
+            k,
+            m,
+        ):
+            raise DataError("Corrupt CVAMonitor: matrix shapes do not match.")
+        return monitor
 
     def config(self) -> dict[str, Any]:
         """Fitted settings as JSON-able data (for reports)."""
@@ -514,59 +572,8 @@ class CalibratedCVAState:
             raise DataError(f"Corrupt calibrated-CVA state: {exc!r}.") from None
 
 
-@dataclass(frozen=True, slots=True)
-class CalibratedCVAResult:
-    """Output of :meth:`CalibratedCVAMonitor.evaluate`.
-
-    Attributes
-    ----------
-    t2_residual, q : ndarray of shape (n,)
-        Raw CVA statistics.
-    t2_residual_smooth, q_smooth : ndarray of shape (n,)
-        Their moving averages over the last ``window`` live samples (over the
-        samples available while warming up).
-    index_value : ndarray of shape (n,)
-        Combined index ``max(T²_r,smooth / l_r, Q_smooth / l_q)``.
-    limit : float
-        Calibrated limit of the combined index.
-    alarm : ndarray of bool
-        ``index_value > limit``, False while warming up.
-    warming_up : ndarray of bool
-        The first ``h + window - 1`` rows of a stream.
-    index : pandas.Index or None
-    state : CalibratedCVAState
-    """
-
-    t2_residual: np.ndarray
-    q: np.ndarray
-    t2_residual_smooth: np.ndarray
-    q_smooth: np.ndarray
-    index_value: np.ndarray
-    limit: float
-    alarm: np.ndarray
-    warming_up: np.ndarray
-    index: pd.Index | None
-    state: CalibratedCVAState
-
-    def to_frame(self) -> pd.DataFrame:
-        """One row per sample."""
-        n = self.q.size
-        return pd.DataFrame(
-            {
-                "t2_residual": self.t2_residual,
-                "q": self.q,
-                "t2_residual_smooth": self.t2_residual_smooth,
-                "q_smooth": self.q_smooth,
-                "index": self.index_value,
-                "limit": np.full(n, self.limit),
-                "alarm": self.alarm.astype(np.int8),
-                "warming_up": self.warming_up.astype(np.int8),
-            },
-            index=self.index,
-        )
-
-
-class CalibratedCVAMonitor(ParamsMixin):
+@register_detector
+class CalibratedCVAMonitor(Detector):
     """CVA with smoothed residual statistics and cross-validated limits.
 
     Everything is learnt from the normal training data passed to :meth:`fit`:
@@ -648,12 +655,14 @@ class CalibratedCVAMonitor(ParamsMixin):
         self.n_folds = n_folds
         self.quantile = quantile
 
+    method = "calibrated-cva"
+    state_type = CalibratedCVAState
+    fitted_attribute = "limit_"
+
     def _check_params(self) -> tuple[int, int, float]:
-        window, folds, q = self.window, self.n_folds, float(self.quantile)
-        if isinstance(window, bool) or not isinstance(window, int | np.integer) or window < 1:
-            raise DataError(f"window must be a positive integer; got {window!r}.")
-        if isinstance(folds, bool) or not isinstance(folds, int | np.integer) or folds < 2:
-            raise DataError(f"n_folds must be an integer of at least 2; got {folds!r}.")
+        window = check_int(self.window, "window", 1)
+        folds = check_int(self.n_folds, "n_folds", 2)
+        q = float(self.quantile)
         if not 0.0 < q <= 1.0:
             raise DataError(f"quantile must lie in (0, 1]; got {q}.")
         return int(window), int(folds), q
@@ -677,33 +686,44 @@ class CalibratedCVAMonitor(ParamsMixin):
             Bad parameters or data, or blocks too short for the model.
         """
         window, folds, q = self._check_params()
-        array, _, names = _as_array(X, None)
+        arrays, names = _runs_as_arrays(X)
         cva = CVAMonitor(lags=self.lags, n_states=self.n_states, alarm_rule="t2r-or-q")
-        cva._fit_segments([array], names)
+        cva._fit_segments(arrays, names)
         past, k = cva.lags_, cva.n_states_
-        n = array.shape[0]
         gap = 2 * past + window
-        blocks = np.array_split(np.arange(n), folds)
         held_r: list[np.ndarray] = []
         held_q: list[np.ndarray] = []
-        for block in blocks:
-            start, stop = int(block[0]), int(block[-1]) + 1
-            before = array[: max(0, start - gap)]
-            after = array[min(n, stop + gap) :]
-            segments = [s for s in (before, after) if s.shape[0] > 0]
+        # fold f holds out block f of every run; the rest of every run trains
+        splits = [np.array_split(np.arange(a.shape[0]), folds) for a in arrays]
+        for fold in range(folds):
+            segments = []
+            for array, blocks in zip(arrays, splits, strict=True):
+                n = array.shape[0]
+                block = blocks[fold]
+                if block.size == 0:
+                    segments.append(array)
+                    continue
+                start, stop = int(block[0]), int(block[-1]) + 1
+                segments += [array[: max(0, start - gap)], array[min(n, stop + gap) :]]
+            segments = [s for s in segments if s.shape[0] > 0]
             model = CVAMonitor(lags=past, n_states=k)._fit_segments(segments, names)
-            history = max(0, start - past - window + 1)
-            t2s, t2r, qs, warming, _, _ = model.statistics(array[history:stop])
-            live = ~warming
-            values = np.column_stack([t2r, qs])[live]
-            smooth = np.column_stack(
-                [_moving_average(values[:, j], window) for j in range(2)]
-            )
-            # keep the windows that end inside the held-out block
-            ends = np.flatnonzero(live)[window - 1 :] + history
-            inside = ends >= start
-            held_r.append(smooth[inside, 0])
-            held_q.append(smooth[inside, 1])
+            for array, blocks in zip(arrays, splits, strict=True):
+                block = blocks[fold]
+                if block.size == 0:
+                    continue
+                start, stop = int(block[0]), int(block[-1]) + 1
+                history = max(0, start - past - window + 1)
+                _, t2r, qs, warming, _, _ = model.statistics(array[history:stop])
+                live = ~warming
+                values = np.column_stack([t2r, qs])[live]
+                smooth = np.column_stack(
+                    [_moving_average(values[:, j], window) for j in range(2)]
+                )
+                # keep the windows that end inside the held-out block
+                ends = np.flatnonzero(live)[window - 1 :] + history
+                inside = ends >= start
+                held_r.append(smooth[inside, 0])
+                held_q.append(smooth[inside, 1])
         r_all = np.concatenate(held_r)
         q_all = np.concatenate(held_q)
         if r_all.size < 10:
@@ -724,9 +744,7 @@ class CalibratedCVAMonitor(ParamsMixin):
         self.feature_names_in_ = cva.feature_names_in_
         return self
 
-    def evaluate(
-        self, X: object, *, state: CalibratedCVAState | None = None
-    ) -> CalibratedCVAResult:
+    def evaluate(self, X: object, *, state: CalibratedCVAState | None = None) -> Result:
         """Smoothed statistics, combined index and alarms of each sample.
 
         Parameters
@@ -737,13 +755,20 @@ class CalibratedCVAMonitor(ParamsMixin):
 
         Returns
         -------
-        CalibratedCVAResult
+        Result
+            Statistic ``combined`` = ``max(T²_r,smooth / l_r, Q_smooth / l_q)``
+            against the calibrated limit; columns ``t2_residual``, ``q`` (raw),
+            ``t2_residual_smooth``, ``q_smooth`` (moving averages over the last
+            ``window`` live samples, over the samples available while warming
+            up) and ``warming_up`` (the first ``h + window - 1`` rows of a
+            stream: no alarms); blame as :meth:`CVAMonitor.evaluate`.
         """
         check_is_fitted(self, "limit_")
         window = int(self.window)
         if state is None:
             state = CalibratedCVAState(CVAState(LagState(self.cva_.lags_)))
-        _, t2r, q, warming, cva_state, index = self.cva_.statistics(X, state=state.cva)
+        scores = self.cva_._score(X, state.cva)
+        t2r, q, warming = scores.t2_residual, scores.q, scores.warming_up
         n = q.size
         raw = np.column_stack([t2r, q])
         live = ~warming
@@ -761,27 +786,71 @@ class CalibratedCVAMonitor(ParamsMixin):
             counts = np.minimum(np.arange(1, joined.shape[0] + 1), window)
             averages = sums / counts[:, None]
             smooth[live] = averages[offset:]
-        index_value = np.maximum(
+        combined = np.maximum(
             smooth[:, 0] / self.t2_residual_limit_, smooth[:, 1] / self.q_limit_
         )
         position = state.n_seen + np.arange(n)
         warm = position < self.n_warmup_
-        alarm = (index_value > self.limit_) & ~warm
+        alarm = (combined > self.limit_) & ~warm
         keep = min(window - 1, joined.shape[0])
         new_recent = joined[joined.shape[0] - keep :] if keep else np.empty((0, 2))
-        new_state = CalibratedCVAState(cva_state, state.n_seen + n, new_recent.copy())
-        return CalibratedCVAResult(
-            t2_residual=t2r,
-            q=q,
-            t2_residual_smooth=smooth[:, 0],
-            q_smooth=smooth[:, 1],
-            index_value=index_value,
-            limit=self.limit_,
+        new_state = CalibratedCVAState(scores.state, state.n_seen + n, new_recent.copy())
+        return Result(
+            statistics={"combined": combined},
+            limits={"combined": self.limit_},
+            exceed={"combined": alarm},
             alarm=alarm,
-            warming_up=warm,
-            index=index,
+            rule="combined",
             state=new_state,
+            blame=pd.DataFrame(scores.blame, columns=self.feature_names_in_),
+            columns={
+                "t2_residual": t2r,
+                "q": q,
+                "t2_residual_smooth": smooth[:, 0],
+                "q_smooth": smooth[:, 1],
+                "warming_up": warm,
+            },
+            index=scores.index,
         )
+
+    def summary(self) -> str:
+        """One line describing the fitted model."""
+        self.check_fitted()
+        return (
+            f"calibrated CVA on {self.n_features_in_} variables: {self.cva_.summary()}; "
+            f"{self.window}-sample moving average, limits from {self.n_folds}-fold "
+            "block cross-validation"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Parameters, the CVA model and the calibrated limits as JSON-able data."""
+        self.check_fitted()
+        return {
+            "params": self.get_params(),
+            "cva": self.cva_.to_dict(),
+            "t2_residual_limit": self.t2_residual_limit_,
+            "q_limit": self.q_limit_,
+            "limit": self.limit_,
+            "n_warmup": self.n_warmup_,
+            "calibration_t2_residual": self.calibration_t2_residual_.tolist(),
+            "calibration_q": self.calibration_q_.tolist(),
+            "calibration_index": self.calibration_index_.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CalibratedCVAMonitor:
+        """Rebuild a fitted detector from :meth:`to_dict` output."""
+        detector = cls(**data["params"])
+        detector.cva_ = CVAMonitor.from_dict(data["cva"])
+        detector.t2_residual_limit_ = float(data["t2_residual_limit"])
+        detector.q_limit_ = float(data["q_limit"])
+        detector.limit_ = float(data["limit"])
+        detector.n_warmup_ = int(data["n_warmup"])
+        for name in ("calibration_t2_residual", "calibration_q", "calibration_index"):
+            setattr(detector, name + "_", np.asarray(data[name], dtype=np.float64))
+        detector.n_features_in_ = detector.cva_.n_features_in_
+        detector.feature_names_in_ = detector.cva_.feature_names_in_
+        return detector
 
     def config(self) -> dict[str, Any]:
         """Fitted settings as JSON-able data (for reports)."""

@@ -5,7 +5,8 @@ with its recent past, ``[x_1(t), x_1(t-1), ..., x_2(t), x_2(t-1), ...]``. This
 module builds that matrix for a whole record (:func:`lag_matrix`) or for a stream
 chunk by chunk (:class:`LagExpander`, carrying the last ``L`` rows in a
 :class:`LagState`), and chooses the number of lags from normal data
-(:func:`select_lags_ku`).
+(:func:`select_lags_ku`). :class:`DynamicPCAMonitor` is the dynamic PCA
+detector built on them.
 
 **The first rows of a series.** Row ``t < L`` has no complete history. Two rules,
 never a silent NaN:
@@ -25,11 +26,18 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import check_array
+import pandas as pd
+
+from ._base import Detector, Result, as_runs, register_detector
+from ._validation import as_named_array, check_array
+from .alarms import combine_alarms
 from .exceptions import DataError
 
 __all__ = [
     "LAG_ORDERS",
+    "DynamicPCAMonitor",
+    "DynamicPCAState",
+    "LaggedState",
     "LagExpander",
     "LagResult",
     "LagSelection",
@@ -336,6 +344,17 @@ class LagSelection:
             "converged": self.converged,
         }
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LagSelection:
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            lags=int(data["lags"]),
+            relations=tuple(int(v) for v in data["relations"]),
+            new_relations=tuple(int(v) for v in data["new_relations"]),
+            relation_tol=float(data["relation_tol"]),
+            converged=bool(data["converged"]),
+        )
+
 
 def select_lags_ku(
     X: object, *, max_lags: int = 10, relation_tol: float = 0.01
@@ -421,3 +440,229 @@ def select_lags_ku(
             converged = True
             break
     return LagSelection(chosen, tuple(relations), tuple(new), relation_tol, converged)
+
+
+# ---------------------------------------------------------------------------
+# the dynamic PCA detector
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class LaggedState:
+    """Stream state of a lag-based detector: its :class:`LagState` buffer."""
+
+    lag: LagState
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form."""
+        return {"lag": self.lag.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LaggedState:
+        """Inverse of :meth:`to_dict`."""
+        try:
+            return cls(lag=LagState.from_dict(data["lag"]))
+        except (KeyError, TypeError) as exc:
+            raise DataError(f"Corrupt {cls.__name__}: {exc!r}.") from None
+
+
+class DynamicPCAState(LaggedState):
+    """Stream state of a :class:`DynamicPCAMonitor`: the last ``L`` raw rows."""
+
+
+@register_detector
+class DynamicPCAMonitor(Detector):
+    """Dynamic PCA (Ku, Storer & Georgakis 1995): PCA on the lag matrix (3.1).
+
+    Each sample is monitored together with its last ``L`` samples: the lagged
+    rows ``[x(t), x(t-1), ..., x(t-L)]`` (eq. 3.1) are scored by a
+    :class:`~faultwatch.PCAMonitor` with T² (3.10) and Q (3.12) against the
+    fixed limits (3.11, 3.13). Only past samples enter, so it is causal.
+
+    Parameters
+    ----------
+    lags : int or "ku", default "ku"
+        Number of lags ``L``; ``"ku"`` chooses it from the training data
+        (:func:`select_lags_ku`).
+    n_components, cpv_target, confidence, q_limit_method, alarm_rule
+        As :class:`~faultwatch.PCAMonitor`, for the PCA of the lagged rows.
+
+    Attributes
+    ----------
+    lags_ : int
+    lag_selection_ : LagSelection or None
+    pca_ : PCAMonitor
+        The PCA of the lagged training rows (rows with full history only; with
+        several runs, no lag spans two runs).
+    feature_names_in_ : list of str
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> x = np.zeros((600, 2))
+    >>> for t in range(1, 600):
+    ...     x[t] = 0.8 * x[t - 1] + rng.normal(size=2) * [1.0, 0.5]
+    >>> X = np.column_stack([x, x[:, 0] + 0.1 * rng.normal(size=600)])
+    >>> detector = DynamicPCAMonitor(lags=1, n_components=3).fit(X[:400])
+    >>> bad = X[400:] + [0.0, 0.0, 1.0]
+    >>> bool(detector.evaluate(bad).alarm.mean() > 0.9)
+    True
+    """
+
+    method = "dpca"
+    state_type = DynamicPCAState
+    fitted_attribute = "pca_"
+
+    def __init__(
+        self,
+        lags: int | str = "ku",
+        *,
+        n_components: int | str = "cpv",
+        cpv_target: float = 0.90,
+        confidence: float = 0.99,
+        q_limit_method: str = "jackson-mudholkar",
+        alarm_rule: str = "either",
+    ) -> None:
+        self.lags = lags
+        self.n_components = n_components
+        self.cpv_target = cpv_target
+        self.confidence = confidence
+        self.q_limit_method = q_limit_method
+        self.alarm_rule = alarm_rule
+
+    def fit(self, X: object, y: object = None) -> DynamicPCAMonitor:
+        """Choose the lags and fit PCA on the lagged normal rows.
+
+        Parameters
+        ----------
+        X : array-like or DataFrame, or a list of runs
+            Fault-free data, oldest row first.
+        y : ignored
+
+        Returns
+        -------
+        self
+        """
+        from .monitor import PCAMonitor
+
+        runs = as_runs(X)
+        arrays = []
+        names: list[str] | None = None
+        for run in runs:
+            array, _, names = as_named_array(run, names)
+            arrays.append(array)
+        assert names is not None
+        self.lag_selection_ = None
+        if self.lags == "ku":
+            self.lag_selection_ = select_lags_ku(np.vstack(arrays))
+            lags = self.lag_selection_.lags
+        else:
+            lags = _check_lags(self.lags)
+        lagged = [lag_matrix(a, lags) for a in arrays if a.shape[0] > lags]
+        if not lagged:
+            raise DataError(f"No run is longer than the {lags} lag(s).")
+        pca = PCAMonitor(
+            n_components=self.n_components,
+            cpv_target=self.cpv_target,
+            confidence=self.confidence,
+            q_limit_method=self.q_limit_method,
+            alarm_rule=self.alarm_rule,
+        )
+        pca.fit(pd.DataFrame(np.vstack(lagged), columns=lag_names(names, lags)))
+        self.lags_ = int(lags)
+        self.pca_ = pca
+        self.feature_names_in_ = list(names)
+        self.n_features_in_ = len(names)
+        return self
+
+    def evaluate(self, X: object, *, state: DynamicPCAState | None = None) -> Result:
+        """T², Q, limits and alarms of each sample (no alarm while warming up).
+
+        Parameters
+        ----------
+        X : array-like or DataFrame of shape (n, m)
+        state : DynamicPCAState, optional
+            The previous chunk's ``result.state``.
+
+        Returns
+        -------
+        Result
+            Statistics ``t2`` and ``q``; column ``warming_up`` (the first ``L``
+            rows of a stream); blame: reconstruction-based contributions to Q
+            summed over each variable's lags.
+        """
+        self.check_fitted()
+        array, index, _ = as_named_array(X, self.feature_names_in_)
+        lag_state = None if state is None else state.lag
+        lagged = LagExpander(self.lags_).transform(array, state=lag_state)
+        t2, q = self.pca_._raw_statistics(lagged.values)
+        live = ~lagged.warming_up
+        exceed = {"t2": (t2 > self.pca_.t2_limit_) & live, "q": (q > self.pca_.q_limit_) & live}
+        return Result(
+            statistics={"t2": t2, "q": q},
+            limits={"t2": self.pca_.t2_limit_, "q": self.pca_.q_limit_},
+            exceed=exceed,
+            alarm=combine_alarms(exceed, self.alarm_rule),
+            rule=self.alarm_rule,
+            state=DynamicPCAState(lagged.state),
+            blame=self._blame(lagged.values),
+            columns={"warming_up": lagged.warming_up},
+            index=index,
+        )
+
+    def _blame(self, lagged: np.ndarray) -> pd.DataFrame:
+        """Reconstruction-based contribution of a persistent bias on each variable.
+
+        A bias ``β`` on variable ``j`` moves every lagged copy of it by ``β``, so
+        the autoscaled lagged row moves along ``v_j`` (``1/scale`` at the columns
+        of ``j``, 0 elsewhere). The blame of ``j`` is how much Q falls when that
+        bias is reconstructed: ``(v_jᵀ M z)² / (v_jᵀ M v_j)`` with
+        ``M = I - P Pᵀ`` (Alcala & Qin 2009, with the fault's signature as
+        direction).
+        """
+        Z, P, _ = self.pca_.contribution_inputs(lagged)
+        residual = Z - (Z @ P) @ P.T  # M z for every row (M is symmetric)
+        m, width = self.n_features_in_, self.lags_ + 1
+        directions = np.zeros((m * width, m))
+        for j in range(m):
+            block = slice(j * width, (j + 1) * width)
+            directions[block, j] = 1.0 / self.pca_.scale_[block]
+        projected = directions - P @ (P.T @ directions)  # M v_j
+        norms = np.einsum("ij,ij->j", directions, projected)
+        norms = np.where(norms > 1e-12 * max(norms.max(), 1e-300), norms, np.inf)
+        values = (residual @ directions) ** 2 / norms
+        return pd.DataFrame(values, columns=self.feature_names_in_)
+
+    def summary(self) -> str:
+        """One line describing the fitted model."""
+        self.check_fitted()
+        return f"dynamic PCA with {self.lags_} lag(s): {self.pca_.summary()}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Parameters and fitted model as JSON-able data."""
+        self.check_fitted()
+        return {
+            "params": self.get_params(),
+            "variables": list(self.feature_names_in_),
+            "lags": self.lags_,
+            "lag_selection": None
+            if self.lag_selection_ is None
+            else self.lag_selection_.to_dict(),
+            "pca": self.pca_.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DynamicPCAMonitor:
+        """Rebuild a fitted detector from :meth:`to_dict` output."""
+        from .monitor import PCAMonitor
+
+        detector = cls(**data["params"])
+        detector.feature_names_in_ = [str(v) for v in data["variables"]]
+        detector.n_features_in_ = len(detector.feature_names_in_)
+        detector.lags_ = int(data["lags"])
+        detector.lag_selection_ = None
+        if data.get("lag_selection") is not None:
+            detector.lag_selection_ = LagSelection.from_dict(data["lag_selection"])
+        detector.pca_ = PCAMonitor.from_dict(data["pca"])
+        return detector

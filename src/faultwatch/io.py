@@ -329,8 +329,8 @@ class SavedModel:
 
     Attributes
     ----------
-    monitor : PCAMonitor
-        The fitted monitoring model.
+    monitor : Detector
+        The fitted detector (any registered detector).
     denoiser : WaveletDenoiser or None
         Applied to the data before the monitor, when the model was fitted with
         de-noising.
@@ -354,14 +354,18 @@ def save_model(
     time_column: str | None = None,
     metadata: dict[str, Any] | None = None,
 ) -> None:
-    """Save a fitted monitor (and optional de-noiser) as a JSON model file."""
+    """Save a fitted detector (and optional de-noiser) as a JSON model file.
+
+    The file records the detector's ``kind`` (its class name), by which
+    :func:`load_model` finds the class in the detector registry.
+    """
     payload = {
         "monitor": monitor.to_dict(),
         "denoiser": None if denoiser is None else denoiser.to_dict(),
         "time_column": time_column,
         "metadata": metadata or {},
     }
-    save_model_file(path, type(monitor).__name__, payload)
+    save_model_file(path, monitor.kind, payload)
 
 
 def load_model(path: str | Path) -> SavedModel:
@@ -372,18 +376,15 @@ def load_model(path: str | Path) -> SavedModel:
     ModelFileError
         Missing, corrupt, unknown kind or other format version.
     """
-    from .monitor import PCAMonitor
-    from .residual import ResidualMonitor
+    from ._base import detector_class
 
-    kinds = {"PCAMonitor": PCAMonitor, "ResidualMonitor": ResidualMonitor}
     document = load_model_file(path)
-    kind = document.get("kind")
-    if kind not in kinds:
-        raise ModelFileError(
-            f"{path}: unknown model kind {kind!r}; this faultwatch knows {list(kinds)}."
-        )
     try:
-        monitor = kinds[kind].from_dict(document["monitor"])
+        cls = detector_class(str(document.get("kind")))
+    except ModelFileError as exc:
+        raise ModelFileError(f"{path}: {exc}") from None
+    try:
+        monitor = cls.from_dict(document["monitor"])
         denoiser = None
         if document.get("denoiser") is not None:
             from .wavelets import WaveletDenoiser

@@ -8,26 +8,31 @@ new samples with Hotelling's T² and Q, against fixed or time-varying thresholds
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from ._base import ParamsMixin
 from . import components as _components
-from ._validation import check_array, check_is_fitted, frame_to_array
+from ._base import Detector, Result, as_runs, check_columns, register_detector
+from ._validation import as_named_array, check_array, check_is_fitted
+from .alarms import combine_alarms
 from .exceptions import DataError
 from .stats import adaptive_z, hotelling_t2, spe, spe_limit, t2_limit
 from .thresholds import (
+    DEFAULT_MIN_PERIODS,
     DEFAULT_WINDOW,
     THRESHOLD_KINDS,
+    ScalarWindow,
     WindowState,
+    scalar_threshold,
     time_varying_threshold,
 )
 
-__all__ = ["MonitorResult", "MonitorState", "PCAMonitor"]
+__all__ = ["MonitorResult", "MonitorState", "PCAMonitor", "PCARowScorer"]
 
+#: Ways to combine the T² and Q alarms (see :func:`faultwatch.alarms.combine_alarms`).
 ALARM_RULES = ("t2", "q", "either", "both")
 
 
@@ -54,56 +59,8 @@ class MonitorState:
         )
 
 
-@dataclass(frozen=True, slots=True)
-class MonitorResult:
-    """Statistics, thresholds and alarms of each sample.
-
-    Attributes
-    ----------
-    t2, q : ndarray of shape (n,)
-        Hotelling's T² (3.10) and Q (3.12, the squared norm).
-    t2_limit, q_limit : ndarray of shape (n,)
-        The threshold in force at each sample (constant for ``fixed``).
-    alarm_t2, alarm_q : ndarray of bool
-        ``t2 > t2_limit`` and ``q > q_limit``.
-    alarm : ndarray of bool
-        The combination named by ``alarm_rule``.
-    alarm_rule : str
-        ``t2``, ``q``, ``either`` or ``both``.
-    threshold : str
-        Threshold kind used.
-    index : pandas.Index or None
-        The input's index when a DataFrame was given.
-    state : MonitorState
-        State to pass to the next chunk of the same series.
-    """
-
-    t2: np.ndarray
-    q: np.ndarray
-    t2_limit: np.ndarray
-    q_limit: np.ndarray
-    alarm_t2: np.ndarray
-    alarm_q: np.ndarray
-    alarm: np.ndarray
-    alarm_rule: str
-    threshold: str
-    index: pd.Index | None = None
-    state: MonitorState = field(default_factory=MonitorState)
-
-    def to_frame(self) -> pd.DataFrame:
-        """Columns ``t2, t2_limit, q, q_limit, alarm_t2, alarm_q, alarm`` (0/1)."""
-        return pd.DataFrame(
-            {
-                "t2": self.t2,
-                "t2_limit": self.t2_limit,
-                "q": self.q,
-                "q_limit": self.q_limit,
-                "alarm_t2": self.alarm_t2.astype(np.int8),
-                "alarm_q": self.alarm_q.astype(np.int8),
-                "alarm": self.alarm.astype(np.int8),
-            },
-            index=self.index,
-        )
+#: Earlier name of :class:`faultwatch.Result` for PCA results (kept one release).
+MonitorResult = Result
 
 
 def _flip_signs(vectors: np.ndarray) -> np.ndarray:
@@ -114,7 +71,8 @@ def _flip_signs(vectors: np.ndarray) -> np.ndarray:
     return vectors * signs
 
 
-class PCAMonitor(ParamsMixin):
+@register_detector
+class PCAMonitor(Detector):
     """Principal component monitoring with T² and Q, thesis section 3.2.
 
     Parameters
@@ -195,51 +153,18 @@ class PCAMonitor(ParamsMixin):
         self.adaptive_confidence = adaptive_confidence
         self.alarm_rule = alarm_rule
 
+    method = "pca"
+    state_type = MonitorState
+    fitted_attribute = "loadings_"
+    blame_methods = ("rbc-q", "rbc-t2", "q", "t2", "t2-thesis", "ratio")
 
     # -- input handling -------------------------------------------------------
     def _input(self, X: object, *, reset: bool) -> tuple[np.ndarray, pd.Index | None]:
-        index = None
-        if isinstance(X, pd.DataFrame):
-            names = [str(c) for c in X.columns]
-            index = X.index
-            if not reset:
-                expected = list(self.feature_names_in_)
-                if names != expected:
-                    missing = [c for c in expected if c not in names]
-                    extra = [c for c in names if c not in expected]
-                    if missing or extra:
-                        parts = []
-                        if missing:
-                            parts.append(f"missing {missing}")
-                        if extra:
-                            parts.append(f"unexpected {extra}")
-                        raise DataError(
-                            "The data's variables do not match the model's: "
-                            + "; ".join(parts)
-                            + f". The model expects {expected}."
-                        )
-                    X = X[expected]
-                    names = expected
-            array = check_array(
-                frame_to_array(X),
-                name="X",
-                feature_names=names,
-                n_features=None if reset else self.n_features_in_,
-            )
-            if reset:
-                self.feature_names_in_ = np.asarray(names, dtype=object)
-        else:
-            array = check_array(
-                X,
-                name="X",
-                n_features=None if reset else self.n_features_in_,
-                feature_names=None if reset else list(self.feature_names_in_),
-            )
-            if reset:
-                self.feature_names_in_ = np.asarray(
-                    [f"x{i}" for i in range(array.shape[1])], dtype=object
-                )
-        return array, index
+        names = None if reset else list(self.feature_names_in_)
+        array, index, names = as_named_array(X, names)
+        if reset:
+            self.feature_names_in_ = np.asarray(names, dtype=object)
+        return array, index  # type: ignore[return-value]
 
     # -- fitting ----------------------------------------------------------------
     def fit(self, X: object, y: object = None) -> PCAMonitor:
@@ -247,8 +172,9 @@ class PCAMonitor(ParamsMixin):
 
         Parameters
         ----------
-        X : array-like or DataFrame of shape (n_samples, n_features)
-            Fault-free training data.
+        X : array-like or DataFrame of shape (n_samples, n_features), or a list
+            Fault-free training data: one run, or a list of runs with the same
+            variables (PCA is static, so the runs are pooled).
         y : ignored
 
         Returns
@@ -261,6 +187,19 @@ class PCAMonitor(ParamsMixin):
             NaN/inf, a constant variable, too few samples or variables, or more
             components than the data allow.
         """
+        runs = as_runs(X)
+        if len(runs) > 1:
+            if all(isinstance(r, pd.DataFrame) for r in runs):
+                names = [str(c) for c in runs[0].columns]
+                for number, run in enumerate(runs[1:], start=1):
+                    check_columns(
+                        [str(c) for c in run.columns], names, source=f"run {number}"
+                    )
+                X = pd.concat([r[names] for r in runs], ignore_index=True)
+            else:
+                X = np.vstack([check_array(r, name="run") for r in runs])
+        else:
+            X = runs[0]
         X, _ = self._input(X, reset=True)
         n, m = X.shape
         self._check_shape(n, m)
@@ -519,8 +458,6 @@ class PCAMonitor(ParamsMixin):
             raise DataError(
                 f"Unknown threshold {kind!r}; expected one of {THRESHOLD_KINDS}."
             )
-        if rule not in ALARM_RULES:
-            raise DataError(f"Unknown alarm rule {rule!r}; expected one of {ALARM_RULES}.")
         state = MonitorState() if state is None else state
         z = adaptive_z(
             self.adaptive_confidence if adaptive_confidence is None else adaptive_confidence
@@ -534,24 +471,86 @@ class PCAMonitor(ParamsMixin):
         )
         alarm_t2 = t2 > t2_thr.threshold
         alarm_q = q > q_thr.threshold
-        alarm = {
-            "t2": alarm_t2,
-            "q": alarm_q,
-            "either": alarm_t2 | alarm_q,
-            "both": alarm_t2 & alarm_q,
-        }[rule]
-        return MonitorResult(
-            t2=t2,
-            q=q,
-            t2_limit=t2_thr.threshold,
-            q_limit=q_thr.threshold,
-            alarm_t2=alarm_t2,
-            alarm_q=alarm_q,
-            alarm=alarm,
-            alarm_rule=rule,
-            threshold=kind,
-            index=index,
+        return Result(
+            statistics={"t2": t2, "q": q},
+            limits={"t2": t2_thr.threshold, "q": q_thr.threshold},
+            exceed={"t2": alarm_t2, "q": alarm_q},
+            alarm=combine_alarms({"t2": alarm_t2, "q": alarm_q}, rule),
+            rule=rule,
             state=MonitorState(t2=t2_thr.state, q=q_thr.state),
+            index=index,
+            threshold=kind,
+        )
+
+    # -- blame ------------------------------------------------------------------
+    def blame(
+        self,
+        X: object,
+        *,
+        state: MonitorState | None = None,
+        method: str | None = None,
+        reference: object = None,
+    ) -> pd.DataFrame:
+        """Contribution of each variable to each sample's statistics.
+
+        Parameters
+        ----------
+        X : array-like or DataFrame of shape (n, m)
+        state : ignored
+            PCA is static; accepted for the protocol.
+        method : str, optional
+            ``"rbc-q"`` (reconstruction-based contributions to Q, the default
+            unless ``alarm_rule="t2"``), ``"rbc-t2"``, ``"q"`` (squared
+            residuals), ``"t2"`` (complete decomposition), ``"t2-thesis"`` or
+            ``"ratio"`` (residual-variance ratio 3.25-3.26, needs ``reference``).
+        reference : array-like, optional
+            Normal data for ``"ratio"`` (the training data).
+
+        Returns
+        -------
+        DataFrame of shape (n, m)
+            Columns are the variables. For ``"ratio"`` one row.
+        """
+        from . import contributions as contrib
+
+        if method is None:
+            method = "rbc-t2" if self.alarm_rule == "t2" else "rbc-q"
+        Z, P, lam = self.contribution_inputs(X)
+        if method == "rbc-q":
+            values = contrib.reconstruction_contributions(Z, P, lam, index="spe")
+        elif method == "rbc-t2":
+            values = contrib.reconstruction_contributions(Z, P, lam, index="t2")
+        elif method == "q":
+            values = contrib.spe_contributions(Z, P)
+        elif method == "t2":
+            values = contrib.t2_contributions(Z, P, lam, method="complete")
+        elif method == "t2-thesis":
+            values = contrib.t2_contributions(Z, P, lam, method="thesis")
+        elif method == "ratio":
+            if reference is None:
+                raise DataError("The 'ratio' contributions need normal reference data.")
+            Z_ref, _, _ = self.contribution_inputs(reference)
+            values = contrib.residual_variance_ratio(Z, Z_ref, P)
+        else:
+            raise DataError(
+                f"Unknown contribution method {method!r}; expected one of "
+                f"{self.blame_methods}."
+            )
+        values = np.atleast_2d(np.asarray(values, dtype=np.float64))
+        return pd.DataFrame(values, columns=self.variables_)
+
+    def row_scorer(self) -> PCARowScorer:
+        """The single-row fast path of the online monitor (same numbers)."""
+        self.check_fitted()
+        return PCARowScorer(self)
+
+    def summary(self) -> str:
+        """One line describing the fitted model."""
+        self.check_fitted()
+        return (
+            f"PCA on {self.n_features_in_} variables and {self.n_samples_} samples: "
+            f"{self.n_components_} component(s), T2 limit {self.t2_limit_:.4g}, "
+            f"Q limit {self.q_limit_:.4g}"
         )
 
     # -- persistence ------------------------------------------------------------
@@ -598,3 +597,86 @@ class PCAMonitor(ParamsMixin):
             Z = Z[rows]
         a = self.n_components_
         return Z, self.loadings_[:, :a], self.eigenvalues_[:a]
+
+
+class PCARowScorer:
+    """Score one row at a time with a fitted :class:`PCAMonitor`, fast.
+
+    The projection matrices are prepared once, a row is scored with a handful of
+    small NumPy calls, and the moving windows of the time-varying thresholds are
+    :class:`~faultwatch.thresholds.ScalarWindow` objects updated in plain
+    floats with the same block-aligned arithmetic as the batch path, so
+    :meth:`score` gives the numbers of ``monitor.evaluate`` on the same stream.
+
+    Use :meth:`start` with a :class:`MonitorState` (or None), then :meth:`score`
+    row by row, and :meth:`state` to take the state back.
+    """
+
+    def __init__(self, monitor: PCAMonitor) -> None:
+        a = int(monitor.n_components_)
+        self.mean = np.ascontiguousarray(monitor.mean_, dtype=np.float64)
+        self.scale = np.ascontiguousarray(monitor.scale_, dtype=np.float64)
+        self.loadings = np.ascontiguousarray(monitor.loadings_[:, :a])
+        self.loadings_t = np.ascontiguousarray(self.loadings.T)
+        self.eigenvalues = np.ascontiguousarray(monitor.eigenvalues_[:a])
+        self.t2_limit = float(monitor.t2_limit_)
+        self.q_limit = float(monitor.q_limit_)
+        self.kind = monitor.threshold
+        self.rule = monitor.alarm_rule
+        self.window = int(monitor.window)
+        self.z = adaptive_z(monitor.adaptive_confidence)
+        if self.kind not in THRESHOLD_KINDS:
+            raise DataError(
+                f"Unknown threshold {self.kind!r}; expected one of {THRESHOLD_KINDS}."
+            )
+        if self.kind != "fixed" and self.window < 2:
+            raise DataError(f"window must be at least 2 samples; got {self.window}.")
+        combine_alarms({"t2": np.zeros(0, bool), "q": np.zeros(0, bool)}, self.rule)
+        self.n_features = self.mean.size
+        self._windows: list[ScalarWindow] | None = None
+
+    def start(self, state: MonitorState | None) -> None:
+        """Continue from a detector state (None: a new stream)."""
+        if self.kind == "fixed":
+            self._windows = None
+            return
+        if state is None or state.t2 is None or state.q is None:
+            fresh = WindowState(window=self.window)
+            self._windows = [ScalarWindow(fresh), ScalarWindow(fresh)]
+        else:
+            self._windows = [ScalarWindow(state.t2), ScalarWindow(state.q)]
+
+    def state(self) -> MonitorState:
+        """The detector state after the rows scored so far."""
+        if self._windows is None:
+            return MonitorState()
+        return MonitorState(t2=self._windows[0].to_state(), q=self._windows[1].to_state())
+
+    def statistics(self, x: np.ndarray) -> tuple[float, float]:
+        """T² (3.10) and Q (3.12) of one raw row (1-D)."""
+        z = (x - self.mean) / self.scale
+        scores = z @ self.loadings
+        t2 = float(np.dot(scores, scores / self.eigenvalues))
+        residual = z - scores @ self.loadings_t
+        return t2, float(np.dot(residual, residual))
+
+    def score(self, x: np.ndarray) -> Result:
+        """Statistics, thresholds and alarm of one row; ``state`` is left None."""
+        t2, q = self.statistics(x)
+        if self._windows is None:
+            t2_thr, q_thr = self.t2_limit, self.q_limit
+        else:
+            z, periods = self.z, DEFAULT_MIN_PERIODS
+            mean, std, count = self._windows[0].push(t2)
+            t2_thr = scalar_threshold(self.kind, self.t2_limit, z, mean, std, count, periods)
+            mean, std, count = self._windows[1].push(q)
+            q_thr = scalar_threshold(self.kind, self.q_limit, z, mean, std, count, periods)
+        exceed = {"t2": np.array([t2 > t2_thr]), "q": np.array([q > q_thr])}
+        return Result(
+            statistics={"t2": np.array([t2]), "q": np.array([q])},
+            limits={"t2": np.array([t2_thr]), "q": np.array([q_thr])},
+            exceed=exceed,
+            alarm=combine_alarms(exceed, self.rule),
+            rule=self.rule,
+            threshold=self.kind,
+        )

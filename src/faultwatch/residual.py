@@ -45,9 +45,9 @@ import numpy as np
 import pandas as pd
 from scipy.signal import lfilter
 
-from ._base import ParamsMixin
+from ._base import Detector, Result, register_detector
 from ._validation import check_array, check_is_fitted, frame_to_array
-from .alarms import _run_lengths
+from .alarms import _hysteresis_kernel
 from .exceptions import DataError
 
 __all__ = ["ResidualMonitor", "ResidualResult", "ResidualState"]
@@ -105,57 +105,8 @@ class ResidualState:
             raise DataError(f"Corrupt ResidualMonitor state: {exc!r}.") from None
 
 
-@dataclass(frozen=True)
-class ResidualResult:
-    """Statistics, limits and alarms of each sample (the detector protocol).
-
-    Attributes
-    ----------
-    t2, q : ndarray of shape (n,)
-        T² and Q of the smoothed, scaled residual vector.
-    t2_limit, q_limit : ndarray of shape (n,)
-        Limits at each sample (they depend on the command activity).
-    alarm_t2, alarm_q : ndarray of bool
-        ``t2 > t2_limit``, ``q > q_limit``.
-    alarm : ndarray of bool
-        After the on-delay, hysteresis and off-delay logic.
-    residuals : DataFrame
-        Smoothed scaled residual of each output (which variable is to blame).
-    activity : ndarray of shape (n,)
-    state : ResidualState
-    index : pandas.Index or None
-    """
-
-    t2: np.ndarray
-    q: np.ndarray
-    t2_limit: np.ndarray
-    q_limit: np.ndarray
-    alarm_t2: np.ndarray
-    alarm_q: np.ndarray
-    alarm: np.ndarray
-    residuals: pd.DataFrame
-    activity: np.ndarray
-    state: ResidualState
-    index: pd.Index | None = None
-
-    def to_frame(self) -> pd.DataFrame:
-        """``t2, t2_limit, q, q_limit, alarm_t2, alarm_q, alarm``, then residuals."""
-        frame = pd.DataFrame(
-            {
-                "t2": self.t2,
-                "t2_limit": self.t2_limit,
-                "q": self.q,
-                "q_limit": self.q_limit,
-                "alarm_t2": self.alarm_t2.astype(np.int8),
-                "alarm_q": self.alarm_q.astype(np.int8),
-                "alarm": self.alarm.astype(np.int8),
-            }
-        )
-        residuals = self.residuals.add_prefix("residual_").reset_index(drop=True)
-        frame = pd.concat([frame, residuals], axis=1)
-        if self.index is not None:
-            frame.index = self.index
-        return frame
+#: Earlier name of :class:`faultwatch.Result` for this detector (kept one release).
+ResidualResult = Result
 
 
 @dataclass
@@ -164,7 +115,8 @@ class _Design:
     poles: np.ndarray  # a_k = exp(-1/tau_k)
 
 
-class ResidualMonitor(ParamsMixin):
+@register_detector
+class ResidualMonitor(Detector):
     """Command-driven residual detector with activity-dependent limits.
 
     Parameters
@@ -266,6 +218,10 @@ class ResidualMonitor(ParamsMixin):
         self.n_knots = n_knots
         self.cross_outputs = cross_outputs
 
+    method = "residual"
+    state_type = ResidualState
+    fitted_attribute = "weights_"
+    needs_commands = True
 
     # -- features ---------------------------------------------------------------
     def _split(self, frame: pd.DataFrame, *, fitting: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -750,23 +706,29 @@ class ResidualMonitor(ParamsMixin):
         phi = self._phi(np.atleast_2d(u0))[0]
         return np.repeat(phi, self.design_.poles.size)  # layout: term j, pole i -> j*k+i
 
-    def _initial_filters(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def _initial_filters(
+        self, u: np.ndarray, y: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Start a record where the plant is: the steady input that explains ``y[0]``.
 
         Candidates: the plant at rest (zero input), and steady states at inputs on a
         grid over the training range (each input in turn, the others at the first
         command). The first command alone is a poor guide: a controller output is
         noisy. Uses the first sample only, so it is causal.
+
+        Returns
+        -------
+        filters, start_input
+            The filter states and the steady input chosen (the activity's start).
         """
         if np.all((y[0] < self.output_range_[0]) | (y[0] > self.output_range_[1])):
             # every output starts outside the training range: a start-up from rest
             rest = np.zeros(u.shape[1])
-            self._start_input = rest
             state = self._steady_filters(rest)
             if self.cross_outputs:
                 _, cross_state = self._cross_features(y[:1], None)
                 state = np.concatenate([state, cross_state])
-            return state
+            return state, rest
         candidates = [np.zeros(u.shape[1]), u[0]]
         for i in range(u.shape[1]):
             low = self.input_mean_[i] - 3 * self.input_scale_[i]
@@ -785,12 +747,12 @@ class ResidualMonitor(ParamsMixin):
             prediction = prediction + X[0] @ self.cross_weights_
         errors = ((y[0] - prediction) / self.residual_scale_) ** 2
         best = int(np.argmin(errors.sum(axis=1)))
-        self._start_input = np.array(candidates[best])
+        start_input = np.array(candidates[best])
         if cross_state is None:
-            return states[best]
-        return np.concatenate([states[best], cross_state])
+            return states[best], start_input
+        return np.concatenate([states[best], cross_state]), start_input
 
-    def evaluate(self, X: object, *, state: ResidualState | None = None) -> ResidualResult:
+    def evaluate(self, X: object, *, state: ResidualState | None = None) -> Result:
         """Residuals, statistics, limits and alarms of each sample.
 
         Parameters
@@ -803,7 +765,11 @@ class ResidualMonitor(ParamsMixin):
 
         Returns
         -------
-        ResidualResult
+        Result
+            Statistics ``t2`` and ``q`` of the smoothed, scaled residual vector
+            against limits that depend on the command activity (column
+            ``activity``); ``alarm`` after the on-delay, hysteresis and
+            off-delay logic; blame: the smoothed scaled residual of each output.
         """
         check_is_fitted(self, "weights_")
         if isinstance(X, np.ndarray):
@@ -816,8 +782,7 @@ class ResidualMonitor(ParamsMixin):
         frame = _as_frames(X)[0]
         u, y = self._arrays(frame, fitting=False)
         if state is None:
-            filters = self._initial_filters(u, y)
-            activity_state = self._start_input
+            filters, activity_state = self._initial_filters(u, y)
             ewma_state = None
             in_alarm, above, below, n_seen = False, 0, 0, 0
         else:
@@ -840,11 +805,16 @@ class ResidualMonitor(ParamsMixin):
         new_state = ResidualState(filters=filters, activity=activity_state, ewma=ewma_state,
                                   in_alarm=in_alarm, above=above, below=below,
                                   n_seen=n_seen + u.shape[0])
-        return ResidualResult(
-            t2=t2, q=q, t2_limit=t2_limit, q_limit=q_limit, alarm_t2=alarm_t2,
-            alarm_q=alarm_q, alarm=alarm,
-            residuals=pd.DataFrame(e, columns=self.outputs_, index=frame.index),
-            activity=activity, state=new_state, index=frame.index,
+        return Result(
+            statistics={"t2": t2, "q": q},
+            limits={"t2": t2_limit, "q": q_limit},
+            exceed={"t2": alarm_t2, "q": alarm_q},
+            alarm=alarm,
+            rule="either",
+            state=new_state,
+            blame=pd.DataFrame(e, columns=self.outputs_),
+            columns={"activity": activity},
+            index=frame.index,
         )
 
     @property
@@ -853,10 +823,23 @@ class ResidualMonitor(ParamsMixin):
         check_is_fitted(self, "weights_")
         return np.asarray([*self.inputs_, *self.outputs_], dtype=object)
 
+    def blame_names(self) -> list[str]:
+        """The outputs: blame is per measured output."""
+        self.check_fitted()
+        return list(self.outputs_)
+
+    def summary(self) -> str:
+        """One line describing the fitted model."""
+        self.check_fitted()
+        return (
+            f"residual detector: inputs {self.inputs_}, outputs {self.outputs_}; "
+            f"settling {self.settling_samples_} samples; training alarm rate "
+            f"{100 * self.training_alarm_rate_:.3f} %"
+        )
+
     def contributions(self, X: object, rows: object = None) -> pd.Series:
         """Mean |smoothed scaled residual| of each output over ``rows``: the blame."""
-        result = self.evaluate(X)
-        values = result.residuals.abs()
+        values = self.evaluate(X).blame.abs()
         if rows is not None:
             values = values.iloc[rows]
         return values.mean().sort_values(ascending=False)
@@ -935,25 +918,12 @@ def _alarm_logic(
     above: int,
     below: int,
 ) -> tuple[np.ndarray, tuple[bool, int, int]]:
-    """On-delay, hysteresis and off-delay, sample by sample (causal, carried state).
+    """On-delay, hysteresis and off-delay (:func:`faultwatch.alarms._hysteresis_kernel`).
 
     An alarm starts after ``on_delay + 1`` consecutive exceedances and ends after
     ``off_delay + 1`` consecutive samples in the release region.
     """
-    on_runs = _run_lengths(exceed, above)
-    off_runs = _run_lengths(release, below)
-    start = on_runs >= on_delay + 1
-    stop = off_runs >= off_delay + 1
-    n = exceed.size
-    # The latest of (start, stop) events decides; a start wins over a stop at the same t.
-    index = np.arange(n)
-    last_start = np.maximum.accumulate(np.where(start, index, -1))
-    last_stop = np.maximum.accumulate(np.where(stop & ~start, index, -1))
-    alarm = np.where(
-        (last_start < 0) & (last_stop < 0),
-        in_alarm,
-        last_start > last_stop,
-    ).astype(bool)
-    if n:
-        return alarm, (bool(alarm[-1]), int(on_runs[-1]), int(off_runs[-1]))
+    alarm, in_alarm, above, below = _hysteresis_kernel(
+        exceed, release, on_delay, off_delay, in_alarm, above, below
+    )
     return alarm, (in_alarm, above, below)

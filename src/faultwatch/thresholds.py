@@ -15,6 +15,7 @@ error accumulates over long series as it would with one global running sum.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,10 +25,13 @@ from ._validation import check_statistic
 from .exceptions import DataError
 
 __all__ = [
+    "DEFAULT_MIN_PERIODS",
     "THRESHOLD_KINDS",
+    "ScalarWindow",
     "ThresholdResult",
     "WindowState",
     "moving_window_stats",
+    "scalar_threshold",
     "time_varying_threshold",
 ]
 
@@ -35,6 +39,9 @@ THRESHOLD_KINDS = ("fixed", "adaptive", "combined", "vsa")
 
 #: Default moving-window length in samples (1 s at the thesis' Ts = 5 ms).
 DEFAULT_WINDOW = 200
+
+#: Fewest values in a window before the adaptive part of a threshold is used.
+DEFAULT_MIN_PERIODS = 2
 
 
 @dataclass
@@ -271,7 +278,7 @@ def time_varying_threshold(
         )
     mean, std, count, new_state = moving_window_stats(statistic, window, state)
     w = new_state.window
-    min_periods = 2 if min_periods is None else int(min_periods)
+    min_periods = DEFAULT_MIN_PERIODS if min_periods is None else int(min_periods)
     if not 2 <= min_periods <= w:
         raise DataError(f"min_periods must lie in [2, window={w}]; got {min_periods}.")
     warming_up = count < min_periods
@@ -286,3 +293,102 @@ def time_varying_threshold(
         )
     threshold = np.where(warming_up, limit, threshold)
     return ThresholdResult(threshold, mean, std, warming_up, new_state, count)
+
+
+# ---------------------------------------------------------------------------
+# one sample at a time (the online monitor's fast path)
+# ---------------------------------------------------------------------------
+
+
+def _suffix_sums(previous: np.ndarray, window: int, power: int) -> list[float]:
+    """``suffix[p]`` = sum of ``previous[p+1:]**power``, summed from the end.
+
+    The same NumPy expression as :func:`faultwatch.thresholds._window_sums`, so
+    the floats are identical.
+    """
+    suffix = np.zeros(window)
+    if previous.size:
+        values = previous**power
+        suffix[:-1] = np.cumsum(values[:0:-1])[::-1]
+    return suffix.tolist()
+
+
+class ScalarWindow:
+    """One statistic's moving window, updated one value at a time in plain floats.
+
+    The single-row form of :func:`moving_window_stats`: the same block-aligned
+    sums in the same order, so it gives the same floats (a stream fed one row
+    at a time equals the batch call).
+    """
+
+    __slots__ = ("block", "n_seen", "p1", "p2", "previous", "s1", "s2", "window")
+
+    def __init__(self, state: WindowState) -> None:
+        self.window = state.window
+        self.n_seen = state.n_seen
+        self.block = state.block.tolist()
+        p1 = p2 = 0.0
+        for value in self.block:  # the same sequential sums as np.cumsum
+            p1 += value
+            p2 += value * value
+        self.p1, self.p2 = p1, p2
+        self.previous = state.previous_block.copy()
+        self.s1 = _suffix_sums(self.previous, self.window, 1)
+        self.s2 = _suffix_sums(self.previous, self.window, 2)
+
+    def push(self, value: float) -> tuple[float, float, float]:
+        """Add one value; return the window's mean, std and count."""
+        block = self.block
+        position = len(block)
+        block.append(value)
+        self.p1 += value
+        self.p2 += value * value
+        sum1 = self.p1 + self.s1[position]
+        sum2 = self.p2 + self.s2[position]
+        self.n_seen += 1
+        w = self.window
+        count = float(self.n_seen if self.n_seen < w else w)
+        mean = sum1 / count
+        if count > 1.0:
+            var = (sum2 - count * (mean * mean)) / (count - 1.0)
+            std = math.sqrt(var) if var > 0.0 else 0.0
+        else:
+            std = 0.0
+        if position == w - 1:
+            self.previous = np.array(block)
+            self.s1 = _suffix_sums(self.previous, w, 1)
+            self.s2 = _suffix_sums(self.previous, w, 2)
+            self.block = []
+            self.p1 = self.p2 = 0.0
+        return mean, std, count
+
+    def to_state(self) -> WindowState:
+        """The carried state, as :func:`moving_window_stats` returns it."""
+        return WindowState(
+            window=self.window,
+            n_seen=self.n_seen,
+            block=np.array(self.block, dtype=np.float64),
+            previous_block=self.previous.copy(),
+        )
+
+
+def scalar_threshold(
+    kind: str,
+    limit: float,
+    z: float,
+    mean: float,
+    std: float,
+    count: float,
+    min_periods: int,
+) -> float:
+    """The rules of :func:`time_varying_threshold` for one sample (3.21, 3.22, 3.24)."""
+    if count < min_periods:  # warming up: the fixed limit
+        return limit
+    adaptive = mean + z * std
+    if kind == "adaptive":
+        return adaptive
+    if kind == "combined":
+        return limit if limit >= adaptive else adaptive
+    if limit >= adaptive:  # vsa
+        return limit
+    return adaptive if std < mean else mean * (1.0 + z)

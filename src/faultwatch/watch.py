@@ -19,31 +19,43 @@ after each commit, for inspection or for :meth:`OnlineMonitor.restore`.
 
 SIGINT and SIGTERM stop the watcher after the current batch: results are
 flushed, a final checkpoint is committed, and an event still open stays open in
-the checkpoint.
+the checkpoint (the handlers are installed by the command,
+:func:`faultwatch.cli.watch.run_watch`, which sets :attr:`Watcher.stop_requested`).
+
+This module holds the library-level logic (:class:`Watcher`, the line source, the
+SQLite schema); the ``watch`` command's parser and handler are in
+:mod:`faultwatch.cli.watch`, and its error output is the CLI's single handler.
+``add_parser``, ``run_watch`` and ``main`` are still reachable here for one
+release (deprecated location).
+
+May import: the standard library, numpy, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.io`, :mod:`faultwatch.streaming`, :mod:`faultwatch.wavelets`;
+never :mod:`faultwatch.cli` (except the deprecated aliases above, on first use).
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
 import os
 import select
-import signal
 import sqlite3
 import sys
 import time as _time
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .exceptions import DataError, FaultwatchError
+from .exceptions import DataError
 
-__all__ = ["Watcher", "add_parser", "main", "run_watch"]
+if TYPE_CHECKING:
+    import argparse
+
+__all__ = ["Watcher"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS events (
@@ -56,7 +68,7 @@ CREATE TABLE IF NOT EXISTS events (
     peak REAL,
     peak_row INTEGER,
     n_rows INTEGER NOT NULL,
-    rbc_index TEXT,
+    blame TEXT,
     top_variables TEXT
 );
 CREATE TABLE IF NOT EXISTS bad_rows (
@@ -77,7 +89,6 @@ CREATE TABLE IF NOT EXISTS watch_state (
 );
 """
 
-_OUT_COLUMNS = ("t2", "t2_limit", "q", "q_limit", "alarm_t2", "alarm_q", "alarm")
 
 
 def _log(message: str) -> None:
@@ -217,14 +228,14 @@ class Watcher:
             for event in self.pending_events:
                 db.execute(
                     'INSERT INTO events (start, "end", start_time, end_time, statistic, '
-                    "peak, peak_row, n_rows, rbc_index, top_variables) "
+                    "peak, peak_row, n_rows, blame, top_variables) "
                     "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         event["start"], event["end"],
                         None if event["start_time"] is None else str(event["start_time"]),
                         None if event["end_time"] is None else str(event["end_time"]),
                         event["statistic"], event["peak"], event["peak_row"],
-                        event["n_rows"], event.get("rbc_index"),
+                        event["n_rows"], event.get("blame"),
                         json.dumps(event.get("top")),
                     ),
                 )
@@ -430,6 +441,7 @@ class Watcher:
             )
         source = self._open_input(resume)
         self.out = None
+        self.out_header_pending = False
         if args.out:
             self._open_out(resume)
         if resume is None:
@@ -486,11 +498,9 @@ class Watcher:
     def _open_out(self, resume: dict[str, Any] | None) -> None:
         path = Path(self.args.out)
         path.parent.mkdir(parents=True, exist_ok=True)
-        header = ([self.time_name] if self.time_name else []) + list(_OUT_COLUMNS)
-        header_text = ",".join(header) + "\n"
         if resume is None or resume["out_offset"] == 0:
             self.out = open(path, "w", newline="")  # noqa: SIM115
-            self.out.write(header_text)
+            self.out_header_pending = True  # written with the first rows
             return
         if not path.exists() or path.stat().st_size < resume["out_offset"]:
             raise DataError(
@@ -502,22 +512,24 @@ class Watcher:
         self.out.seek(resume["out_offset"])
 
     def _write_out(self, result: Any, times: list[str]) -> None:
-        t2, t2l = result.t2.tolist(), result.t2_limit.tolist()
-        q, ql = result.q.tolist(), result.q_limit.tolist()
-        a2 = result.alarm_t2.astype(np.int8).tolist()
-        aq = result.alarm_q.astype(np.int8).tolist()
-        al = result.alarm.astype(np.int8).tolist()
+        """Append the rows' statistics, limits and alarms (after delays) to --out."""
+        columns: dict[str, list] = {}
+        for name, values in result.statistics.items():
+            columns[name] = values.tolist()
+            columns[f"{name}_limit"] = result.limits[name].tolist()
+        for name, flags in result.exceed.items():
+            columns[f"alarm_{name}"] = flags.astype(np.int8).tolist()
+        columns["alarm"] = np.asarray(result.alarm).astype(np.int8).tolist()
+        if self.out_header_pending:
+            header = ([self.time_name] if self.time_index is not None else []) + list(columns)
+            self.out.write(",".join(header) + "\n")
+            self.out_header_pending = False
+        rows = zip(*columns.values(), strict=True)
         if self.time_index is not None:
-            text = "".join(
-                f"{times[i]},{t2[i]!r},{t2l[i]!r},{q[i]!r},{ql[i]!r},{a2[i]},{aq[i]},{al[i]}\n"
-                for i in range(len(t2))
-            )
+            lines = (",".join([times[i], *map(repr, row)]) for i, row in enumerate(rows))
         else:
-            text = "".join(
-                f"{t2[i]!r},{t2l[i]!r},{q[i]!r},{ql[i]!r},{a2[i]},{aq[i]},{al[i]}\n"
-                for i in range(len(t2))
-            )
-        self.out.write(text)
+            lines = (",".join(map(repr, row)) for row in rows)
+        self.out.write("".join(line + "\n" for line in lines))
 
 
 def _is_float(text: str) -> bool:
@@ -528,126 +540,21 @@ def _is_float(text: str) -> bool:
     return True
 
 
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the ``watch`` command to a ``faultwatch`` sub-parser collection.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        From ``parser.add_subparsers()``.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-    """
-    parser = subparsers.add_parser(
-        "watch",
-        help="monitor rows as they arrive (a growing CSV or stdin)",
-        description="Score rows as they arrive; alarm events go to SQLite. Restart "
-        "with the same arguments to resume after a crash.",
-    )
-    _configure(parser)
-    return parser
+# -- deprecated location of the command line, kept one release ---------------------
+_MOVED_TO_CLI = {"add_parser", "run_watch", "main"}
 
 
-def _configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model", help="model file from 'faultwatch fit'")
-    parser.add_argument("--input", required=True,
-                        help="CSV file with a header line, or - for standard input")
-    parser.add_argument("--alarms", required=True,
-                        help="SQLite database for events, bad rows and the checkpoint")
-    parser.add_argument("--follow", action="store_true",
-                        help="keep reading as the file grows (like tail -f); stop with "
-                        "Ctrl-C or SIGTERM")
-    parser.add_argument("--checkpoint", help="also write the checkpoint as JSON here")
-    parser.add_argument("--out", help="per-row results (.csv), the columns of 'monitor'")
-    parser.add_argument("--threshold", choices=("fixed", "adaptive", "combined", "vsa"),
-                        default=None, help="threshold (default: the model's)")
-    parser.add_argument("--window", type=int, default=None,
-                        help="moving-window length in samples (default: the model's)")
-    parser.add_argument("--adaptive-confidence", type=float, default=None,
-                        help="confidence of the adaptive part (default: the model's)")
-    parser.add_argument("--statistic", choices=("t2", "q", "either", "both"),
-                        default=None, help="which statistic raises 'alarm'")
-    parser.add_argument("--on-delay", type=int, default=0,
-                        help="alarm only after N+1 consecutive exceedances")
-    parser.add_argument("--off-delay", type=int, default=0,
-                        help="clear only after N+1 consecutive normal samples")
-    parser.add_argument("--top", type=int, default=3,
-                        help="top variables (by RBC) stored with each event")
-    parser.add_argument("--time-column", default="auto",
-                        help="time column; 'auto' takes 'time' or 'timestamp'; 'none'")
-    parser.add_argument("--ignore-extra", action="store_true",
-                        help="ignore columns that are not in the model")
-    parser.add_argument("--ignore-denoiser", action="store_true",
-                        help="monitor raw rows with a model fitted with --denoise")
-    parser.add_argument("--causal-denoiser",
-                        help="JSON of a fitted CausalWaveletDenoiser (to_dict) to apply")
-    parser.add_argument("--batch-rows", type=int, default=1000,
-                        help="rows scored per batch (default 1000)")
-    parser.add_argument("--checkpoint-every", type=int, default=10000,
-                        help="commit a checkpoint every N rows (default 10000)")
-    parser.add_argument("--checkpoint-seconds", type=float, default=5.0,
-                        help="... or every S seconds (default 5)")
-    parser.add_argument("--poll", type=float, default=0.2,
-                        help="seconds between looks at a file that has not grown")
-    parser.add_argument("--reset", action="store_true",
-                        help="forget the checkpoint, events and bad rows; start over")
-    parser.set_defaults(handler=run_watch)
+def __getattr__(name: str) -> Any:
+    """``add_parser``, ``run_watch`` and ``main`` moved to :mod:`faultwatch.cli.watch`."""
+    if name not in _MOVED_TO_CLI:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from .cli import main as cli_main
+    from .cli import watch as cli_watch
 
+    if name == "main":
+        def main(argv: Sequence[str] | None = None) -> int:
+            """``faultwatch watch ARGS`` (deprecated: use :func:`faultwatch.cli.main`)."""
+            return cli_main(["watch", *(sys.argv[1:] if argv is None else argv)])
 
-def run_watch(args: argparse.Namespace) -> int:
-    """Handler of the ``watch`` command (``args`` from :func:`add_parser`).
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-
-    Returns
-    -------
-    int
-        Exit code.
-    """
-    watcher = Watcher(args)
-
-    def _stop(signum: int, frame: Any) -> None:
-        watcher.stop_requested = True
-
-    previous = {
-        sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
-    try:
-        return watcher.run()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``faultwatch watch`` on its own (``python -m faultwatch.watch ...``).
-
-    Parameters
-    ----------
-    argv : sequence of str, optional
-        Arguments after ``watch``.
-
-    Returns
-    -------
-    int
-        Exit code: 0, or 1 with a one-line message on a faultwatch error.
-    """
-    parser = argparse.ArgumentParser(prog="faultwatch watch")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks on error")
-    _configure(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run_watch(args)
-    except (FaultwatchError, OSError) as exc:
-        if args.debug:
-            raise
-        print(f"faultwatch: error: {exc}", file=sys.stderr)
-        return 1
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+        return main
+    return getattr(cli_watch, name)

@@ -1,0 +1,450 @@
+"""``faultwatch fit``, ``faultwatch monitor`` and ``faultwatch contributions``.
+
+Holds the argument parsers (:func:`add_parser`) and the handlers of the three
+model commands: learn a model of normal operation (PCA, out of core, or the
+residual detector), score data against a saved model, and rank the variables
+to blame.
+
+May import: the standard library and :mod:`faultwatch.cli._common` at module
+level; the faultwatch library (``io``, ``monitor``, ``residual``, ``streaming``,
+``alarms``, ``contributions``, ``plotting``, ``wavelets``, ``exceptions``),
+numpy and pandas only inside the handlers, so that building the parser stays
+cheap. Nothing in the library imports this module.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..exceptions import DataError
+from ._common import (
+    _add_table_options,
+    _parse_components,
+    _parse_rows,
+    _read,
+    _split_names,
+    save_figure,
+)
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["add_parser"]
+
+
+#: The detector ``fit`` chooses when ``--method`` is not given, with and without
+#: ``--commands`` (see docs/detector.md for how each default was chosen).
+DEFAULT_METHOD_WITH_COMMANDS = "residual"
+DEFAULT_METHOD_WITHOUT_COMMANDS = "pca"
+
+#: CLI options that set a detector parameter of the same meaning, where the
+#: chosen detector has it: option attribute -> parameter name.
+_PARAMETER_OPTIONS = {
+    "components": "n_components",
+    "cpv": "cpv_target",
+    "confidence": "confidence",
+    "q_limit": "q_limit_method",
+}
+
+
+def _parse_param(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` with VALUE read as JSON when it parses, else as text."""
+    import json
+
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE; got {text!r}")
+    try:
+        parsed = json.loads(value)
+    except json.JSONDecodeError:
+        parsed = value
+    return name.strip().replace("-", "_"), parsed
+
+
+def _detector_params(args: argparse.Namespace, cls: type, commands: list[str]) -> dict:
+    """The constructor parameters the command line gives the chosen detector."""
+    accepted = set(cls._param_names())
+    params: dict[str, Any] = {}
+    if cls.needs_commands:
+        if not commands:
+            raise DataError(
+                f"--method {cls.method} needs the commanded inputs: --commands u_cmd."
+            )
+        params["inputs"] = list(commands)
+        if "exclude" in accepted:
+            params["exclude"] = ()
+    elif commands:
+        raise DataError(
+            f"--commands applies to detectors driven by commanded inputs; --method "
+            f"{cls.method} does not use them (leave them out with --exclude)."
+        )
+    for option, name in _PARAMETER_OPTIONS.items():
+        value = getattr(args, option)
+        if value is None:
+            continue
+        if name not in accepted:
+            flag = "--" + option.replace("_", "-")
+            raise DataError(f"{flag} does not apply to --method {cls.method}.")
+        params[name] = value
+    for name, value in args.param or []:
+        if name not in accepted:
+            raise DataError(
+                f"--param {name}: not a parameter of --method {cls.method} "
+                f"({cls.__name__}: {sorted(accepted)})."
+            )
+        params[name] = value
+    return params
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from .._base import detector_for_method
+    from ..io import save_model
+
+    commands = _split_names(args.commands)
+    default = DEFAULT_METHOD_WITH_COMMANDS if commands else DEFAULT_METHOD_WITHOUT_COMMANDS
+    method = args.method or default
+    cls = detector_for_method(method)
+    excluded = _split_names(args.exclude)
+    params = _detector_params(args, cls, commands)
+    if args.out_of_core:
+        if method != "pca":
+            raise DataError("--out-of-core fits PCA only (from merged moments).")
+        return _fit_out_of_core(args, excluded, params)
+    tables = _read_runs(args, excluded)
+    runs = [t.data for t in tables]
+    dropped: list[str] = []
+    if args.drop_constant:
+        dropped = _constant_columns(runs)
+        runs = [run.drop(columns=dropped) for run in runs]
+    denoiser = None
+    if args.denoise:
+        from ..wavelets import WaveletDenoiser
+
+        denoiser = WaveletDenoiser(wavelet=args.wavelet, level=args.wavelet_level)
+        denoiser.fit(runs[0] if len(runs) == 1 else _pooled(runs))
+        runs = [denoiser.transform(run) for run in runs]
+    detector = cls(**params).fit(runs if len(runs) > 1 else runs[0])
+    n_rows = int(sum(len(run) for run in runs))
+    save_model(
+        args.output,
+        detector,
+        denoiser=denoiser,
+        time_column=tables[0].time_name,
+        metadata={
+            "method": method,
+            "train_files": [str(p) for p in args.train],
+            "train_rows": n_rows,
+            "dropped_constant": dropped,
+            "excluded_columns": excluded,
+            "dropped_nan_rows": sum(t.dropped_rows for t in tables),
+        },
+    )
+    print(f"fitted {method} on {len(runs)} run(s), {n_rows} samples: {detector.summary()}")
+    if not commands and args.method is None:
+        print(
+            f"note: no --commands given, so the detector for data without commanded "
+            f"inputs ({method}); name the commanded inputs (e.g. --commands u_cmd "
+            f"--exclude setpoint) to get the {DEFAULT_METHOD_WITH_COMMANDS} detector"
+        )
+    if dropped:
+        print(f"dropped constant column(s): {', '.join(dropped)}")
+    dropped_rows = sum(t.dropped_rows for t in tables)
+    if dropped_rows:
+        print(f"dropped {dropped_rows} row(s) with missing values")
+    print(f"model written to {args.output}")
+    return 0
+
+
+def _pooled(runs: list) -> pd.DataFrame:
+    import pandas as pd
+
+    return pd.concat(runs, ignore_index=True)
+
+
+def _constant_columns(runs: list) -> list[str]:
+    data = _pooled(runs)
+    std = data.std(ddof=1)
+    return [c for c in data.columns if not std[c] > 1e-12 * max(1.0, abs(data[c].mean()))]
+
+
+def _read_runs(args: argparse.Namespace, excluded: list[str]) -> list:
+    """Read every training file; ``--exclude`` names may be absent from some runs."""
+    from ..io import read_table
+
+    if not excluded:
+        return [_read(path, args) for path in args.train]
+    tables = []
+    seen: set[str] = set()
+    for path in args.train:
+        probe = read_table(path, time_column=args.time_column, non_numeric="missing",
+                           nan_policy="drop")
+        present = [c for c in excluded if c in probe.data.columns]
+        seen.update(present)
+        tables.append(_read(path, args, exclude=present))
+    unknown = [c for c in excluded if c not in seen]
+    if unknown:
+        raise DataError(f"cannot exclude {unknown}: no such column in any training file.")
+    return tables
+
+
+def _fit_out_of_core(args: argparse.Namespace, excluded: list[str], params: dict) -> int:
+    from ..io import save_model
+    from ..monitor import PCAMonitor
+    from ..moments import fit_table_out_of_core, table_columns
+
+    if len(args.train) != 1:
+        raise DataError("--out-of-core reads one training file.")
+    if args.denoise or args.drop_constant or params.get("n_components") == "press":
+        raise DataError("--out-of-core cannot be combined with --denoise, "
+                        "--drop-constant or --components press.")
+    if args.nan_policy == "ffill" or args.non_numeric == "missing":
+        raise DataError("--out-of-core supports --nan-policy error|drop and "
+                        "--non-numeric error only.")
+    path = args.train[0]
+    time_name, _ = table_columns(path, time_column=args.time_column, exclude=excluded)
+    monitor = fit_table_out_of_core(
+        path,
+        monitor=PCAMonitor(**params),
+        batch_rows=args.batch_rows, time_column=args.time_column, exclude=excluded,
+        nan_policy=args.nan_policy)
+    save_model(args.output, monitor, time_column=time_name,
+               metadata={"method": "pca", "train_files": [str(path)], "out_of_core": True,
+                         "train_rows": int(monitor.n_samples_),
+                         "excluded_columns": excluded})
+    print(f"fitted PCA out of core on {monitor.n_samples_} samples: "
+          f"{monitor.n_components_} component(s); model written to {args.output}")
+    return 0
+
+
+def _prepare_monitor_data(saved, table, ignore_extra: bool) -> pd.DataFrame:
+    expected = list(saved.monitor.feature_names_in_)
+    excluded = set((saved.metadata or {}).get("excluded_columns", []))
+    columns = [c for c in table.data.columns if c not in excluded]
+    missing = [c for c in expected if c not in columns]
+    if missing:
+        raise DataError(
+            f"{table.source}: variable(s) {missing} of the model are missing from the "
+            f"data (its columns: {columns})."
+        )
+    extra = [c for c in columns if c not in expected]
+    if extra and not ignore_extra:
+        raise DataError(
+            f"{table.source}: column(s) {extra} are not in the model. Remove them, or "
+            "pass --ignore-extra (or --exclude) to leave them out."
+        )
+    data = table.data[expected]
+    if saved.denoiser is not None:
+        data = saved.denoiser.transform(data)
+    return data
+
+
+def _cmd_monitor(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ..alarms import alarm_events
+    from ..io import load_model, write_table
+
+    saved = load_model(args.model)
+    if args.time_column == "auto" and saved.time_column:
+        args.time_column = "auto"
+    table = _read(args.data, args, exclude=_split_names(args.exclude))
+    data = _prepare_monitor_data(saved, table, args.ignore_extra)
+    detector = saved.monitor.with_params(
+        threshold=args.threshold,
+        window=args.window,
+        adaptive_confidence=args.adaptive_confidence,
+        alarm_rule=args.statistic,
+    )
+    result = detector.evaluate(data)
+    out = result.to_frame().reset_index(drop=True)
+    if table.time is not None:
+        out.insert(0, table.time_name, table.time.to_numpy())
+    write_table(out, args.output)
+    events = alarm_events(result.alarm, result.severity, name=result.rule)
+    n = result.alarm.size
+    shares = ", ".join(
+        f"{name} {100 * flags.mean():.2f} %" for name, flags in result.exceed.items()
+    )
+    print(
+        f"{n} samples; alarm on {100 * result.alarm.mean():.2f} % ({shares}); "
+        f"{len(events)} alarm event(s); {detector.kind}, threshold {result.threshold}"
+    )
+    for event in events[:5]:
+        print(f"  event rows {event.start}-{event.end - 1}, peak {event.peak:.4g}")
+    if len(events) > 5:
+        print(f"  ... {len(events) - 5} more")
+    if args.chart:
+        from ..plotting import monitoring_grid
+
+        time = table.time.to_numpy() if table.time is not None else np.arange(n)
+        if not np.issubdtype(np.asarray(time).dtype, np.number):
+            time = np.arange(n)
+        fig = monitoring_grid(
+            time,
+            [
+                {"name": name, "statistic": values, "threshold": result.limits[name],
+                 "alarm": result.exceed[name]}
+                for name, values in result.statistics.items()
+            ],
+            title=f"{Path(args.data).name}: {detector.kind}, threshold {result.threshold}",
+        )
+        save_figure(fig, args.chart)
+        print(f"chart written to {args.chart}")
+    print(f"results written to {args.output}")
+    return 0
+
+
+def _cmd_contributions(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .. import contributions as contrib
+    from ..io import load_model
+
+    saved = load_model(args.model)
+    table = _read(args.data, args, exclude=_split_names(args.exclude))
+    data = _prepare_monitor_data(saved, table, args.ignore_extra)
+    n = data.shape[0]
+    rows = args.rows
+    selected = range(n)[rows]
+    if len(selected) == 0:
+        raise DataError(f"--rows {args.rows_text} selects no rows of the {n} in the data.")
+    monitor = saved.monitor
+    method = args.method
+    if method is not None and method not in monitor.blame_methods:
+        raise DataError(
+            f"--method {method} does not apply to a {monitor.kind} model"
+            + (f"; it offers {list(monitor.blame_methods)}." if monitor.blame_methods
+               else "; leave --method out for its own blame.")
+        )
+    reference = None
+    if method == "ratio":
+        if not args.train:
+            raise DataError("--method ratio needs the training data: pass --train FILE.")
+        train = _read(args.train, args, exclude=_split_names(args.exclude))
+        reference = _prepare_monitor_data(saved, train, True)
+    # blame of every row (dynamic detectors need the history), then the range
+    blame = monitor.blame(data, method=method, reference=reference)
+    values = blame.to_numpy()
+    if method != "ratio":
+        values = np.abs(values[rows])
+    method = method or f"{monitor.kind} default"
+    values = np.asarray(values)
+    summary = values.mean(axis=0) if values.ndim == 2 else values
+    names = list(blame.columns)
+    ranked = contrib.rank_contributions(summary, names, top=args.top)
+    print(
+        f"contributions ({method}) over rows {selected.start}..{selected.stop - 1} "
+        f"({len(selected)} samples):"
+    )
+    print(ranked.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    if args.chart:
+        from ..plotting import contribution_bars
+
+        fig = contribution_bars(
+            summary, names, top=args.top,
+            title=f"{method} contributions, rows {selected.start}-{selected.stop - 1}",
+        )
+        save_figure(fig, args.chart)
+        print(f"chart written to {args.chart}")
+    return 0
+
+
+
+def add_parser(commands: Any) -> None:
+    """Add ``fit``, ``monitor`` and ``contributions`` to the ``faultwatch`` command.
+
+    Parameters
+    ----------
+    commands : argparse._SubParsersAction
+        From ``parser.add_subparsers()``.
+    """
+    fit = commands.add_parser("fit", help="learn a model of normal operation",
+                              description="Fit a monitoring model on fault-free data: the "
+                              "recommended residual detector when --commands names the "
+                              "commanded inputs, else PCA with T2 and Q.")
+    fit.add_argument("train", nargs="+",
+                     help="fault-free training data (.csv or .parquet); several files "
+                     "are several runs")
+    fit.add_argument("-o", "--output", required=True, help="model file to write (.json)")
+    fit.add_argument("--components", type=_parse_components, default=None,
+                     help="PCA-type detectors: number of components or rule: cpv "
+                     "(default), broken-stick, variance-0.7, variance-1.0, press, aic, bic")
+    fit.add_argument("--cpv", type=float, default=None, help="CPV target (default 0.90)")
+    fit.add_argument("--confidence", type=float, default=None,
+                     help="confidence of the fixed limits (default 0.99)")
+    fit.add_argument("--q-limit", choices=("jackson-mudholkar", "box"),
+                     default=None, help="Q limit method (default jackson-mudholkar)")
+    fit.add_argument("--param", action="append", type=_parse_param, metavar="NAME=VALUE",
+                     help="any other parameter of the chosen detector (repeatable; the "
+                     "value is read as JSON, e.g. --param lags=2 --param window=10)")
+    fit.add_argument("--denoise", action="store_true",
+                     help="wavelet de-noising before PCA (db4, 4 levels, soft; offline)")
+    fit.add_argument("--wavelet", default="db4", help="wavelet for --denoise (default db4)")
+    fit.add_argument("--wavelet-level", type=int, default=4,
+                     help="decomposition level for --denoise (default 4)")
+    fit.add_argument("--commands",
+                     help="comma-separated commanded inputs (controller output / "
+                     "open-loop input as sent, e.g. u_cmd): fits the recommended "
+                     "residual detector; leave set-points out with --exclude")
+    fit.add_argument("--method",
+                     help="detector by its registered name (pca, dpca, cva, "
+                     "calibrated-cva, residual, ...; an unknown name lists them all); "
+                     f"default '{DEFAULT_METHOD_WITH_COMMANDS}' with --commands, else "
+                     f"'{DEFAULT_METHOD_WITHOUT_COMMANDS}' (docs/detector.md)")
+    fit.add_argument("--out-of-core", action="store_true",
+                     help="PCA: fit in one pass over a file larger than memory")
+    fit.add_argument("--batch-rows", type=int, default=32768,
+                     help="rows per batch for --out-of-core (default 32768)")
+    fit.add_argument("--exclude", help="comma-separated columns to leave out "
+                     "(remembered by the model and left out when monitoring)")
+    fit.add_argument("--drop-constant", action="store_true",
+                     help="drop constant columns instead of stopping")
+    _add_table_options(fit)
+    fit.set_defaults(handler=_cmd_fit)
+
+    monitor = commands.add_parser("monitor", help="score data against a model",
+                                  description="Compute T2, Q, thresholds and alarms.")
+    monitor.add_argument("model", help="model file from 'faultwatch fit'")
+    monitor.add_argument("data", help="data to monitor (.csv or .parquet)")
+    monitor.add_argument("-o", "--output", required=True,
+                         help="results file (.csv or .parquet)")
+    monitor.add_argument("--threshold", choices=("fixed", "adaptive", "combined", "vsa"),
+                         default=None, help="PCA: threshold (default: the model's, fixed)")
+    monitor.add_argument("--window", type=int, default=None,
+                         help="PCA: moving-window length in samples (default 200)")
+    monitor.add_argument("--adaptive-confidence", type=float, default=None,
+                         help="PCA: confidence of the adaptive part; 0.97 gives z=2.17")
+    monitor.add_argument("--statistic", default=None,
+                         help="which statistic raises 'alarm' (PCA: t2, q, either, both; "
+                         "default: the model's rule)")
+    monitor.add_argument("--exclude", help="comma-separated columns to leave out")
+    monitor.add_argument("--ignore-extra", action="store_true",
+                         help="ignore columns that are not in the model")
+    monitor.add_argument("--chart", help="also write a monitoring chart (.png)")
+    _add_table_options(monitor)
+    monitor.set_defaults(handler=_cmd_monitor)
+
+    contributions = commands.add_parser(
+        "contributions", help="rank the variables to blame",
+        description="Rank variables by their contribution over a range of rows.")
+    contributions.add_argument("model", help="model file")
+    contributions.add_argument("data", help="data (.csv or .parquet)")
+    contributions.add_argument("--rows", required=True, type=_parse_rows,
+                               help="rows START:END (0-based, END excluded)")
+    contributions.add_argument(
+        "--method", choices=("rbc-q", "rbc-t2", "q", "t2", "t2-thesis", "ratio"),
+        default=None,
+        help="PCA models: reconstruction-based (rbc-q, the default; Alcala & Qin "
+        "2009), squared residual (q), complete T2 decomposition (t2), thesis "
+        "3.2.5.1 (t2-thesis), or the residual-variance ratio (ratio, needs --train); "
+        "other detectors rank by their own blame")
+    contributions.add_argument("--train", help="training data, for --method ratio")
+    contributions.add_argument("--top", type=int, default=None, help="show the top N")
+    contributions.add_argument("--chart", help="write a bar chart (.png)")
+    contributions.add_argument("--exclude", help="comma-separated columns to leave out")
+    contributions.add_argument("--ignore-extra", action="store_true",
+                               help="ignore columns that are not in the model")
+    _add_table_options(contributions)
+    contributions.set_defaults(handler=_cmd_contributions)

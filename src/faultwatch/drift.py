@@ -1,0 +1,1021 @@
+"""A drift-aware detector for data without commanded inputs: :class:`DriftAwareMonitor`.
+
+This module holds :class:`DriftAwareMonitor` (``faultwatch fit --method drift``),
+its stream state :class:`DriftAwareState`, and the small causal kernels it is
+built from (moving sums aligned to the stream, hysteresis with carried state).
+
+Plant data without a labelled command (historian exports, SKAB's pump testbed)
+mixes fast, stationary signals (flow, pressure, voltage) with slow ones that
+wander in normal operation (motor and fluid temperature). A model of the
+*level* of every signal alarms on each new thermal state; a model of the level
+that is re-learnt while it runs forgets the faults it is meant to hold. The
+detector here asks, for each variable, how far the signal is from what **its own
+recent past** predicts:
+
+1. **Autoscaling** with the training mean and ``ddof=1`` standard deviation:
+   ``z = (x - mean) / scale``.
+2. **Autoregressive prediction per variable** (order ``p``), fitted on the
+   normal training rows by ridge-regularised least squares:
+   ``ẑ_j(t) = c_j + Σ_{k=1..p} φ_{jk} z_j(t-k)`` and the residual
+   ``r_j(t) = z_j(t) - ẑ_j(t)`` (Box & Jenkins 1976, ch. 3). The fitted
+   coefficients decide, variable by variable and from the training data
+   alone, how drift is treated: a step ``Δ`` in the level of variable ``j``
+   leaves the persistent residual ``Δ (1 - Σ_k φ_jk)``. A stationary signal
+   (``Σφ ≈ 0``) is judged by its level, so a fault holds the alarm for as long
+   as it lasts; a signal that wanders like a random walk (``Σφ ≈ 1``) is judged
+   by its innovations, so a new thermal state is accepted once it has settled.
+   This is the drift-awareness; its cost is that a persistent fault on a
+   wandering variable is seen only while it develops.
+3. **Smoothing**: the moving average of the residual vector over the last
+   ``window`` samples, ``s(t)``, and of the autoscaled data, ``u(t)``.
+4. **Statistics**: the Mahalanobis distances ``D_r = sᵀ Σ_s⁻¹ s`` and
+   ``D_l = uᵀ Σ_u⁻¹ u`` with the covariances of ``s`` and ``u`` on the
+   training data (Hotelling's T² with all components, thesis eq. 3.10).
+5. **Limits by block cross-validation inside the training data**: the training
+   record is cut into ``n_folds`` contiguous blocks; for each, the whole model
+   (scaling, autoregressions, covariances) is refitted on the other rows
+   (leaving ``p + window`` rows out on each side) and scores the held-out
+   block with the rows before it as history. The limits ``l_r`` and ``l_l``
+   are the ``quantile`` of the held-out values (as in
+   :class:`faultwatch.cva.CalibratedCVAMonitor`). Held-out statistics include
+   the drift the training record shows, so the limits are not the optimistic
+   in-sample ones.
+6. **Alarm index** ``max(D_r / l_r, D_l / (κ l_l))``: the residual statistic,
+   with the level statistic as a backstop at ``κ = level_factor`` times its
+   limit for gross, persistent level faults on a variable the autoregression
+   would otherwise accept.
+7. **Hysteresis**: the alarm is raised when the index exceeds 1 (for
+   ``on_delay + 1`` samples) and cleared only when it falls back to a typical
+   normal value, the ``release`` quantile of the held-out index (for
+   ``off_delay + 1`` samples), so one event gives one alarm rather than a
+   flicker of change points.
+8. **Optional protected re-learning** (``relearn_rate > 0``): once the alarm
+   has been off for ``relearn_hold`` samples, the offsets of ``s`` and ``u`` are
+   re-anchored by an exponentially weighted mean at that rate; nothing is
+   learnt while the alarm is on or within the hold-off (the protected update
+   of river's ``anomaly.ThresholdFilter``/``protect_anomaly_detector``). Off by
+   default: on SKAB's development files it cut false alarms (FAR 10.2 to 6.7 %
+   at ``1/300``) but missed more fault rows (MAR 22.4 to 28.6 %); it is what
+   keeps a long normal run from latching the alarm (``docs/benchmarks/skab.md``).
+
+Every step uses samples ``<= t`` only; a stream evaluated chunk by chunk with
+the carried :class:`DriftAwareState` gives exactly the batch result (the moving
+sums add each window's values in the same order whatever the chunking).
+
+References
+----------
+G. E. P. Box and G. M. Jenkins, *Time Series Analysis: Forecasting and
+Control*, Holden-Day 1976 (autoregressive prediction).
+W. Ku, R. H. Storer and C. Georgakis, "Disturbance detection and isolation by
+dynamic principal component analysis", Chemom. Intell. Lab. Syst. 30 (1995)
+179-196 (monitoring each sample with its recent past).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ._base import Detector, Result, as_runs, register_detector
+from ._validation import as_named_array, check_is_fitted
+from .exceptions import DataError
+
+__all__ = [
+    "COMBINE_RULES",
+    "DriftAwareMonitor",
+    "DriftAwareState",
+    "hysteresis",
+    "moving_sums",
+]
+
+#: Eigenvalues of a covariance below this share of the largest are floored there
+#: before inversion (collinear variables stay finite).
+_EIGEN_FLOOR = 1e-10
+
+
+# ---------------------------------------------------------------------------
+# kernels
+# ---------------------------------------------------------------------------
+def moving_sums(carry: np.ndarray, values: np.ndarray, window: int) -> np.ndarray:
+    """Sum of each row with the ``window - 1`` rows before it, chunk-invariant.
+
+    Parameters
+    ----------
+    carry : ndarray of shape (window - 1, m)
+        The rows before ``values`` (zeros before a stream starts).
+    values : ndarray of shape (n, m)
+    window : int
+
+    Returns
+    -------
+    ndarray of shape (n, m)
+        ``Σ_{k=0}^{window-1} joined[t + k]`` over ``joined = [carry; values]``,
+        added in the order ``k = 0, 1, ...``: a window's sum does not depend on
+        where a stream was cut into chunks.
+    """
+    joined = np.vstack([carry, values])
+    n = values.shape[0]
+    total = joined[0:n].copy()
+    for k in range(1, window):
+        total += joined[k : k + n]
+    return total
+
+
+def _run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
+    """Length of the run of True ending at each sample (``carry`` before the first)."""
+    index = np.arange(flags.size)
+    last_false = (
+        np.maximum.accumulate(np.where(~flags, index, -1)) if flags.size else index
+    )
+    return np.where(last_false >= 0, index - last_false, index + 1 + carry)
+
+
+def hysteresis(
+    exceed: np.ndarray,
+    release: np.ndarray,
+    *,
+    on_delay: int = 0,
+    off_delay: int = 0,
+    active: bool = False,
+    run_exceed: int = 0,
+    run_release: int = 0,
+) -> tuple[np.ndarray, bool, int, int]:
+    """On/off hysteresis with delays, causal, with carried state.
+
+    The alarm is raised after ``on_delay + 1`` consecutive samples in ``exceed``
+    and cleared after ``off_delay + 1`` consecutive samples in ``release``; at
+    each sample the latest trigger decides (a raise wins over a clear at the
+    same sample), and before any trigger the carried ``active`` holds.
+
+    Parameters
+    ----------
+    exceed, release : ndarray of bool, shape (n,)
+        Raise and clear conditions (e.g. ``index > 1`` and ``index < 0.25``).
+    on_delay, off_delay : int
+        Extra consecutive samples needed to raise / clear.
+    active : bool
+        Alarm state before the first sample.
+    run_exceed, run_release : int
+        Run lengths of ``exceed`` / ``release`` ending just before the first
+        sample.
+
+    Returns
+    -------
+    alarm : ndarray of bool
+    active, run_exceed, run_release
+        The state to carry into the next chunk (runs capped at delay + 1).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> index = np.array([0.1, 1.5, 0.8, 0.5, 0.2, 0.1])
+    >>> hysteresis(index > 1, index < 0.25)[0].astype(int).tolist()
+    [0, 1, 1, 1, 0, 0]
+    """
+    exceed = np.asarray(exceed, dtype=bool)
+    release = np.asarray(release, dtype=bool)
+    runs_up = _run_lengths(exceed, run_exceed)
+    runs_down = _run_lengths(release, run_release)
+    raise_ = runs_up > on_delay
+    clear = (runs_down > off_delay) & ~raise_
+    trigger = np.where(raise_, 1, np.where(clear, 0, -1))
+    index = np.arange(exceed.size)
+    latest = (
+        np.maximum.accumulate(np.where(trigger >= 0, index, -1))
+        if exceed.size
+        else index
+    )
+    alarm = np.where(latest >= 0, trigger[np.maximum(latest, 0)] == 1, active)
+    if exceed.size:
+        active = bool(alarm[-1])
+        run_exceed = int(min(runs_up[-1], on_delay + 1))
+        run_release = int(min(runs_down[-1], off_delay + 1))
+    return alarm.astype(bool), active, run_exceed, run_release
+
+
+def _precision(covariance: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric covariance with its small eigenvalues floored."""
+    eigenvalues, vectors = np.linalg.eigh(covariance)
+    floor = _EIGEN_FLOOR * max(float(eigenvalues.max()), 1e-300)
+    eigenvalues = np.maximum(eigenvalues, floor)
+    return (vectors / eigenvalues) @ vectors.T
+
+
+def _quadratic(
+    values: np.ndarray, precision: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``vᵀ P v`` per row and its per-variable terms ``v_j (P v)_j`` (no BLAS, so
+    every row is computed the same way whatever the chunk)."""
+    weighted = np.einsum("ij,jk->ik", values, precision)
+    terms = values * weighted
+    return terms.sum(axis=1), terms
+
+
+# ---------------------------------------------------------------------------
+# the fitted core (used for the final model and for every fold)
+# ---------------------------------------------------------------------------
+@dataclass
+class _Core:
+    mean: np.ndarray
+    scale: np.ndarray
+    intercept: np.ndarray
+    coef: np.ndarray  # (m, p): coef[j, k-1] multiplies z_j(t-k)
+    residual_precision: np.ndarray
+    level_precision: np.ndarray
+    residual_var: np.ndarray
+    level_var: np.ndarray
+
+
+def _lagged(z: np.ndarray, order: int) -> np.ndarray:
+    """``(n - order, m, order)``: entry ``[i, j, k-1] = z[i + order - k, j]``."""
+    n = z.shape[0]
+    return np.stack([z[order - k : n - k] for k in range(1, order + 1)], axis=2)
+
+
+def _fit_core(
+    segments: list[np.ndarray], order: int, window: int, ridge: float, names: list[str]
+) -> _Core:
+    """Scaling, autoregressions and covariances from contiguous normal segments."""
+    data = np.vstack(segments)
+    mean = data.mean(axis=0)
+    scale = data.std(axis=0, ddof=1)
+    tiny = scale <= 1e-12 * np.maximum(1.0, np.abs(mean))
+    if tiny.any():
+        bad = [names[i] for i in np.flatnonzero(tiny)]
+        raise DataError(
+            f"Variable(s) {bad} are constant in the training data; a drift-aware "
+            "model cannot scale them. Remove them (e.g. --drop-constant)."
+        )
+    m = data.shape[1]
+    zs = [(s - mean) / scale for s in segments]
+    # autoregressions: rows with a full history inside their segment
+    targets = np.vstack([z[order:] for z in zs])
+    lagged = np.concatenate([_lagged(z, order) for z in zs], axis=0)
+    n_rows = targets.shape[0]
+    intercept = np.zeros(m)
+    coef = np.zeros((m, order))
+    penalty = ridge * n_rows * np.eye(order + 1)
+    penalty[0, 0] = 0.0
+    for j in range(m):
+        design = np.column_stack([np.ones(n_rows), lagged[:, j, :]])
+        solution = np.linalg.solve(
+            design.T @ design + penalty, design.T @ targets[:, j]
+        )
+        intercept[j], coef[j] = solution[0], solution[1:]
+    # residual and level moving averages over full windows inside segments
+    smooth_r, smooth_u = [], []
+    for z in zs:
+        residual = (
+            z[order:] - intercept - np.einsum("ijk,jk->ij", _lagged(z, order), coef)
+        )
+        if residual.shape[0] >= window:
+            zero = np.zeros((window - 1, m))
+            smooth_r.append(moving_sums(zero, residual, window)[window - 1 :] / window)
+            smooth_u.append(moving_sums(zero, z[order:], window)[window - 1 :] / window)
+    if not smooth_r or sum(s.shape[0] for s in smooth_r) < m + 2:
+        raise DataError(
+            f"Too little training data for a drift-aware model with order={order} and "
+            f"window={window}: give more normal rows, or a lower order or window."
+        )
+    s = np.vstack(smooth_r)
+    u = np.vstack(smooth_u)
+    cov_s = np.cov(s, rowvar=False).reshape(m, m)
+    cov_u = np.cov(u, rowvar=False).reshape(m, m)
+    floor_s = _EIGEN_FLOOR * max(float(np.diag(cov_s).max()), 1e-300)
+    floor_u = _EIGEN_FLOOR * max(float(np.diag(cov_u).max()), 1e-300)
+    return _Core(
+        mean=mean,
+        scale=scale,
+        intercept=intercept,
+        coef=coef,
+        residual_precision=_precision(cov_s),
+        level_precision=_precision(cov_u),
+        residual_var=np.maximum(np.diag(cov_s).copy(), floor_s),
+        level_var=np.maximum(np.diag(cov_u).copy(), floor_u),
+    )
+
+
+# ---------------------------------------------------------------------------
+# stream state
+# ---------------------------------------------------------------------------
+def _array(data: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    array = np.asarray(data, dtype=np.float64)
+    if array.size == 0 and 0 in shape:
+        return np.zeros(shape)
+    try:
+        return array.reshape(shape)
+    except ValueError:
+        raise DataError(
+            f"Corrupt drift-aware state: {what} has shape {array.shape}; "
+            f"expected {shape}."
+        ) from None
+
+
+@dataclass
+class DriftAwareState:
+    """What a :class:`DriftAwareMonitor` stream carries between chunks.
+
+    Attributes
+    ----------
+    n_seen : int
+        Rows scored so far.
+    history : ndarray of shape (order, m)
+        The last ``order`` autoscaled rows (edge-padded with the stream's
+        first row at its start).
+    residuals, levels : ndarray of shape (window - 1, m)
+        The last ``window - 1`` residual and autoscaled rows (zeros before the
+        stream's start).
+    active : bool
+        Whether the alarm is on.
+    run_exceed, run_release : int
+        Run lengths of the raise / clear conditions.
+    offset_residual, offset_level : ndarray of shape (m,)
+        Re-learnt offsets (zeros unless ``relearn_rate > 0``).
+    since_alarm : int
+        Samples since the alarm was last on.
+    """
+
+    n_seen: int
+    history: np.ndarray
+    residuals: np.ndarray
+    levels: np.ndarray
+    active: bool = False
+    run_exceed: int = 0
+    run_release: int = 0
+    offset_residual: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    offset_level: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    since_alarm: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form (floats round-trip exactly through ``json``)."""
+        return {
+            "n_seen": int(self.n_seen),
+            "history": self.history.tolist(),
+            "residuals": self.residuals.tolist(),
+            "levels": self.levels.tolist(),
+            "active": bool(self.active),
+            "run_exceed": int(self.run_exceed),
+            "run_release": int(self.run_release),
+            "offset_residual": self.offset_residual.tolist(),
+            "offset_level": self.offset_level.tolist(),
+            "since_alarm": int(self.since_alarm),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DriftAwareState:
+        """Inverse of :meth:`to_dict`."""
+        try:
+            residuals = np.asarray(data["residuals"], dtype=np.float64)
+            offset = np.asarray(data["offset_residual"], dtype=np.float64).ravel()
+            m = offset.size
+            history = np.asarray(data["history"], dtype=np.float64)
+            return cls(
+                n_seen=int(data["n_seen"]),
+                history=history.reshape(-1, m) if m else history,
+                residuals=residuals.reshape(-1, m) if m else residuals,
+                levels=np.asarray(data["levels"], dtype=np.float64).reshape(-1, m)
+                if m
+                else np.asarray(data["levels"], dtype=np.float64),
+                active=bool(data["active"]),
+                run_exceed=int(data["run_exceed"]),
+                run_release=int(data["run_release"]),
+                offset_residual=offset,
+                offset_level=np.asarray(data["offset_level"], dtype=np.float64).ravel(),
+                since_alarm=int(data["since_alarm"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DataError(f"Corrupt drift-aware state: {exc!r}.") from None
+
+
+# ---------------------------------------------------------------------------
+# the detector
+# ---------------------------------------------------------------------------
+#: Ways to combine the variables of a smoothed vector into one statistic.
+COMBINE_RULES = ("max", "mahalanobis")
+
+
+def _check_int(value: object, name: str, minimum: int) -> int:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | np.integer)
+        or value < minimum
+    ):
+        raise DataError(
+            f"{name} must be an integer of at least {minimum}; got {value!r}."
+        )
+    return int(value)
+
+
+@dataclass
+class _Scored:
+    """Smoothed residuals and levels of one chunk (before any offset)."""
+
+    s: np.ndarray
+    u: np.ndarray
+    warming: np.ndarray
+    state: DriftAwareState
+
+
+@register_detector
+class DriftAwareMonitor(Detector):
+    """Drift-aware monitoring of data without commanded inputs.
+
+    Per-variable autoregressive prediction residuals and autoscaled levels,
+    both smoothed by a moving average, combined into two statistics with limits
+    from block cross-validation inside the training data, an alarm index with
+    a level backstop, and on/off hysteresis (the module docstring has the
+    equations). faultwatch's default for data without commands.
+
+    Parameters
+    ----------
+    order : int, default 5
+        Autoregressive order ``p`` of each variable's prediction.
+    window : int, default 5
+        Moving-average length of the residuals and levels, in samples.
+    combine : {"mahalanobis", "max"}, default "mahalanobis"
+        How a smoothed vector becomes one statistic. ``"mahalanobis"``:
+        ``vᵀ Σ⁻¹ v`` (Hotelling's T² with all components); ``"max"``: each
+        variable's squared standardised value over its own cross-validated
+        limit, the largest of them (more sensitive to a fault on one variable,
+        and on SKAB's development files many more false alarms).
+    n_folds : int, default 5
+        Cross-validation blocks for the limits.
+    quantile : float, default 1.0
+        Quantile of the held-out statistics used as each limit (1.0: the
+        largest held-out value).
+    release : float, default 0.8
+        Hysteresis: the alarm clears when the index falls below its
+        ``release`` quantile on the held-out training data (a typical normal
+        value), ``release_level_``; it is raised when the index exceeds 1.
+    level_factor : float or None, default 8.0
+        The level statistic alarms beyond this multiple of its limit; None
+        switches the level backstop off.
+    on_delay, off_delay : int, default 0
+        Extra consecutive samples needed to raise / clear the alarm.
+    relearn_rate : float, default 0.0
+        Rate of the protected re-learning of the offsets (0 = off).
+    relearn_hold : int, default 60
+        Samples the alarm must have been off before re-learning resumes.
+    ridge : float, default 1e-3
+        Ridge penalty of the autoregressions (per training row).
+
+    Attributes
+    ----------
+    mean_, scale_ : ndarray of shape (m,)
+        Training mean and ``ddof=1`` standard deviation.
+    ar_intercept_, ar_coef_ : ndarray of shape (m,), (m, order)
+        Autoregression of each autoscaled variable on its own past.
+    residual_precision_, level_precision_ : ndarray of shape (m, m)
+        Inverse covariances of the smoothed residuals and levels.
+    residual_var_, level_var_ : ndarray of shape (m,)
+        Their variances.
+    residual_variable_limits_, level_variable_limits_ : ndarray of shape (m,)
+        Per-variable cross-validated limits of the squared standardised values
+        (``combine="max"``; ones otherwise).
+    residual_limit_, level_limit_ : float
+        Cross-validated limits of the two statistics.
+    release_level_ : float
+        The index below which an alarm clears.
+    calibration_residual_, calibration_level_ : ndarray
+        The held-out statistics the limits were taken from.
+    n_warmup_ : int
+        ``order + window - 1``: rows at a stream's start that never alarm.
+    feature_names_in_ : ndarray of str
+    n_features_in_ : int
+    n_samples_ : int
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> drift = np.cumsum(rng.normal(scale=0.05, size=1400))     # wanders
+    >>> noise = rng.normal(size=(1400, 2))
+    >>> X = np.column_stack([noise[:, 0], drift + 0.1 * noise[:, 1]])
+    >>> detector = DriftAwareMonitor().fit(X[:400])
+    >>> faulty = X[400:].copy()
+    >>> faulty[500:, 0] += 2.0                  # a step on the stationary one
+    >>> alarm = detector.evaluate(faulty).alarm
+    >>> bool(alarm[:500].mean() < 0.1), bool(alarm[520:].mean() > 0.9)
+    (True, True)
+    """
+
+    method = "drift"
+    state_type = DriftAwareState
+    fitted_attribute = "residual_limit_"
+
+    def __init__(
+        self,
+        *,
+        order: int = 5,
+        window: int = 5,
+        combine: str = "mahalanobis",
+        n_folds: int = 5,
+        quantile: float = 1.0,
+        release: float = 0.8,
+        level_factor: float | None = 8.0,
+        on_delay: int = 0,
+        off_delay: int = 0,
+        relearn_rate: float = 0.0,
+        relearn_hold: int = 60,
+        ridge: float = 1e-3,
+    ) -> None:
+        self.order = order
+        self.window = window
+        self.combine = combine
+        self.n_folds = n_folds
+        self.quantile = quantile
+        self.release = release
+        self.level_factor = level_factor
+        self.on_delay = on_delay
+        self.off_delay = off_delay
+        self.relearn_rate = relearn_rate
+        self.relearn_hold = relearn_hold
+        self.ridge = ridge
+
+    # -- parameters -------------------------------------------------------------
+    def _checked(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "order": _check_int(self.order, "order", 1),
+            "window": _check_int(self.window, "window", 1),
+            "n_folds": _check_int(self.n_folds, "n_folds", 2),
+            "on_delay": _check_int(self.on_delay, "on_delay", 0),
+            "off_delay": _check_int(self.off_delay, "off_delay", 0),
+            "relearn_hold": _check_int(self.relearn_hold, "relearn_hold", 0),
+        }
+        if self.combine not in COMBINE_RULES:
+            raise DataError(
+                f"combine must be one of {COMBINE_RULES}; got {self.combine!r}."
+            )
+        out["combine"] = self.combine
+        floats = {
+            "quantile": self.quantile,
+            "release": self.release,
+            "relearn_rate": self.relearn_rate,
+            "ridge": self.ridge,
+        }
+        for name, value in floats.items():
+            try:
+                out[name] = float(value)  # type: ignore[arg-type]
+            except (TypeError, ValueError):
+                raise DataError(f"{name} must be a number; got {value!r}.") from None
+            if not math.isfinite(out[name]):
+                raise DataError(f"{name} must be finite; got {value!r}.")
+        if not 0.0 < out["quantile"] <= 1.0:
+            raise DataError(f"quantile must lie in (0, 1]; got {self.quantile}.")
+        if not 0.0 <= out["release"] <= 1.0:
+            raise DataError(f"release must lie in [0, 1]; got {self.release}.")
+        if not 0.0 <= out["relearn_rate"] < 1.0:
+            raise DataError(
+                f"relearn_rate must lie in [0, 1); got {self.relearn_rate}."
+            )
+        if out["ridge"] < 0.0:
+            raise DataError(f"ridge must be non-negative; got {self.ridge}.")
+        out["level_factor"] = None
+        if self.level_factor is not None:
+            message = (
+                "level_factor must be a positive number or None; "
+                f"got {self.level_factor!r}."
+            )
+            try:
+                factor = float(self.level_factor)
+            except (TypeError, ValueError):
+                raise DataError(message) from None
+            if not (math.isfinite(factor) and factor > 0.0):
+                raise DataError(message)
+            out["level_factor"] = factor
+        return out
+
+    # -- fitting ----------------------------------------------------------------
+    def fit(self, X: object, y: object = None) -> DriftAwareMonitor:
+        """Fit the model and calibrate the limits by block cross-validation.
+
+        Parameters
+        ----------
+        X : array-like or DataFrame of shape (n, m), or a list of them
+            Normal operating data, oldest row first; several runs are never
+            joined by the autoregressions or the moving averages.
+        y : ignored
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        DataError
+            Bad parameters, non-finite or non-numeric data, a constant
+            variable, or too little data for the folds.
+        """
+        params = self._checked()
+        order, window, folds, q = (
+            params["order"],
+            params["window"],
+            params["n_folds"],
+            params["quantile"],
+        )
+        runs, names = [], None
+        for i, run in enumerate(as_runs(X)):
+            array, _, run_names = as_named_array(run, names, name=f"training run {i}")
+            names = run_names if names is None else names
+            runs.append(array)
+        assert names is not None
+        need = order + window + 1
+        total = sum(r.shape[0] for r in runs)
+        if total < folds * need:
+            raise DataError(
+                f"The training data has {total} rows; a drift-aware model with "
+                f"order={order}, window={window} and {folds} folds needs at least "
+                f"{folds * need}."
+            )
+        long_runs = [r for r in runs if r.shape[0] > need]
+        if not long_runs:
+            raise DataError(
+                f"Every training run has {need} rows or fewer; a drift-aware model "
+                f"with order={order} and window={window} needs a longer run."
+            )
+        core = _fit_core(long_runs, order, window, params["ridge"], names)
+        held = self._cross_validate(runs, params, names)
+        if held[0].shape[0] < 10:
+            raise DataError(
+                f"Only {held[0].shape[0]} held-out values for the limits; give more "
+                "training data, fewer folds, or a lower order or window."
+            )
+        self.feature_names_in_ = np.asarray(names, dtype=object)
+        self.n_features_in_ = len(names)
+        self.n_samples_ = int(total)
+        self.mean_, self.scale_ = core.mean, core.scale
+        self.ar_intercept_, self.ar_coef_ = core.intercept, core.coef
+        self.residual_precision_, self.level_precision_ = (
+            core.residual_precision,
+            core.level_precision,
+        )
+        self.residual_var_, self.level_var_ = core.residual_var, core.level_var
+        limits = []
+        for values, vectors in ((held[0], held[1]), (held[2], held[3])):
+            if params["combine"] == "max":
+                per_variable = np.maximum(np.quantile(vectors, q, axis=0), 1e-300)
+                statistic = (vectors / per_variable).max(axis=1)
+            else:
+                per_variable = np.ones(vectors.shape[1])
+                statistic = values
+            limits.append(
+                (per_variable, statistic, float(max(np.quantile(statistic, q), 1e-300)))
+            )
+        (self.residual_variable_limits_, self.calibration_residual_, residual_limit) = (
+            limits[0]
+        )
+        (self.level_variable_limits_, self.calibration_level_, self.level_limit_) = (
+            limits[1]
+        )
+        self.n_warmup_ = order + window - 1
+        self.residual_limit_ = residual_limit
+        held_index = self._index(
+            self.calibration_residual_, self.calibration_level_, params
+        )
+        self.release_level_ = float(
+            min(np.quantile(held_index, params["release"]), 1.0)
+        )
+        return self
+
+    def _cross_validate(
+        self, runs: list[np.ndarray], params: dict[str, Any], names: list[str]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Held-out ``D_r``, standardised ``s²``, ``D_l`` and ``u²`` of every fold."""
+        order, window = params["order"], params["window"]
+        gap = order + window
+        starts = np.cumsum([0, *(r.shape[0] for r in runs)])
+        blocks = np.array_split(np.arange(starts[-1]), params["n_folds"])
+        parts: list[list[np.ndarray]] = [[], [], [], []]
+        for block in blocks:
+            for i, run in enumerate(runs):
+                lo = max(int(block[0]), int(starts[i])) - int(starts[i])
+                hi = min(int(block[-1]) + 1, int(starts[i + 1])) - int(starts[i])
+                if hi <= lo:
+                    continue
+                segments = [r for k, r in enumerate(runs) if k != i]
+                segments += [run[: max(0, lo - gap)], run[min(len(run), hi + gap) :]]
+                segments = [seg for seg in segments if seg.shape[0] > order + window]
+                if not segments:
+                    continue
+                try:
+                    core = _fit_core(segments, order, window, params["ridge"], names)
+                except DataError:
+                    continue
+                history = max(0, lo - gap)
+                scored = self._smooth(core, run[history:hi], None, params)
+                keep = (np.arange(history, hi) >= lo) & ~scored.warming
+                s, u = scored.s[keep], scored.u[keep]
+                parts[0].append(_quadratic(s, core.residual_precision)[0])
+                parts[1].append(s * s / core.residual_var)
+                parts[2].append(_quadratic(u, core.level_precision)[0])
+                parts[3].append(u * u / core.level_var)
+        m = runs[0].shape[1]
+        if not parts[0]:
+            return np.zeros(0), np.zeros((0, m)), np.zeros(0), np.zeros((0, m))
+        return tuple(np.concatenate(p, axis=0) for p in parts)  # type: ignore[return-value]
+
+    # -- scoring ----------------------------------------------------------------
+    def _smooth(
+        self,
+        core: _Core,
+        array: np.ndarray,
+        state: DriftAwareState | None,
+        params: dict[str, Any],
+    ) -> _Scored:
+        """Smoothed residuals and levels of one chunk, and the carried buffers."""
+        order, window = params["order"], params["window"]
+        n, m = array.shape
+        if state is None:
+            state = DriftAwareState(
+                n_seen=0,
+                history=np.zeros((order, m)),
+                residuals=np.zeros((window - 1, m)),
+                levels=np.zeros((window - 1, m)),
+                offset_residual=np.zeros(m),
+                offset_level=np.zeros(m),
+            )
+        z = (array - core.mean) / core.scale
+        history = (
+            np.repeat(z[:1], order, axis=0)
+            if state.n_seen == 0 and n
+            else state.history
+        )
+        joined = np.vstack([history, z])
+        lagged = _lagged(joined, order) if n else np.zeros((0, m, order))
+        residual = z - core.intercept - np.einsum("ijk,jk->ij", lagged, core.coef)
+        position = state.n_seen + np.arange(n)
+        counts = np.minimum(position + 1, window).astype(np.float64)[:, None]
+        s = moving_sums(state.residuals, residual, window) / counts
+        u = moving_sums(state.levels, z, window) / counts
+        keep = window - 1
+        new = DriftAwareState(
+            n_seen=state.n_seen + n,
+            history=joined[joined.shape[0] - order :].copy(),
+            residuals=np.vstack([state.residuals, residual])[residual.shape[0] :].copy()
+            if keep
+            else np.zeros((0, m)),
+            levels=np.vstack([state.levels, z])[z.shape[0] :].copy()
+            if keep
+            else np.zeros((0, m)),
+            active=state.active,
+            run_exceed=state.run_exceed,
+            run_release=state.run_release,
+            offset_residual=state.offset_residual.copy(),
+            offset_level=state.offset_level.copy(),
+            since_alarm=state.since_alarm,
+        )
+        return _Scored(s, u, position < order + window - 1, new)
+
+    def _statistic(
+        self, v: np.ndarray, which: str, params: dict[str, Any]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One statistic per row and each variable's term (its blame)."""
+        if which == "residual":
+            precision, var, limits = (
+                self.residual_precision_,
+                self.residual_var_,
+                self.residual_variable_limits_,
+            )
+        else:
+            precision, var, limits = (
+                self.level_precision_,
+                self.level_var_,
+                self.level_variable_limits_,
+            )
+        if params["combine"] == "max":
+            terms = v * v / (var * limits)
+            return (terms.max(axis=1) if terms.shape[0] else np.zeros(0)), terms
+        return _quadratic(v, precision)
+
+    def _index(
+        self, d_r: np.ndarray, d_l: np.ndarray, params: dict[str, Any]
+    ) -> np.ndarray:
+        index = d_r / self.residual_limit_
+        if params["level_factor"] is not None:
+            index = np.maximum(
+                index, d_l / (params["level_factor"] * self.level_limit_)
+            )
+        return index
+
+    def _blame(
+        self, t_r: np.ndarray, t_l: np.ndarray, params: dict[str, Any]
+    ) -> np.ndarray:
+        blame = t_r / self.residual_limit_
+        if params["level_factor"] is not None:
+            blame = blame + t_l / (params["level_factor"] * self.level_limit_)
+        return blame
+
+    def _alarms(
+        self, scored: _Scored, state: DriftAwareState | None, params: dict[str, Any]
+    ) -> tuple[np.ndarray, ...]:
+        """Statistics, index, alarm and blame; updates ``scored.state``."""
+        new, warming = scored.state, scored.warming
+        o_r, o_l = new.offset_residual, new.offset_level
+        if params["relearn_rate"] > 0.0:
+            return self._alarms_relearning(scored, params)
+        d_r, t_r = self._statistic(scored.s - o_r, "residual", params)
+        d_l, t_l = self._statistic(scored.u - o_l, "level", params)
+        index = self._index(d_r, d_l, params)
+        alarm, new.active, new.run_exceed, new.run_release = hysteresis(
+            (index > 1.0) & ~warming,
+            (index < self.release_level_) | warming,
+            on_delay=params["on_delay"],
+            off_delay=params["off_delay"],
+            active=new.active,
+            run_exceed=new.run_exceed,
+            run_release=new.run_release,
+        )
+        on = np.flatnonzero(alarm)
+        new.since_alarm = (
+            (alarm.size - 1 - int(on[-1])) if on.size else new.since_alarm + alarm.size
+        )
+        return d_r, d_l, index, alarm, self._blame(t_r, t_l, params)
+
+    def _alarms_relearning(
+        self, scored: _Scored, params: dict[str, Any]
+    ) -> tuple[np.ndarray, ...]:
+        """The sequential path: offsets re-learnt while the alarm is off."""
+        new, warming = scored.state, scored.warming
+        n, m = scored.s.shape
+        rate, hold = params["relearn_rate"], params["relearn_hold"]
+        d_r, d_l, index = np.empty(n), np.empty(n), np.empty(n)
+        t_r, t_l = np.empty((n, m)), np.empty((n, m))
+        alarm = np.zeros(n, dtype=bool)
+        for t in range(n):
+            sr = scored.s[t : t + 1] - new.offset_residual
+            su = scored.u[t : t + 1] - new.offset_level
+            d_r[t : t + 1], t_r[t : t + 1] = self._statistic(sr, "residual", params)
+            d_l[t : t + 1], t_l[t : t + 1] = self._statistic(su, "level", params)
+            index[t : t + 1] = self._index(d_r[t : t + 1], d_l[t : t + 1], params)
+            one, new.active, new.run_exceed, new.run_release = hysteresis(
+                np.array([index[t] > 1.0 and not warming[t]]),
+                np.array([index[t] < self.release_level_ or warming[t]]),
+                on_delay=params["on_delay"],
+                off_delay=params["off_delay"],
+                active=new.active,
+                run_exceed=new.run_exceed,
+                run_release=new.run_release,
+            )
+            alarm[t] = one[0]
+            new.since_alarm = 0 if alarm[t] else new.since_alarm + 1
+            if not alarm[t] and not warming[t] and new.since_alarm > hold:
+                new.offset_residual = new.offset_residual + rate * sr[0]
+                new.offset_level = new.offset_level + rate * su[0]
+        return d_r, d_l, index, alarm, self._blame(t_r, t_l, params)
+
+    def evaluate(self, X: object, *, state: DriftAwareState | None = None) -> Result:
+        """Statistics, limits, alarm index and alarms of each sample.
+
+        Parameters
+        ----------
+        X : array-like or DataFrame of shape (n, m)
+            New data; a DataFrame's columns are matched by name.
+        state : DriftAwareState, optional
+            The previous chunk's ``result.state``; None starts a new stream.
+
+        Returns
+        -------
+        Result
+            ``statistics``: ``residual`` and ``level``; ``limits``: the residual
+            limit and ``level_factor`` times the level limit; ``columns``:
+            ``index`` (the alarm index) and ``warming_up``; ``blame``: each
+            variable's share of the index; ``rule`` ``"either"`` (with
+            hysteresis).
+
+        Raises
+        ------
+        NotFittedError, DataError
+        """
+        check_is_fitted(self, "residual_limit_")
+        params = self._checked()
+        array, index, names = as_named_array(X, list(self.feature_names_in_))
+        m = array.shape[1]
+        if state is not None:
+            if not isinstance(state, DriftAwareState):
+                raise DataError(
+                    f"state must be a DriftAwareState; got {type(state).__name__}."
+                )
+            if state.offset_residual.shape != (m,) or state.history.shape != (
+                params["order"],
+                m,
+            ):
+                raise DataError(
+                    "The state does not belong to this model (its shapes differ)."
+                )
+        scored = self._smooth(self._core(), array, state, params)
+        d_r, d_l, alarm_index, alarm, blame = self._alarms(scored, state, params)
+        warming = scored.warming
+        factor = params["level_factor"]
+        # without the backstop the level statistic is reported but never alarms
+        level_limit = (
+            np.finfo(np.float64).max if factor is None else factor * self.level_limit_
+        )
+        return Result(
+            statistics={"residual": d_r, "level": d_l},
+            limits={"residual": self.residual_limit_, "level": level_limit},
+            exceed={
+                "residual": (d_r > self.residual_limit_) & ~warming,
+                "level": (d_l > level_limit) & ~warming,
+            },
+            alarm=alarm,
+            rule="either",
+            state=scored.state,
+            blame=pd.DataFrame(blame, columns=names),
+            columns={"index": alarm_index, "warming_up": warming},
+            index=index,
+        )
+
+    def _core(self) -> _Core:
+        return _Core(
+            self.mean_,
+            self.scale_,
+            self.ar_intercept_,
+            self.ar_coef_,
+            self.residual_precision_,
+            self.level_precision_,
+            self.residual_var_,
+            self.level_var_,
+        )
+
+    # -- persistence ------------------------------------------------------------
+    _ARRAYS = (
+        "mean",
+        "scale",
+        "ar_intercept",
+        "ar_coef",
+        "residual_precision",
+        "level_precision",
+        "residual_var",
+        "level_var",
+        "residual_variable_limits",
+        "level_variable_limits",
+        "calibration_residual",
+        "calibration_level",
+    )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Parameters and fitted arrays as JSON-able data."""
+        check_is_fitted(self, "residual_limit_")
+        data: dict[str, Any] = {
+            "params": self.get_params(),
+            "variables": [str(v) for v in self.feature_names_in_],
+            "n_samples": int(self.n_samples_),
+            "residual_limit": float(self.residual_limit_),
+            "level_limit": float(self.level_limit_),
+            "release_level": float(self.release_level_),
+        }
+        for name in self._ARRAYS:
+            data[name] = getattr(self, name + "_").tolist()
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DriftAwareMonitor:
+        """Rebuild a fitted detector from :meth:`to_dict` output."""
+        try:
+            detector = cls(**data["params"])
+            params = detector._checked()
+            names = [str(v) for v in data["variables"]]
+            m, p = len(names), params["order"]
+            shapes = {
+                "ar_coef": (m, p),
+                "residual_precision": (m, m),
+                "level_precision": (m, m),
+            }
+            for name in cls._ARRAYS:
+                if name.startswith("calibration"):
+                    value = np.asarray(data[name], dtype=np.float64).ravel()
+                else:
+                    value = _array(data[name], shapes.get(name, (m,)), name)
+                setattr(detector, name + "_", value)
+            detector.feature_names_in_ = np.asarray(names, dtype=object)
+            detector.n_features_in_ = m
+            detector.n_samples_ = int(data["n_samples"])
+            detector.level_limit_ = float(data["level_limit"])
+            detector.release_level_ = float(data["release_level"])
+            detector.n_warmup_ = p + params["window"] - 1
+            detector.residual_limit_ = float(data["residual_limit"])
+        except (KeyError, TypeError) as exc:
+            raise DataError(f"Corrupt drift-aware model: {exc!r}.") from None
+        return detector
+
+    def summary(self) -> str:
+        """One line describing the fitted model."""
+        check_is_fitted(self, "residual_limit_")
+        persistence = self.ar_coef_.sum(axis=1)
+        wandering = [
+            str(n)
+            for n, s in zip(self.feature_names_in_, persistence, strict=True)
+            if s > 0.9
+        ]
+        return (
+            f"DriftAwareMonitor on {self.n_features_in_} variable(s), "
+            f"AR order {self.order}, "
+            f"window {self.window}, combine {self.combine}; residual limit "
+            f"{self.residual_limit_:.3g}, level limit {self.level_limit_:.3g} "
+            f"(x{self.level_factor}); judged mainly by innovations (Σφ > 0.9): "
+            f"{', '.join(wandering) or 'none'}"
+        )
