@@ -37,7 +37,8 @@ def files(tmp_path):
 def test_fit_monitor_contributions_flow(files, capsys):
     folder, train, test = files
     model = folder / "model.json"
-    assert main(["fit", str(train), "-o", str(model), "--components", "2"]) == 0
+    assert main(["fit", str(train), "--method", "pca", "-o", str(model),
+                 "--components", "2"]) == 0
     assert "2 component(s)" in capsys.readouterr().out
     out = folder / "out.csv"
     assert main(["monitor", str(model), str(test), "-o", str(out)]) == 0
@@ -69,10 +70,22 @@ def test_parquet_output_and_denoise(files):
     folder, train, test = files
     model = folder / "model.json"
     assert main(["fit", str(train), "-o", str(model), "--denoise"]) == 0
-    assert json.loads(model.read_text())["denoiser"] is not None
+    assert json.loads(model.read_text())["denoiser"]["class"] == "CausalWaveletDenoiser"
+    offline = folder / "offline.json"
+    assert main(["fit", str(train), "-o", str(offline), "--denoise", "offline"]) == 0
+    assert json.loads(offline.read_text())["denoiser"]["class"] == "WaveletDenoiser"
     out = folder / "out.parquet"
     assert main(["monitor", str(model), str(test), "-o", str(out)]) == 0
-    assert len(pd.read_parquet(out)) == 600
+    full = pd.read_parquet(out)
+    assert len(full) == 600
+    # causal: the first 300 rows score the same whatever comes after them
+    head = folder / "head.csv"
+    pd.read_parquet(test).iloc[:300].to_csv(head, index=False)
+    assert main(["monitor", str(model), str(head), "-o", str(folder / "head_out.csv")]) == 0
+    early = pd.read_csv(folder / "head_out.csv")
+    np.testing.assert_allclose(early.drop(columns="time").to_numpy(dtype=float),
+                               full.drop(columns="time").to_numpy(dtype=float)[:300],
+                               rtol=1e-10, atol=1e-12)
 
 
 def _run_error(argv, capsys):
@@ -116,9 +129,13 @@ def test_bad_inputs_through_the_cli(files, capsys, tmp_path):
     assert main(["fit", str(constant), "-o", str(tmp_path / "m.json"), "--drop-constant"]) == 0
     few = tmp_path / "few.csv"
     write_table(frame.head(2), few)
-    assert "at least 3" in _run_error(["fit", str(few), "-o", str(tmp_path / "m.json")], capsys)
+    assert "needs at least" in _run_error(["fit", str(few), "-o", str(tmp_path / "m.json")],
+                                          capsys)
+    assert "at least 3" in _run_error(
+        ["fit", str(few), "--method", "pca", "-o", str(tmp_path / "m.json")], capsys)
     assert "more than the data allow" in _run_error(
-        ["fit", str(train), "-o", str(tmp_path / "m.json"), "--components", "9"], capsys)
+        ["fit", str(train), "--method", "pca", "-o", str(tmp_path / "m.json"),
+         "--components", "9"], capsys)
     corrupt = tmp_path / "corrupt.json"
     corrupt.write_text("{not json")
     assert "not a valid JSON" in _run_error(
@@ -172,6 +189,7 @@ def test_recommended_detector_through_the_cli(tmp_path, capsys):
 
 
 NO_COMMAND_METHODS = {
+    "drift": [],
     "pca": [],
     "dpca": ["--param", "lags=1"],
     "cva": ["--param", "lags=2"],

@@ -8,7 +8,6 @@ it is absent.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import math
@@ -23,6 +22,7 @@ from hypothesis import strategies as st
 
 from faultwatch.drift import DriftAwareMonitor, DriftAwareState, hysteresis, moving_sums
 from faultwatch.exceptions import DataError
+from faultwatch.cli import main as cli_main
 from faultwatch.studies import skab
 from faultwatch.studies.skab import (
     TRAIN_ROWS,
@@ -240,22 +240,9 @@ def test_benchmark_runs_end_to_end_on_two_files(tmp_path):
     lines = (SKAB / "anomaly-free" / "anomaly-free.csv").read_text().splitlines()[:1001]
     (data / "anomaly-free" / "anomaly-free.csv").write_text("\n".join(lines) + "\n")
     out = tmp_path / "out"
-    parser = argparse.ArgumentParser()
-    commands = parser.add_subparsers()
-    skab.add_skab_parser(commands)
-    args = parser.parse_args(
-        [
-            "skab",
-            "--data",
-            str(data),
-            "--out",
-            str(out),
-            "--detectors",
-            "drift,pca",
-            "--quiet",
-        ]
-    )
-    assert args.handler(args) == 0
+    argv = ["benchmark", "skab", "--data", str(data), "--out", str(out),
+            "--detectors", "drift,pca", "--quiet"]
+    assert cli_main(argv) == 0
     result = json.loads((out / "skab.json").read_text())
     assert result["default"] == "drift"
     assert set(result["detectors"]) == {"drift", "pca"}

@@ -31,9 +31,29 @@ from .exceptions import (
 
 #: public name -> the submodule that defines it (imported on first use).
 _LAZY: dict[str, str] = {
-    "MonitorResult": "monitor",
-    "MonitorState": "monitor",
+    # the detector protocol and registry
+    "Detector": "_base",
+    "Result": "_base",
+    "detector_class": "_base",
+    "detector_methods": "_base",
+    "register_detector": "_base",
+    # detectors
     "PCAMonitor": "monitor",
+    "DynamicPCAMonitor": "dynamic",
+    "CVAMonitor": "cva",
+    "CalibratedCVAMonitor": "cva",
+    "CVAMEWMAMonitor": "cva_mewma",
+    "KalmanMonitor": "kalman",
+    "DriftAwareMonitor": "drift",
+    "ResidualMonitor": "residual",
+    # streaming, pre-processing, files
+    "OnlineMonitor": "streaming",
+    "WaveletDenoiser": "wavelets",
+    "CausalWaveletDenoiser": "wavelets",
+    "load_model": "io",
+    "read_table": "io",
+    "save_model": "io",
+    # kernels
     "adaptive_z": "stats",
     "hotelling_t2": "stats",
     "spe": "stats",
@@ -42,27 +62,22 @@ _LAZY: dict[str, str] = {
     "ThresholdResult": "thresholds",
     "WindowState": "thresholds",
     "time_varying_threshold": "thresholds",
+    # earlier names, kept one release
+    "MonitorResult": "monitor",
+    "MonitorState": "monitor",
 }
 
-__all__ = [
-    "DataError",
-    "FaultwatchError",
-    "FaultwatchWarning",
-    "ModelFileError",
-    "MonitorResult",
-    "MonitorState",
-    "NotFittedError",
-    "PCAMonitor",
-    "ThresholdResult",
-    "WindowState",
-    "__version__",
-    "adaptive_z",
-    "hotelling_t2",
-    "spe",
-    "spe_limit",
-    "t2_limit",
-    "time_varying_threshold",
-]
+__all__ = sorted(
+    [
+        "DataError",
+        "FaultwatchError",
+        "FaultwatchWarning",
+        "ModelFileError",
+        "NotFittedError",
+        "__version__",
+        *_LAZY,
+    ]
+)
 
 
 def __getattr__(name: str) -> Any:

@@ -421,8 +421,10 @@ _BUILTIN_MODULES: tuple[str, ...] = (
     "faultwatch.monitor",
     "faultwatch.dynamic",
     "faultwatch.cva",
+    "faultwatch.cva_mewma",
     "faultwatch.residual",
     "faultwatch.drift",
+    "faultwatch.kalman",
 )
 
 

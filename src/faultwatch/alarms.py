@@ -29,6 +29,7 @@ __all__ = [
     "alarm_runs",
     "apply_alarm_delays",
     "combine_alarms",
+    "hysteresis",
     "k_of_n",
 ]
 
@@ -268,28 +269,53 @@ def _run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
     return index - last_false
 
 
-def _hysteresis_kernel(
+def hysteresis(
     exceed: np.ndarray,
     release: np.ndarray,
-    on_delay: int,
-    off_delay: int,
-    active: bool,
-    run_exceed: int,
-    run_release: int,
+    *,
+    on_delay: int = 0,
+    off_delay: int = 0,
+    active: bool = False,
+    run_exceed: int = 0,
+    run_release: int = 0,
 ) -> tuple[np.ndarray, bool, int, int]:
     """On-delay, hysteresis and off-delay, causal, with carried state.
 
-    An alarm is raised after ``on_delay + 1`` consecutive samples in ``exceed``
-    and cleared after ``off_delay + 1`` consecutive samples in ``release``; the
-    latest trigger decides, a raise wins over a clear at the same sample, and
-    before any trigger the carried state ``active`` holds. With
-    ``release = ~exceed`` these are the classic on/off delays.
+    The alarm is raised after ``on_delay + 1`` consecutive samples in ``exceed``
+    and cleared after ``off_delay + 1`` consecutive samples in ``release``; at
+    each sample the latest trigger decides (a raise wins over a clear at the
+    same sample), and before any trigger the carried ``active`` holds. With
+    ``release = ~exceed`` these are the classic on/off delays
+    (:func:`apply_alarm_delays`). A batch is one chunk of the stream: feeding
+    the returned state into the next call continues it exactly.
+
+    Parameters
+    ----------
+    exceed, release : ndarray of bool, shape (n,)
+        Raise and clear conditions (e.g. ``index > 1`` and ``index < 0.25``).
+    on_delay, off_delay : int
+        Extra consecutive samples needed to raise / clear.
+    active : bool
+        Alarm state before the first sample.
+    run_exceed, run_release : int
+        Run lengths of ``exceed`` / ``release`` ending just before the first
+        sample.
 
     Returns
     -------
-    alarm, active, run_exceed, run_release
-        The alarm and the state to carry (run lengths capped at delay + 1).
+    alarm : ndarray of bool
+    active, run_exceed, run_release
+        The state to carry into the next chunk (runs capped at delay + 1).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> index = np.array([0.1, 1.5, 0.8, 0.5, 0.2, 0.1])
+    >>> hysteresis(index > 1, index < 0.25)[0].astype(int).tolist()
+    [0, 1, 1, 1, 0, 0]
     """
+    exceed = np.asarray(exceed, dtype=bool)
+    release = np.asarray(release, dtype=bool)
     exceed_runs = _run_lengths(exceed, run_exceed)
     release_runs = _run_lengths(release, run_release)
     raise_ = exceed_runs > on_delay
@@ -302,7 +328,7 @@ def _hysteresis_kernel(
         active = bool(alarm[-1])
         run_exceed = min(int(exceed_runs[-1]), on_delay + 1)
         run_release = min(int(release_runs[-1]), off_delay + 1)
-    return alarm, active, run_exceed, run_release
+    return alarm.astype(bool), active, run_exceed, run_release
 
 
 def _delays_kernel(
@@ -313,9 +339,15 @@ def _delays_kernel(
     run_exceed: int,
     run_normal: int,
 ) -> tuple[np.ndarray, bool, int, int]:
-    """On/off delays: :func:`_hysteresis_kernel` with ``release = ~exceed``."""
-    return _hysteresis_kernel(
-        exceed, ~exceed, on_delay, off_delay, active, run_exceed, run_normal
+    """On/off delays: :func:`hysteresis` with ``release = ~exceed``."""
+    return hysteresis(
+        exceed,
+        ~exceed,
+        on_delay=on_delay,
+        off_delay=off_delay,
+        active=active,
+        run_exceed=run_exceed,
+        run_release=run_normal,
     )
 
 

@@ -1,8 +1,8 @@
 """A drift-aware detector for data without commanded inputs: :class:`DriftAwareMonitor`.
 
 This module holds :class:`DriftAwareMonitor` (``faultwatch fit --method drift``),
-its stream state :class:`DriftAwareState`, and the small causal kernels it is
-built from (moving sums aligned to the stream, hysteresis with carried state).
+its stream state :class:`DriftAwareState`, and the moving sums aligned to the
+stream it is built from (the hysteresis is :func:`faultwatch.alarms.hysteresis`).
 
 Plant data without a labelled command (historian exports, SKAB's pump testbed)
 mixes fast, stationary signals (flow, pressure, voltage) with slow ones that
@@ -81,7 +81,8 @@ import numpy as np
 import pandas as pd
 
 from ._base import Detector, Result, as_runs, register_detector
-from ._validation import as_named_array, check_is_fitted
+from ._validation import as_named_array, check_int, check_is_fitted
+from .alarms import hysteresis
 from .exceptions import DataError
 
 __all__ = [
@@ -123,78 +124,6 @@ def moving_sums(carry: np.ndarray, values: np.ndarray, window: int) -> np.ndarra
     for k in range(1, window):
         total += joined[k : k + n]
     return total
-
-
-def _run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
-    """Length of the run of True ending at each sample (``carry`` before the first)."""
-    index = np.arange(flags.size)
-    last_false = (
-        np.maximum.accumulate(np.where(~flags, index, -1)) if flags.size else index
-    )
-    return np.where(last_false >= 0, index - last_false, index + 1 + carry)
-
-
-def hysteresis(
-    exceed: np.ndarray,
-    release: np.ndarray,
-    *,
-    on_delay: int = 0,
-    off_delay: int = 0,
-    active: bool = False,
-    run_exceed: int = 0,
-    run_release: int = 0,
-) -> tuple[np.ndarray, bool, int, int]:
-    """On/off hysteresis with delays, causal, with carried state.
-
-    The alarm is raised after ``on_delay + 1`` consecutive samples in ``exceed``
-    and cleared after ``off_delay + 1`` consecutive samples in ``release``; at
-    each sample the latest trigger decides (a raise wins over a clear at the
-    same sample), and before any trigger the carried ``active`` holds.
-
-    Parameters
-    ----------
-    exceed, release : ndarray of bool, shape (n,)
-        Raise and clear conditions (e.g. ``index > 1`` and ``index < 0.25``).
-    on_delay, off_delay : int
-        Extra consecutive samples needed to raise / clear.
-    active : bool
-        Alarm state before the first sample.
-    run_exceed, run_release : int
-        Run lengths of ``exceed`` / ``release`` ending just before the first
-        sample.
-
-    Returns
-    -------
-    alarm : ndarray of bool
-    active, run_exceed, run_release
-        The state to carry into the next chunk (runs capped at delay + 1).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> index = np.array([0.1, 1.5, 0.8, 0.5, 0.2, 0.1])
-    >>> hysteresis(index > 1, index < 0.25)[0].astype(int).tolist()
-    [0, 1, 1, 1, 0, 0]
-    """
-    exceed = np.asarray(exceed, dtype=bool)
-    release = np.asarray(release, dtype=bool)
-    runs_up = _run_lengths(exceed, run_exceed)
-    runs_down = _run_lengths(release, run_release)
-    raise_ = runs_up > on_delay
-    clear = (runs_down > off_delay) & ~raise_
-    trigger = np.where(raise_, 1, np.where(clear, 0, -1))
-    index = np.arange(exceed.size)
-    latest = (
-        np.maximum.accumulate(np.where(trigger >= 0, index, -1))
-        if exceed.size
-        else index
-    )
-    alarm = np.where(latest >= 0, trigger[np.maximum(latest, 0)] == 1, active)
-    if exceed.size:
-        active = bool(alarm[-1])
-        run_exceed = int(min(runs_up[-1], on_delay + 1))
-        run_release = int(min(runs_down[-1], off_delay + 1))
-    return alarm.astype(bool), active, run_exceed, run_release
 
 
 def _precision(covariance: np.ndarray) -> np.ndarray:
@@ -398,18 +327,6 @@ class DriftAwareState:
 COMBINE_RULES = ("max", "mahalanobis")
 
 
-def _check_int(value: object, name: str, minimum: int) -> int:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | np.integer)
-        or value < minimum
-    ):
-        raise DataError(
-            f"{name} must be an integer of at least {minimum}; got {value!r}."
-        )
-    return int(value)
-
-
 @dataclass
 class _Scored:
     """Smoothed residuals and levels of one chunk (before any offset)."""
@@ -539,12 +456,12 @@ class DriftAwareMonitor(Detector):
     # -- parameters -------------------------------------------------------------
     def _checked(self) -> dict[str, Any]:
         out: dict[str, Any] = {
-            "order": _check_int(self.order, "order", 1),
-            "window": _check_int(self.window, "window", 1),
-            "n_folds": _check_int(self.n_folds, "n_folds", 2),
-            "on_delay": _check_int(self.on_delay, "on_delay", 0),
-            "off_delay": _check_int(self.off_delay, "off_delay", 0),
-            "relearn_hold": _check_int(self.relearn_hold, "relearn_hold", 0),
+            "order": check_int(self.order, "order", 1),
+            "window": check_int(self.window, "window", 1),
+            "n_folds": check_int(self.n_folds, "n_folds", 2),
+            "on_delay": check_int(self.on_delay, "on_delay", 0),
+            "off_delay": check_int(self.off_delay, "off_delay", 0),
+            "relearn_hold": check_int(self.relearn_hold, "relearn_hold", 0),
         }
         if self.combine not in COMBINE_RULES:
             raise DataError(

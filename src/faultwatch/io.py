@@ -331,9 +331,10 @@ class SavedModel:
     ----------
     monitor : Detector
         The fitted detector (any registered detector).
-    denoiser : WaveletDenoiser or None
-        Applied to the data before the monitor, when the model was fitted with
-        de-noising.
+    denoiser : CausalWaveletDenoiser, WaveletDenoiser or None
+        Applied to the data before the detector, when the model was fitted with
+        de-noising (the causal one by default; the thesis' offline one, which
+        uses later samples, only when asked for).
     time_column : str or None
         Name of the time column of the training data.
     metadata : dict
@@ -387,9 +388,14 @@ def load_model(path: str | Path) -> SavedModel:
         monitor = cls.from_dict(document["monitor"])
         denoiser = None
         if document.get("denoiser") is not None:
-            from .wavelets import WaveletDenoiser
+            from .wavelets import CausalWaveletDenoiser, WaveletDenoiser
 
-            denoiser = WaveletDenoiser.from_dict(document["denoiser"])
+            kinds = {cls.__name__: cls for cls in (WaveletDenoiser, CausalWaveletDenoiser)}
+            stored = document["denoiser"]
+            kind = stored.get("class", "WaveletDenoiser")
+            if kind not in kinds:
+                raise ModelFileError(f"{path}: unknown de-noiser {kind!r}.")
+            denoiser = kinds[kind].from_dict(stored)
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(f"{path}: corrupt model file ({exc!r}).") from None
     return SavedModel(

@@ -47,7 +47,7 @@ from scipy.signal import lfilter
 
 from ._base import Detector, Result, register_detector
 from ._validation import check_array, check_is_fitted, frame_to_array
-from .alarms import _hysteresis_kernel
+from .alarms import hysteresis
 from .exceptions import DataError
 
 __all__ = ["ResidualMonitor", "ResidualResult", "ResidualState"]
@@ -918,12 +918,18 @@ def _alarm_logic(
     above: int,
     below: int,
 ) -> tuple[np.ndarray, tuple[bool, int, int]]:
-    """On-delay, hysteresis and off-delay (:func:`faultwatch.alarms._hysteresis_kernel`).
+    """On-delay, hysteresis and off-delay (:func:`faultwatch.alarms.hysteresis`).
 
     An alarm starts after ``on_delay + 1`` consecutive exceedances and ends after
     ``off_delay + 1`` consecutive samples in the release region.
     """
-    alarm, in_alarm, above, below = _hysteresis_kernel(
-        exceed, release, on_delay, off_delay, in_alarm, above, below
+    alarm, in_alarm, above, below = hysteresis(
+        exceed,
+        release,
+        on_delay=on_delay,
+        off_delay=off_delay,
+        active=in_alarm,
+        run_exceed=above,
+        run_release=below,
     )
     return alarm, (in_alarm, above, below)

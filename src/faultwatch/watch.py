@@ -158,16 +158,18 @@ class Watcher:
         self.args = args
         saved = load_model(args.model)
         self.excluded = set((saved.metadata or {}).get("excluded_columns", []))
-        if saved.denoiser is not None and not args.ignore_denoiser:
+        from .wavelets import CausalWaveletDenoiser
+
+        denoiser = None
+        if isinstance(saved.denoiser, CausalWaveletDenoiser) and not args.ignore_denoiser:
+            denoiser = saved.denoiser  # the model's own causal de-noiser
+        elif saved.denoiser is not None and not args.ignore_denoiser:
             raise DataError(
                 f"{args.model} de-noises with the offline WaveletDenoiser, which is not "
-                "causal and cannot run on a stream. Fit a model without --denoise, or "
+                "causal and cannot run on a stream. Fit with --denoise (causal), or "
                 "pass --ignore-denoiser to monitor the raw rows."
             )
-        denoiser = None
         if args.causal_denoiser:
-            from .wavelets import CausalWaveletDenoiser
-
             try:
                 document = json.loads(Path(args.causal_denoiser).read_text())
             except (OSError, json.JSONDecodeError) as exc:

@@ -37,7 +37,7 @@ __all__ = ["add_parser"]
 #: The detector ``fit`` chooses when ``--method`` is not given, with and without
 #: ``--commands`` (see docs/detector.md for how each default was chosen).
 DEFAULT_METHOD_WITH_COMMANDS = "residual"
-DEFAULT_METHOD_WITHOUT_COMMANDS = "pca"
+DEFAULT_METHOD_WITHOUT_COMMANDS = "drift"
 
 #: CLI options that set a detector parameter of the same meaning, where the
 #: chosen detector has it: option attribute -> parameter name.
@@ -120,9 +120,10 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         runs = [run.drop(columns=dropped) for run in runs]
     denoiser = None
     if args.denoise:
-        from ..wavelets import WaveletDenoiser
+        from ..wavelets import CausalWaveletDenoiser, WaveletDenoiser
 
-        denoiser = WaveletDenoiser(wavelet=args.wavelet, level=args.wavelet_level)
+        kind = CausalWaveletDenoiser if args.denoise == "causal" else WaveletDenoiser
+        denoiser = kind(wavelet=args.wavelet, level=args.wavelet_level)
         denoiser.fit(runs[0] if len(runs) == 1 else _pooled(runs))
         runs = [denoiser.transform(run) for run in runs]
     detector = cls(**params).fit(runs if len(runs) > 1 else runs[0])
@@ -379,8 +380,13 @@ def add_parser(commands: Any) -> None:
     fit.add_argument("--param", action="append", type=_parse_param, metavar="NAME=VALUE",
                      help="any other parameter of the chosen detector (repeatable; the "
                      "value is read as JSON, e.g. --param lags=2 --param window=10)")
-    fit.add_argument("--denoise", action="store_true",
-                     help="wavelet de-noising before PCA (db4, 4 levels, soft; offline)")
+    fit.add_argument("--denoise", nargs="?", const="causal", choices=("causal", "offline"),
+                     default=None,
+                     help="wavelet de-noising before the detector (db4, 4 levels, soft): "
+                     "'causal' (the default of --denoise: each output sample uses past "
+                     "samples only, so monitor and watch never look ahead) or "
+                     "'offline' (the thesis' 5.2.2 whole-record de-noising, which uses "
+                     "later samples: for studies, not for live monitoring)")
     fit.add_argument("--wavelet", default="db4", help="wavelet for --denoise (default db4)")
     fit.add_argument("--wavelet-level", type=int, default=4,
                      help="decomposition level for --denoise (default 4)")

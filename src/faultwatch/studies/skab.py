@@ -38,7 +38,6 @@ digits, the numbers of SKAB's published predictions on the development subset.
 
 from __future__ import annotations
 
-import importlib
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -49,24 +48,8 @@ from typing import Any
 from ..exceptions import DataError
 
 
-class _OnFirstUse:
-    """A module imported on first attribute access.
-
-    NumPy and pandas are loaded only when a function here runs, so the command
-    line can build its parser with :func:`add_skab_parser` without loading the
-    numerical stack (``tests/test_layout.py``).
-    """
-
-    def __init__(self, name: str) -> None:
-        self._name = name
-
-    def __getattr__(self, attribute: str) -> Any:
-        module = importlib.import_module(self._name)
-        return getattr(module, attribute)
-
-
-np: Any = _OnFirstUse("numpy")
-pd: Any = _OnFirstUse("pandas")
+import numpy as np
+import pandas as pd
 
 __all__ = [
     "DEFAULT_DETECTORS",
@@ -80,7 +63,6 @@ __all__ = [
     "BinaryCounts",
     "ChangePointCounts",
     "SkabFile",
-    "add_skab_parser",
     "binary_counts",
     "change_point_counts",
     "discover_skab",
@@ -88,7 +70,6 @@ __all__ = [
     "nab_window_score",
     "predicted_change_points",
     "read_skab",
-    "run",
     "run_skab_benchmark",
     "score_predictions",
     "summary_rows",
@@ -1208,93 +1189,3 @@ def write_skab_outputs(
 # ---------------------------------------------------------------------------
 # command line
 # ---------------------------------------------------------------------------
-def add_skab_parser(subparsers: Any) -> Any:
-    """Add ``skab`` to the ``faultwatch benchmark`` sub-commands.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The sub-commands of ``faultwatch benchmark``.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        The ``skab`` parser (its handler is :func:`run`).
-    """
-    parser = subparsers.add_parser(
-        "skab",
-        help="SKAB (Skoltech Anomaly Benchmark) leaderboard protocol on a data folder",
-        description=(
-            "Fit each detector on the first 400 rows of every SKAB file, score the "
-            "rest with SKAB's leaderboard metrics (F1/FAR/MAR pooled, NAB "
-            "standard/LowFP/LowFN with a 60 s window), and write predictions, "
-            "skab.json, charts and skab.html."
-        ),
-    )
-    parser.add_argument(
-        "--data",
-        required=True,
-        metavar="DIR",
-        help="a SKAB data folder (valve1/, valve2/, other/, anomaly-free/)",
-    )
-    parser.add_argument("--out", required=True, metavar="OUT", help="output folder")
-    parser.add_argument(
-        "--published",
-        default=None,
-        metavar="DIR",
-        help="SKAB's published prediction files to rescore "
-        "(default DATA/published if present)",
-    )
-    parser.add_argument(
-        "--detectors",
-        default=None,
-        metavar="KEYS",
-        help="comma-separated subset of "
-        + ",".join(d[0] for d in DEFAULT_DETECTORS)
-        + " (default: all; the first is the one whose predictions "
-        "are written)",
-    )
-    parser.add_argument("--no-html", action="store_true", help="skip skab.html")
-    parser.add_argument("--quiet", action="store_true", help="no progress lines")
-    parser.set_defaults(handler=run)
-    return parser
-
-
-def run(args: Any) -> int:
-    """Handler of ``faultwatch benchmark skab``; returns the exit code."""
-    import sys
-
-    specs = list(DEFAULT_DETECTORS)
-    if args.detectors:
-        wanted = [k.strip() for k in args.detectors.split(",") if k.strip()]
-        known = {d[0]: d for d in DEFAULT_DETECTORS}
-        unknown = [k for k in wanted if k not in known]
-        if unknown:
-            raise DataError(
-                f"unknown detector(s) {unknown}; expected some of {list(known)}."
-            )
-        specs = [known[k] for k in wanted]
-    result = run_skab_benchmark(
-        args.data,
-        args.out,
-        detectors=specs,
-        published_dir=args.published,
-        progress=None if args.quiet else sys.stderr,
-        html=not args.no_html,
-    )
-    print(
-        markdown_table(
-            result, groups=("leaderboard", "valve1", "valve2", "other", "anomaly-free")
-        )
-    )
-    default = result["detectors"][result["default"]]
-    if "error" not in default:
-        lb = default["groups"]["leaderboard"]
-        verdict = "beats" if all(default["meets_targets"].values()) else "does not beat"
-        print(
-            f"\ndefault detector on the labelled files: F1 {_fmt(lb['f1'])}, FAR "
-            f"{_fmt(lb['far'])} %, NAB {_fmt(lb['nab_standard'])}: {verdict} every "
-            "published entry at once (F1 > 0.78, FAR < 13.55 %, NAB > 25.35)"
-        )
-    print(f"wrote {Path(args.out) / 'skab.json'}")
-    return 0

@@ -1,0 +1,1330 @@
+"""Identified low-order models and a Kalman filter: innovations as residuals.
+
+:class:`KalmanMonitor` (``faultwatch fit --method kalman``) learns, from
+fault-free runs, one output-error model per measured output, driven by the
+commanded plant inputs, and runs a time-varying Kalman filter on it. Its whitened
+innovations go into a MEWMA; the limit and the release level of the alarm come
+from cross-validated training statistics.
+
+1. **Identification (output-error, per output).** Each output is modelled as
+
+   ``y(k) = c + d'φ(u(k-1)) + Σ_i s_i(k)``, ``s_i(k+1) = p_i s_i(k) + (1 - p_i) b_i'φ(u(k))``
+
+   a Hammerstein model: ``φ`` holds each autoscaled plant input ``z`` and hinges
+   ``max(z - κ, 0)`` (dead bands, saturations, a curved steady-state map), and the
+   linear part has ``n_f`` real poles ``p_i = exp(-1/τ_i)``. For given poles the
+   model is linear in ``(c, d, b)``, so the simulation (output-error) fit is a
+   least-squares problem. The poles (greedily, one at a time, from a geometric grid
+   of time constants), their number and the hinge set are chosen by
+   cross-validation of the simulation error over contiguous blocks of the runs. Gram matrices of every candidate column
+   are formed once, so each candidate costs a small solve per fold.
+2. **Set-points are not plant inputs.** A command that an output tracks (a
+   set-point given with ``--commands setpoint,u_cmd``) is recognised (the output
+   stays within 2 % of its range of it on the median sample, and it is piecewise
+   constant) and not used to predict the plant: in closed loop the output follows
+   the set-point even when the sensor is faulty, so a model on the set-point would
+   hide sensor faults. The controller output, computed from the faulty reading,
+   carries the fault's effect; the plant model from it reveals it.
+3. **Kalman filter.** Each output's model is a small state-space system (one state
+   per pole). The filter starts from the steady state of the first command with a
+   covariance as large as the output's range, so a record that starts mid-operation
+   (a warm start, any level) or from rest is located from the data within a few of
+   the model's time constants. Process noise is set per output by a rule: the
+   steady-state filter keeps ``retention`` (80 %) of a persistent bias in the
+   innovation, i.e. the measurements correct the model only as much as a fault can
+   afford. The update is skipped for an innovation beyond ``protect`` standard
+   deviations (its covariance then grows), so a fault does not pull the state.
+4. **Statistic.** The innovations divided by their predicted standard deviation
+   go into a MEWMA (``ewma`` = λ); ``T² = z' Σ_z⁻¹ z`` with ``Σ_z`` the covariance
+   of ``z`` on the cross-validated training innovations.
+5. **Limits and alarm.** Each training fold is filtered by the model fitted
+   without it, started cold, as a new record. The limit is the ``quantile`` of
+   these cross-validated T² values where the held-out model interpolates (every
+   output inside the range of the other folds' data: a start-up held out is an
+   extrapolation the full model does not make; so are the model's settling time
+   and the MEWMA's memory after it), times a margin raised until the
+   alarm logic alarms on at most ``target_alarm_rate`` of them; the release level
+   is their ``release_quantile``. An alarm starts after ``on_delay + 1`` samples
+   above the limit and ends after ``off_delay + 1`` samples below the release
+   level (one fault, one alarm; normal operation ends it).
+
+Why no identification package: ``nfoursid`` (N4SID) needed 20 s for a 24 000-sample
+motor run, fits one linear model to one record (no offsets, dead bands or several
+runs) and returned a spurious slow pole (0.986 against the physical 0.89);
+python-control has Kalman gains but no identification; the equation-error (NARX)
+fits of ``sysidentpy`` are biased on oversampled, noisy data (a tank level moves
+1e-4 cm per sample under 0.03 cm of noise). The separable least squares here is
+exact for output error, handles several runs and takes seconds for a million rows.
+
+Every step of :meth:`KalmanMonitor.evaluate` is causal and carries its state
+(:class:`KalmanState`, JSON-able), so chunked scoring equals batch scoring.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+import pandas as pd
+from scipy.linalg import solve_discrete_are
+from scipy.signal import lfilter
+
+from ._base import Detector, Result, as_runs, register_detector
+from ._validation import check_array, frame_to_array
+from .exceptions import DataError
+from .sequential import HysteresisState, hysteresis, mewma
+
+__all__ = ["KalmanMonitor", "KalmanState"]
+
+
+# ---------------------------------------------------------------------------
+# state
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class KalmanState:
+    """What a stream carries between chunks (JSON-able through :meth:`to_dict`).
+
+    Attributes
+    ----------
+    x : list of list of float
+        Predicted model states of each output (one per pole).
+    P : list of list of list of float
+        Their covariance.
+    phi_last : list of float
+        Input basis of the previous command (the model's one-sample delay).
+    z : list of float
+        MEWMA state.
+    alarm : HysteresisState
+    n_seen : int
+    """
+
+    x: list[list[float]]
+    P: list[list[list[float]]]
+    phi_last: list[float]
+    z: list[float]
+    alarm: HysteresisState = field(default_factory=HysteresisState)
+    n_seen: int = 0
+    aux: list[list[float]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form."""
+        return {
+            "x": [list(map(float, v)) for v in self.x],
+            "P": [[list(map(float, row)) for row in m] for m in self.P],
+            "phi_last": list(map(float, self.phi_last)),
+            "z": list(map(float, self.z)),
+            "alarm": self.alarm.to_dict(),
+            "n_seen": int(self.n_seen),
+            "aux": [list(map(float, a)) for a in self.aux],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> KalmanState:
+        """Inverse of :meth:`to_dict`."""
+        try:
+            return cls(
+                x=[list(map(float, v)) for v in data["x"]],
+                P=[[list(map(float, row)) for row in m] for m in data["P"]],
+                phi_last=list(map(float, data["phi_last"])),
+                z=list(map(float, data["z"])),
+                alarm=HysteresisState.from_dict(data["alarm"]),
+                n_seen=int(data["n_seen"]),
+                aux=[list(map(float, a)) for a in data["aux"]],
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DataError(f"Corrupt KalmanMonitor state: {exc!r}.") from None
+
+    def copy(self) -> KalmanState:
+        return KalmanState.from_dict(self.to_dict())
+
+
+# ---------------------------------------------------------------------------
+# the per-output model
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class _OutputModel:
+    taus: np.ndarray  # (nf,) time constants [samples]
+    basis: np.ndarray  # (M,) bool: which basis columns the model uses
+    b: np.ndarray  # (nf, M) input weights of each pole (zeros where unused)
+    d: np.ndarray  # (M,) weights of phi(u(k-1))
+    c: float
+    noise: float  # measurement noise std (R = noise**2)
+    q: np.ndarray  # (nf,) process-noise variances (physics: (1,))
+    p0: float  # initial state variance
+    kind: str = "hammerstein"  # or "physics"
+    driver: int = -1  # physics: the output whose prediction drives this one
+    theta: np.ndarray = field(default_factory=lambda: np.zeros(3))  # physics (a, b, c)
+    floor: float = 0.0  # physics: smallest state for the linearisation
+    rho_tau: float = 1.0  # physics: low-pass time constant of the equilibrium check
+    rho_scale: float = np.inf  # physics: normal spread of the equilibrium residual
+    eq: np.ndarray = field(default_factory=lambda: np.zeros(0))  # sqrt(y) = eq0 q + eq1
+
+    @property
+    def poles(self) -> np.ndarray:
+        return np.exp(-1.0 / self.taus)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"taus": self.taus.tolist(), "basis": self.basis.astype(int).tolist(),
+                "b": self.b.tolist(), "d": self.d.tolist(), "c": float(self.c),
+                "noise": float(self.noise), "q": self.q.tolist(), "p0": float(self.p0),
+                "kind": self.kind, "driver": int(self.driver),
+                "theta": self.theta.tolist(), "floor": float(self.floor),
+                "rho_tau": float(self.rho_tau), "eq": self.eq.tolist(),
+                "rho_scale": float(self.rho_scale) if np.isfinite(self.rho_scale) else None}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> _OutputModel:
+        nf = len(data["taus"])
+        m = len(data["d"])
+        return cls(taus=np.asarray(data["taus"], dtype=np.float64).reshape(nf),
+                   basis=np.asarray(data["basis"], dtype=bool).reshape(m),
+                   b=np.asarray(data["b"], dtype=np.float64).reshape(nf, m),
+                   d=np.asarray(data["d"], dtype=np.float64).reshape(m),
+                   c=float(data["c"]), noise=float(data["noise"]),
+                   q=np.asarray(data["q"], dtype=np.float64).reshape(-1),
+                   p0=float(data["p0"]), kind=str(data["kind"]),
+                   driver=int(data["driver"]),
+                   theta=np.asarray(data["theta"], dtype=np.float64).reshape(3),
+                   floor=float(data["floor"]), rho_tau=float(data["rho_tau"]),
+                   eq=np.asarray(data["eq"], dtype=np.float64).reshape(-1),
+                   rho_scale=(np.inf if data["rho_scale"] is None
+                              else float(data["rho_scale"])))
+
+
+def _lowpass_regressor(phi: np.ndarray, pole: float, start: np.ndarray) -> np.ndarray:
+    """x(k) with x(0) = start and x(k+1) = p x(k) + (1 - p) phi(k), for each column."""
+    w, _ = lfilter([1.0 - pole], [1.0, -pole], phi, axis=0, zi=(pole * start)[None, :])
+    return np.vstack([start[None, :], w[:-1]])
+
+
+def _kalman_loop(
+    y: np.ndarray,
+    base: np.ndarray,
+    drive: np.ndarray,
+    poles: list[float],
+    q: list[float],
+    r: float,
+    protect: float,
+    x: list[float],
+    P: list[list[float]],
+) -> tuple[np.ndarray, np.ndarray, list[float], list[list[float]]]:
+    """Time-varying Kalman filter of one output's model (pure Python, per sample).
+
+    ``y`` (n,) measurements, ``base`` (n,) known part of the prediction, ``drive``
+    (n, nf) input to each state at each sample. Returns the whitened innovations,
+    the innovations and the final predicted state and covariance.
+    """
+    n = y.size
+    nf = len(poles)
+    eps = np.empty(n)
+    innov = np.empty(n)
+    yl = y.tolist()
+    bl = base.tolist()
+    x = list(x)
+    P = [list(row) for row in P]
+    sqrt = math.sqrt
+    if nf == 0:
+        for k in range(n):
+            e = yl[k] - bl[k]
+            innov[k] = e
+            eps[k] = e / sqrt(r)
+        return eps, innov, x, P
+    dl = drive.tolist()
+    rng = range(nf)
+    if nf == 1:
+        p1, q1 = poles[0], q[0]
+        x1, P11 = x[0], P[0][0]
+        for k in range(n):
+            e = yl[k] - bl[k] - x1
+            S = P11 + r
+            w = e / sqrt(S)
+            innov[k] = e
+            eps[k] = w
+            if -protect <= w <= protect:
+                g = P11 / S
+                x1 += g * e
+                P11 -= g * P11
+            x1 = p1 * x1 + dl[k][0]
+            P11 = p1 * p1 * P11 + q1
+        return eps, innov, [x1], [[P11]]
+    if nf == 2:
+        p1, p2 = poles
+        q1, q2 = q
+        x1, x2 = x
+        P11, P12, P22 = P[0][0], P[0][1], P[1][1]
+        for k in range(n):
+            e = yl[k] - bl[k] - x1 - x2
+            c1 = P11 + P12
+            c2 = P12 + P22
+            S = c1 + c2 + r
+            w = e / sqrt(S)
+            innov[k] = e
+            eps[k] = w
+            if -protect <= w <= protect:
+                g1 = c1 / S
+                g2 = c2 / S
+                x1 += g1 * e
+                x2 += g2 * e
+                P11 -= g1 * c1
+                P12 -= g1 * c2
+                P22 -= g2 * c2
+            dk = dl[k]
+            x1 = p1 * x1 + dk[0]
+            x2 = p2 * x2 + dk[1]
+            P11 = p1 * p1 * P11 + q1
+            P12 = p1 * p2 * P12
+            P22 = p2 * p2 * P22 + q2
+        return eps, innov, [x1, x2], [[P11, P12], [P12, P22]]
+    for k in range(n):  # general order
+        pred = bl[k] + sum(x)
+        e = yl[k] - pred
+        c = [sum(P[i]) for i in rng]
+        S = sum(c) + r
+        w = e / sqrt(S)
+        innov[k] = e
+        eps[k] = w
+        if -protect <= w <= protect:
+            g = [ci / S for ci in c]
+            x = [x[i] + g[i] * e for i in rng]
+            P = [[P[i][j] - g[i] * c[j] for j in rng] for i in rng]
+        dk = dl[k]
+        x = [poles[i] * x[i] + dk[i] for i in rng]
+        P = [[poles[i] * poles[j] * P[i][j] + (q[i] if i == j else 0.0) for j in rng]
+             for i in rng]
+    return eps, innov, x, P
+
+
+def _ekf_loop(
+    y: np.ndarray,
+    v: np.ndarray,
+    theta: tuple[float, float, float],
+    floor: float,
+    q: float,
+    r: float,
+    protect: float,
+    x: float,
+    P: float,
+    anchor: np.ndarray | None = None,
+    need: int = 1,
+    count: int = 0,
+) -> tuple[np.ndarray, np.ndarray, float, float, int]:
+    """Extended Kalman filter of a physics-shaped output (pure Python, per sample).
+
+    State equation ``x(k+1) = x(k) + a v(k) + b sqrt(max(x(k), 0)) + c`` (an outflow
+    through a valve, ``b < 0``); measurement ``y = x + noise``. The slope of the
+    square root is taken at ``max(x, floor)``. When the innovation has been beyond
+    ``protect`` (update skipped) with ``anchor`` True for ``need`` samples in a row
+    (the plant found consistent again by a memoryless check), the state is
+    re-anchored at the measurement. ``count`` carries that run length.
+    """
+    a, b, c = theta
+    n = y.size
+    eps = np.empty(n)
+    innov = np.empty(n)
+    yl = y.tolist()
+    vl = v.tolist()
+    al = anchor.tolist() if anchor is not None else [False] * n
+    sqrt = math.sqrt
+    for k in range(n):
+        e = yl[k] - x
+        S = P + r
+        w = e / sqrt(S)
+        innov[k] = e
+        eps[k] = w
+        if -protect <= w <= protect:
+            g = P / S
+            x += g * e
+            P -= g * P
+            count = 0
+        elif al[k]:
+            count += 1
+            if count >= need:
+                x = yl[k]
+                P = r
+                count = 0
+        else:
+            count = 0
+        root = sqrt(x if x > floor else floor)
+        F = 1.0 + 0.5 * b / root
+        x = x + a * vl[k] + b * (sqrt(x) if x > 0.0 else 0.0) + c
+        P = F * F * P + q
+    return eps, innov, x, P, count
+
+
+def _simulate_physics(v: np.ndarray, theta, x0: float, low: float, high: float
+                      ) -> np.ndarray:
+    """Open-loop simulation of a physics-shaped output, kept within [low, high]."""
+    a, b, c = (float(t) for t in theta)
+    out = np.empty(v.size)
+    vl = v.tolist()
+    x = float(x0)
+    sqrt = math.sqrt
+    for k in range(v.size):
+        out[k] = x
+        x = x + a * vl[k] + b * (sqrt(x) if x > 0.0 else 0.0) + c
+        x = low if x < low else (high if x > high else x)
+    return out
+
+
+def _retention(poles: np.ndarray, q: np.ndarray, r: float) -> float:
+    """Share of a persistent output bias the steady-state filter keeps in its innovation."""
+    nf = poles.size
+    A = np.diag(poles)
+    C = np.ones((1, nf))
+    P = solve_discrete_are(A.T, C.T, np.diag(q), np.array([[r]]))
+    S = float((C @ P @ C.T)[0, 0]) + r
+    kf = (P @ C.T).ravel() / S
+    h1 = 1.0 + float(np.sum(poles * kf / (1.0 - poles)))
+    return 1.0 / h1
+
+
+def _process_noise(poles: np.ndarray, r: float, retention: float) -> np.ndarray:
+    """Process-noise variances ``s (1 - p_i²) r`` with ``s`` set so that the
+    steady-state filter keeps ``retention`` of a persistent bias (bisection)."""
+    if poles.size == 0:
+        return np.zeros(0)
+    shape = (1.0 - poles**2) * r
+    if retention >= 1.0:
+        return np.zeros_like(shape)
+    lo, hi = -12.0, 6.0
+    if _retention(poles, shape * 10**lo, r) < retention:
+        return shape * 10**lo
+    if _retention(poles, shape * 10**hi, r) >= retention:
+        return shape * 10**hi
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if _retention(poles, shape * 10**mid, r) >= retention:
+            lo = mid
+        else:
+            hi = mid
+    return shape * 10**lo
+
+
+def _robust_noise(r: np.ndarray) -> float:
+    """White-noise std from the first differences (insensitive to slow model error)."""
+    diff = np.diff(r)
+    if diff.size < 2:
+        return float(np.std(r)) or 1e-12
+    mad = float(np.median(np.abs(diff - np.median(diff))))
+    sd = mad / 0.6744897501960817 / math.sqrt(2.0)
+    if sd <= 0:
+        sd = float(np.std(diff)) / math.sqrt(2.0)
+    return max(sd, 1e-12)
+
+
+# ---------------------------------------------------------------------------
+# the detector
+# ---------------------------------------------------------------------------
+
+
+@register_detector
+class KalmanMonitor(Detector):
+    """Identified output-error models, a Kalman filter and a MEWMA of its innovations.
+
+    Parameters
+    ----------
+    inputs : sequence of str
+        The commanded columns (``--commands``): plant inputs such as ``u_cmd``, and
+        set-points if given (recognised and not used to predict the plant).
+    exclude : sequence of str
+        Columns that are neither commands nor monitored outputs.
+    max_poles : int, default 2
+        Largest number of poles per output model (chosen by cross-validation).
+    n_knots : int, default 7
+        Hinge knots of the full input basis (quantiles of the training inputs);
+        the cross-validation also tries 3 knots and none.
+    ewma : float, default 0.2
+        MEWMA weight λ.
+    retention : float, default 0.8
+        Share of a persistent bias the steady-state filter keeps in its innovation;
+        sets the process noise of each output (1.0: no process noise).
+    protect : float, default 4.0
+        Skip the measurement update of an output whose whitened innovation is
+        beyond this many standard deviations.
+    clip : float, default 8.0
+        Whitened innovations enter the MEWMA limited to this many standard
+        deviations, so that it forgets a large fault within a few samples.
+    quantile : float, default 0.999
+        Quantile of each fold's cross-validated T² that sets the limit.
+    margin : float, default 1.0
+        Smallest factor on the pooled cross-validated quantile; raised in steps of
+        5 % until the alarm logic on the cross-validated training statistics alarms
+        on at most ``target_alarm_rate`` of the samples.
+    target_alarm_rate : float, default 0.001
+    release_quantile : float, default 0.99
+        Quantile of the cross-validated T² below which an alarm may end.
+    on_delay : int, default 2
+    off_delay : int, default 5
+    n_folds : int, default 5
+        Cross-validation folds: fold ``f`` holds the ``f``-th of ``n_folds``
+        contiguous blocks of every run.
+
+    Attributes
+    ----------
+    inputs_ : list of str
+        The command columns read.
+    plant_inputs_ : list of str
+        The commands that drive the models (set-points removed).
+    references_ : list of str
+        Commands recognised as set-points.
+    outputs_ : list of str
+    models_ : list of _OutputModel
+    precision_ : ndarray
+        Inverse covariance of the MEWMA vector.
+    limit_, release_ : float
+    cv_ : dict
+        Cross-validation record (chosen time constants, knots, CV errors).
+    """
+
+    method: ClassVar[str] = "kalman"
+    state_type: ClassVar[type] = KalmanState
+    needs_commands: ClassVar[bool] = True
+    fitted_attribute: ClassVar[str] = "models_"
+
+    def __init__(
+        self,
+        *,
+        inputs: Sequence[str] = ("u_cmd",),
+        exclude: Sequence[str] = ("time", "timestamp", "setpoint"),
+        max_poles: int = 2,
+        n_knots: int = 7,
+        ewma: float = 0.2,
+        retention: float = 0.8,
+        protect: float = 4.0,
+        clip: float = 8.0,
+        quantile: float = 0.999,
+        margin: float = 1.0,
+        target_alarm_rate: float = 0.001,
+        release_quantile: float = 0.99,
+        on_delay: int = 2,
+        off_delay: int = 5,
+        n_folds: int = 5,
+    ) -> None:
+        self.inputs = inputs
+        self.exclude = exclude
+        self.max_poles = max_poles
+        self.n_knots = n_knots
+        self.ewma = ewma
+        self.retention = retention
+        self.protect = protect
+        self.clip = clip
+        self.quantile = quantile
+        self.margin = margin
+        self.target_alarm_rate = target_alarm_rate
+        self.release_quantile = release_quantile
+        self.on_delay = on_delay
+        self.off_delay = off_delay
+        self.n_folds = n_folds
+
+    # -- columns ----------------------------------------------------------------
+    def _split_fit(self, frame: pd.DataFrame) -> tuple[list[str], list[str]]:
+        columns = [str(c) for c in frame.columns]
+        inputs = [str(c) for c in self.inputs]
+        missing = [c for c in inputs if c not in columns]
+        if missing:
+            raise DataError(
+                f"Command column(s) {missing} not in the data (columns: {columns}). "
+                "Name the commanded inputs with --commands."
+            )
+        excluded = set(map(str, self.exclude)) - set(inputs)
+        outputs = [c for c in columns if c not in inputs and c not in excluded]
+        if not outputs:
+            raise DataError("No measured outputs left to monitor besides the commands.")
+        return inputs, outputs
+
+    def _arrays(self, X: object) -> tuple[np.ndarray, np.ndarray, pd.Index | None]:
+        """Commands and outputs of a record in model column order."""
+        names = [*self.inputs_, *self.outputs_]
+        if isinstance(X, np.ndarray):
+            array = np.atleast_2d(np.asarray(X, dtype=np.float64))
+            if array.ndim != 2 or array.shape[1] != len(names):
+                raise DataError(f"X has shape {np.shape(X)}; expected (n, {len(names)}) "
+                                f"columns {names}.")
+            array = check_array(array, name="X", feature_names=names)
+            index = None
+        elif isinstance(X, pd.DataFrame):
+            columns = [str(c) for c in X.columns]
+            missing = [c for c in names if c not in columns]
+            if missing:
+                raise DataError(
+                    f"The data lacks variable(s) {missing} of the model (expects {names})."
+                )
+            extra = [c for c in columns if c not in names and c not in set(self.exclude)]
+            if extra:
+                raise DataError(
+                    f"Column(s) {extra} are not in the model (expects {names}). Remove "
+                    "them or pass --ignore-extra."
+                )
+            frame = X.copy()
+            frame.columns = columns
+            array = check_array(frame_to_array(frame[names]), name="X", feature_names=names)
+            index = X.index
+        else:
+            raise DataError("KalmanMonitor needs a DataFrame with named columns or an "
+                            "array in the model's column order.")
+        m = len(self.inputs_)
+        return array[:, :m], array[:, m:], index
+
+    @property
+    def feature_names_in_(self) -> np.ndarray:
+        """Variables the model reads: the commands, then the outputs."""
+        self.check_fitted()
+        return np.asarray([*self.inputs_, *self.outputs_], dtype=object)
+
+    def blame_names(self) -> list[str]:
+        """Blame is per monitored output."""
+        self.check_fitted()
+        return list(self.outputs_)
+
+    # -- basis ------------------------------------------------------------------
+    def _phi(self, u: np.ndarray) -> np.ndarray:
+        """Input basis: each autoscaled plant input and its hinges."""
+        v = u[:, self.plant_index_]
+        z = (v - self.input_mean_) / self.input_scale_
+        parts = [z]
+        for k in range(self.knots_.shape[0]):
+            parts.append(np.maximum(z - self.knots_[k], 0.0))
+        return np.hstack(parts)
+
+    def _basis_sets(self) -> list[np.ndarray]:
+        """Candidate column masks: no hinges, every other knot pair (3 of 7), all."""
+        m = len(self.plant_index_)
+        n_k = self.knots_.shape[0]
+        sets = []
+        for keep in (set(), set(range(1, n_k, 2)), set(range(n_k))):
+            mask = np.zeros(m * (1 + n_k), dtype=bool)
+            mask[:m] = True
+            for k in keep:
+                mask[m * (1 + k): m * (2 + k)] = True
+            if not any((mask == s).all() for s in sets):
+                sets.append(mask)
+        return sets
+
+    # -- fitting ----------------------------------------------------------------
+    def _check_params(self) -> None:
+        if not 0 < float(self.ewma) <= 1:
+            raise DataError(f"ewma must lie in (0, 1]; got {self.ewma}.")
+        if not 0.5 < float(self.quantile) < 1:
+            raise DataError(f"quantile must lie in (0.5, 1); got {self.quantile}.")
+        if not 0 < float(self.retention) <= 1:
+            raise DataError(f"retention must lie in (0, 1]; got {self.retention}.")
+        if int(self.max_poles) < 0 or int(self.n_knots) < 0:
+            raise DataError("max_poles and n_knots must be >= 0.")
+        if float(self.protect) <= 0:
+            raise DataError(f"protect must be > 0; got {self.protect}.")
+
+    def _references(self, u: np.ndarray, y: np.ndarray) -> list[int]:
+        """Indices of commands that an output tracks (set-points)."""
+        refs = []
+        for i in range(u.shape[1]):
+            steps = np.mean(np.diff(u[:, i]) != 0) if u.shape[0] > 1 else 1.0
+            if steps > 0.05:
+                continue
+            for j in range(y.shape[1]):
+                span = np.quantile(y[:, j], 0.99) - np.quantile(y[:, j], 0.01)
+                if span > 0 and np.median(np.abs(y[:, j] - u[:, i])) <= 0.02 * span:
+                    refs.append(i)
+                    break
+        return refs
+
+    def _folds(self, lengths: list[int]) -> list[list[tuple[int, int, int]]]:
+        """Per run, its (start, end, fold) blocks: ``n_folds`` contiguous blocks of
+        every run, fold ``f`` holding the ``f``-th block of each run. Each fold's
+        model then sees every regime of the training data (each noise level, open
+        and closed loop, the steady part of a start-up) but not the held-out
+        stretch, which it filters from a cold start in mid-operation."""
+        k = max(int(self.n_folds), 2)
+        out = []
+        for n in lengths:
+            edges = np.linspace(0, n, k + 1).astype(int)
+            out.append([(int(edges[i]), int(edges[i + 1]), i) for i in range(k)
+                        if edges[i + 1] > edges[i]])
+        return out
+
+    def _tau_grid(self, longest: int) -> np.ndarray:
+        top = max(min(longest / 4.0, 2.0**17), 2.0)
+        n = int(np.floor(2 * np.log2(top / 0.5))) + 1
+        return 0.5 * 2.0 ** (np.arange(n) / 2.0)
+
+    def fit(self, X: object, y: object = None) -> KalmanMonitor:
+        """Identify the models and learn the limits from fault-free runs.
+
+        Parameters
+        ----------
+        X : DataFrame or list of DataFrame
+            Fault-free runs covering the operating envelope (levels, step sizes and
+            directions, the noise levels; a start-up if records may start at rest).
+        y : ignored
+
+        Returns
+        -------
+        self
+        """
+        self._check_params()
+        frames = as_runs(X)
+        if not all(isinstance(f, pd.DataFrame) for f in frames):
+            raise DataError("KalmanMonitor needs DataFrames (named columns) to fit.")
+        inputs, outputs = self._split_fit(frames[0])
+        for frame in frames[1:]:
+            if self._split_fit(frame)[1] != outputs:
+                raise DataError("All training runs must have the same columns.")
+        self.inputs_, self.outputs_ = inputs, outputs
+        runs = []
+        for frame in frames:
+            cols = [str(c) for c in frame.columns]
+            f = frame.copy()
+            f.columns = cols
+            arr = check_array(frame_to_array(f[[*inputs, *outputs]]), name="training run",
+                              feature_names=[*inputs, *outputs], min_samples=50)
+            runs.append((arr[:, : len(inputs)], arr[:, len(inputs):]))
+        u_all = np.vstack([r[0] for r in runs])
+        y_all = np.vstack([r[1] for r in runs])
+        constant = [name for name, sd in zip(outputs, y_all.std(axis=0), strict=True)
+                    if not sd > 0]
+        if constant:
+            raise DataError(f"Output column(s) {constant} are constant in the training "
+                            "data; leave them out with --exclude.")
+        refs = self._references(u_all, y_all)
+        plant = [i for i in range(len(inputs)) if i not in refs] or list(range(len(inputs)))
+        self.references_ = [inputs[i] for i in refs if i not in plant]
+        self.plant_index_ = np.asarray(plant, dtype=int)
+        self.plant_inputs_ = [inputs[i] for i in plant]
+        v = u_all[:, self.plant_index_]
+        self.input_mean_ = v.mean(axis=0)
+        self.input_scale_ = v.std(axis=0)
+        if np.any(self.input_scale_ <= 1e-12):
+            raise DataError(f"The command(s) {self.plant_inputs_} are constant in the "
+                            "training data; the model needs them to vary.")
+        z = (v - self.input_mean_) / self.input_scale_
+        n_k = int(self.n_knots)
+        self.knots_ = (np.quantile(z, np.linspace(0.02, 0.98, n_k), axis=0)
+                       if n_k else np.zeros((0, z.shape[1])))
+        self.output_range_ = np.vstack([y_all.min(axis=0), y_all.max(axis=0)])
+        self._identify(runs)
+        self._calibrate(runs)
+        return self
+
+    # identification --------------------------------------------------------------
+    def _design(self, runs, starts, taus, folds, step):
+        """Subsampled regressors of every candidate column, and fold labels."""
+        blocks_X, blocks_Y, labels = [], [], []
+        for (u, y), start, run_folds in zip(runs, starts, folds, strict=True):
+            phi = self._phi(u)
+            phi0 = self._phi(start[None, :])[0]
+            rows = np.arange(0, u.shape[0], step)
+            cols = [np.ones((rows.size, 1))]
+            lagged = np.vstack([phi0[None, :], phi[:-1]])
+            cols.append(lagged[rows])
+            for tau in taus:
+                cols.append(_lowpass_regressor(phi, float(np.exp(-1.0 / tau)), phi0)[rows])
+            blocks_X.append(np.hstack(cols))
+            blocks_Y.append(y[rows])
+            lab = np.empty(rows.size, dtype=int)
+            for a, b, f in run_folds:
+                lab[(rows >= a) & (rows < b)] = f
+            labels.append(lab)
+        return np.vstack(blocks_X), np.vstack(blocks_Y), np.concatenate(labels)
+
+    def _identify(self, runs) -> None:
+        lengths = [u.shape[0] for u, _ in runs]
+        folds = self._folds(lengths)
+        n_folds = max(f for rf in folds for _, _, f in rf) + 1
+        taus = self._tau_grid(max(lengths))
+        total_rows = sum(lengths)
+        step = max(1, int(np.ceil(total_rows / 60_000)))
+        M = self._phi(runs[0][0][:1]).shape[1]
+        starts = [u[0][None, :][0] for u, _ in runs]
+        sets = self._basis_sets()
+        for _ in range(2):  # second pass: re-choose the start of each run
+            Xd, Yd, lab = self._design(runs, starts, taus, folds, step)
+            G = np.zeros((n_folds, Xd.shape[1], Xd.shape[1]))
+            H = np.zeros((n_folds, Xd.shape[1], Yd.shape[1]))
+            YY = np.zeros((n_folds, Yd.shape[1]))
+            for f in range(n_folds):
+                rows = lab == f
+                G[f] = Xd[rows].T @ Xd[rows]
+                H[f] = Xd[rows].T @ Yd[rows]
+                YY[f] = np.sum(Yd[rows] ** 2, axis=0)
+            Gt, Ht = G.sum(axis=0), H.sum(axis=0)
+            choice = [self._select(Gt, Ht, G, H, YY, j, taus, M, sets)
+                      for j in range(Yd.shape[1])]
+            self._set_models(Gt, Ht, choice, taus, M)
+            new_starts = [self._choose_start(u, y) for u, y in runs]
+            if all(np.array_equal(a, b) for a, b in zip(new_starts, starts, strict=True)):
+                break
+            starts = new_starts
+        self.starts_ = starts
+        self._physics(runs, folds, n_folds, [c[2] for c in choice])
+        self.cv_ = {
+            "kinds": [m.kind for m in self.models_],
+            "drivers": [int(m.driver) for m in self.models_],
+            "taus": [m.taus.tolist() for m in self.models_],
+            "knots": [int(m.basis.sum() // max(len(self.plant_index_), 1) - 1)
+                      for m in self.models_],
+            "cv_rmse_hammerstein": [float(c[3]) for c in choice],
+            "cv_rmse": [float(math.sqrt(e)) for e in self._cv_mse],
+            "row_step": int(step),
+            "folds": int(n_folds),
+        }
+
+    def _physics(self, runs, folds, n_folds: int, hammerstein_mse: list[float]) -> None:
+        """Replace an output's model by the physics-shaped one where cross-validation
+        says so: ``y(k+1) = y(k) + a ŷ_l(k) + b sqrt(y(k)) + c`` with ``ŷ_l`` the
+        command-driven prediction of another output (a level fed by a flow and
+        drained through a valve). Fitted by least squares on the differences of
+        block means (equation error on averaged data: the noise of a slow output
+        averages out), scored by simulating each held-out fold."""
+        p = len(self.models_)
+        self._cv_mse = list(hammerstein_mse)
+        self._physics_grams: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
+        if p < 2:
+            return
+        sims = [self._simulate(u, s) for (u, _), s in zip(runs, self.starts_, strict=True)]
+        total = sum(u.shape[0] for u, _ in runs)
+        B = max(1, int(round(total / 20_000)))
+        candidates = []
+        for j in range(p):
+            span = float(self.output_range_[1, j] - self.output_range_[0, j]) or 1.0
+            low = float(self.output_range_[0, j]) - span
+            high = float(self.output_range_[1, j]) + span
+            for l in range(p):
+                if l == j:
+                    continue
+                G = np.zeros((n_folds, 3, 3))
+                h = np.zeros((n_folds, 3))
+                for (u, y), sim, run_folds in zip(runs, sims, folds, strict=True):
+                    for a, b, f in run_folds:
+                        nb = (b - a) // B
+                        if nb < 3:
+                            continue
+                        yb = y[a: a + nb * B, j].reshape(nb, B).mean(axis=1)
+                        vb = sim[a: a + nb * B, l].reshape(nb, B).mean(axis=1)
+                        X = np.column_stack([vb[:-1], np.sqrt(np.maximum(yb[:-1], 0.0)),
+                                             np.ones(nb - 1)])
+                        G[f] += X.T @ X
+                        h[f] += X.T @ np.diff(yb)
+                theta = self._solve(G.sum(axis=0), h.sum(axis=0)) / B
+                if not theta[1] < 0:
+                    continue
+                rss = count = 0.0
+                for (u, y), sim, run_folds in zip(runs, sims, folds, strict=True):
+                    for a, b, f in run_folds:
+                        th = self._solve(G.sum(axis=0) - G[f], h.sum(axis=0) - h[f]) / B
+                        if not th[1] < 0:
+                            rss = np.inf
+                            break
+                        out = _simulate_physics(sim[a:b, l], th, y[a, j], low, high)
+                        rss += float(np.sum((y[a:b, j] - out) ** 2))
+                        count += b - a
+                mse = rss / max(count, 1.0)
+                if mse < self._cv_mse[j]:
+                    candidates.append((mse / self._cv_mse[j], j, l, theta, mse, (G, h, B)))
+        drivers: set[int] = set()
+        physics: set[int] = set()
+        for _, j, l, theta, mse, grams in sorted(candidates, key=lambda c: c[0]):
+            if j in physics or j in drivers or l in physics:
+                continue
+            old = self.models_[j]
+            median = float(np.median(np.concatenate([y[:, j] for _, y in runs])))
+            self.models_[j] = _OutputModel(
+                taus=np.zeros(0), basis=old.basis, b=np.zeros((0, old.d.size)),
+                d=np.zeros(old.d.size), c=0.0, noise=1.0, q=np.zeros(1), p0=old.p0,
+                kind="physics", driver=l, theta=np.asarray(theta, dtype=np.float64),
+                floor=max(0.05 * abs(median), 1e-9))
+            self._cv_mse[j] = mse
+            self._physics_grams[j] = grams
+            physics.add(j)
+            drivers.add(l)
+
+    def _order(self) -> list[int]:
+        """Outputs in filtering order: command-driven models before those they drive."""
+        first = [j for j, m in enumerate(self.models_) if m.kind != "physics"]
+        return first + [j for j, m in enumerate(self.models_) if m.kind == "physics"]
+
+    @staticmethod
+    def _physics_pole(m: _OutputModel, level: float) -> float:
+        return 1.0 + 0.5 * float(m.theta[1]) / math.sqrt(max(level, m.floor))
+
+    @staticmethod
+    def _columns(k_taus: list[int], basis: np.ndarray, M: int) -> np.ndarray:
+        cols = [0]
+        cols += [1 + i for i in np.flatnonzero(basis)]
+        for t in k_taus:
+            cols += [1 + M + t * M + i for i in np.flatnonzero(basis)]
+        return np.asarray(cols, dtype=int)
+
+    @staticmethod
+    def _solve(G: np.ndarray, h: np.ndarray) -> np.ndarray:
+        A = G.copy()
+        A[np.diag_indices_from(A)] += 1e-10 * np.trace(A) / A.shape[0] + 1e-300
+        try:
+            return np.linalg.solve(A, h)
+        except np.linalg.LinAlgError:
+            return np.linalg.lstsq(A, h, rcond=None)[0]
+
+    def _cv_error(self, cols, G, H, YY, Gt, Ht, j) -> float:
+        ix = np.ix_(cols, cols)
+        total = 0.0
+        count = 0
+        for f in range(G.shape[0]):
+            Gf = G[f][ix]
+            if Gf[0, 0] <= 0:
+                continue
+            w = self._solve(Gt[ix] - Gf, Ht[cols, j] - H[f][cols, j])
+            rss = YY[f, j] - 2.0 * w @ H[f][cols, j] + w @ Gf @ w
+            total += max(rss, 0.0)
+            count += Gf[0, 0]
+        return total / max(count, 1.0)
+
+    def _select(self, Gt, Ht, G, H, YY, j, taus, M, sets):
+        best = None
+        for basis in sets:
+            chosen: list[int] = []
+            err = self._cv_error(self._columns(chosen, basis, M), G, H, YY, Gt, Ht, j)
+            while len(chosen) < int(self.max_poles):
+                trial = [(self._cv_error(self._columns([*chosen, t], basis, M), G, H, YY,
+                                         Gt, Ht, j), t)
+                         for t in range(taus.size) if t not in chosen]
+                e, t = min(trial)
+                if e >= err * 0.99:
+                    break
+                chosen.append(t)
+                err = e
+            if best is None or err < best[2] * 0.99:
+                best = (sorted(chosen, key=lambda t: taus[t]), basis, err, math.sqrt(err))
+        return best
+
+    def _set_models(self, Gt, Ht, choice, taus, M) -> None:
+        models = []
+        for j, (chosen, basis, _, _) in enumerate(choice):
+            cols = self._columns(chosen, basis, M)
+            w = self._solve(Gt[np.ix_(cols, cols)], Ht[cols, j])
+            full = np.zeros(1 + M + len(chosen) * M)
+            sel = np.flatnonzero(basis)
+            full[0] = w[0]
+            d = np.zeros(M)
+            d[sel] = w[1: 1 + sel.size]
+            b = np.zeros((len(chosen), M))
+            for i in range(len(chosen)):
+                b[i, sel] = w[1 + sel.size * (1 + i): 1 + sel.size * (2 + i)]
+            span = float(self.output_range_[1, j] - self.output_range_[0, j]) or 1.0
+            models.append(_OutputModel(taus=np.asarray([taus[t] for t in chosen]),
+                                       basis=basis.copy(), b=b, d=d, c=float(w[0]),
+                                       noise=1.0, q=np.zeros(len(chosen)), p0=span**2))
+        self.models_ = models
+
+    def _steady_output(self, u0: np.ndarray) -> np.ndarray:
+        phi = self._phi(u0[None, :])[0]
+        out = np.array([m.c + m.d @ phi + float(np.sum(m.b @ phi)) for m in self.models_])
+        for j, m in enumerate(self.models_):
+            if m.kind == "physics":
+                a, b, c = m.theta
+                flow = a * out[m.driver] + c
+                out[j] = (flow / -b) ** 2 if flow > 0 else 0.0
+        return out
+
+    def _choose_start(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The run starts at steady state of its first command, or at rest (input 0),
+        whichever explains the first measured sample better."""
+        span = np.maximum(self.output_range_[1] - self.output_range_[0], 1e-12)
+        first = u[0].copy()
+        rest = np.zeros_like(first)
+        e_first = np.sum(((y[0] - self._steady_output(first)) / span) ** 2)
+        e_rest = np.sum(((y[0] - self._steady_output(rest)) / span) ** 2)
+        return rest if e_rest < e_first else first
+
+    # simulation / filtering ---------------------------------------------------------
+    def _simulate(self, u: np.ndarray, start: np.ndarray) -> np.ndarray:
+        """Open-loop (output-error) prediction of every output from the commands."""
+        phi = self._phi(u)
+        phi0 = self._phi(start[None, :])[0]
+        lagged = np.vstack([phi0[None, :], phi[:-1]])
+        out = np.empty((u.shape[0], len(self.models_)))
+        steady = None
+        for j in self._order():
+            m = self.models_[j]
+            if m.kind == "physics":
+                if steady is None:
+                    steady = self._steady_output(start)
+                span = float(self.output_range_[1, j] - self.output_range_[0, j]) or 1.0
+                out[:, j] = _simulate_physics(out[:, m.driver], m.theta, steady[j],
+                                              float(self.output_range_[0, j]) - span,
+                                              float(self.output_range_[1, j]) + span)
+                continue
+            pred = m.c + lagged @ m.d
+            for i, p in enumerate(m.poles):
+                pred = pred + _lowpass_regressor(phi @ m.b[i][:, None], float(p),
+                                                 np.array([phi0 @ m.b[i]]))[:, 0]
+            out[:, j] = pred
+        return out
+
+    def _initial_state(self, u0: np.ndarray) -> KalmanState:
+        phi0 = self._phi(u0[None, :])[0]
+        xs, Ps = [], []
+        steady = self._steady_output(u0)
+        for j, m in enumerate(self.models_):
+            if m.kind == "physics":
+                xs.append([float(steady[j])])
+                Ps.append([[m.p0]])
+                continue
+            xs.append([float(m.b[i] @ phi0) for i in range(m.taus.size)])
+            Ps.append([[m.p0 if i == j else 0.0 for j in range(m.taus.size)]
+                       for i in range(m.taus.size)])
+        p = len(self.models_)
+        return KalmanState(x=xs, P=Ps, phi_last=phi0.tolist(), z=[0.0] * p,
+                           aux=[[] for _ in range(p)])
+
+    def _filter(self, u: np.ndarray, y: np.ndarray, state: KalmanState):
+        """Whitened innovations of every output; the new filter part of the state."""
+        phi = self._phi(u)
+        lagged = np.vstack([np.asarray(state.phi_last)[None, :], phi[:-1]])
+        eps = np.empty_like(y)
+        innov = np.empty_like(y)
+        p = len(self.models_)
+        xs: list[Any] = [None] * p
+        Ps: list[Any] = [None] * p
+        aux: list[list[float]] = [list(a) for a in state.aux]
+        for j in self._order():
+            m = self.models_[j]
+            if m.kind == "physics":
+                v = y[:, m.driver] - innov[:, m.driver]  # the driver's prediction
+                others = [i for i in range(p) if i != j and self.models_[i].kind != "physics"]
+                normal = np.all(np.abs(eps[:, others]) <= float(self.protect), axis=1)
+                rho, lp = self._equilibrium(m, y[:, j], y[:, m.driver], state.aux[j][:2])
+                # re-anchor only after 3 low-pass time constants of consistency while
+                # locked out (the low-pass lags a new fault's onset)
+                carry = int(state.aux[j][2]) if len(state.aux[j]) > 2 else 0
+                need = int(np.ceil(3.0 * m.rho_tau))
+                # consistent: within the band the filter could not protect anyway
+                band = max(3.0 * m.rho_scale, float(self.protect) * m.noise)
+                anchor = normal & (np.abs(rho) <= band)
+                e, r, x1, P1, count = _ekf_loop(
+                    y[:, j], v, tuple(m.theta), m.floor, float(m.q[0]), m.noise**2,
+                    float(self.protect), state.x[j][0], state.P[j][0][0], anchor, need,
+                    carry)
+                aux[j] = [*lp, float(count)]
+                eps[:, j] = e
+                innov[:, j] = r
+                xs[j] = [x1]
+                Ps[j] = [[P1]]
+                continue
+            poles = m.poles
+            base = m.c + lagged @ m.d
+            drive = (phi @ m.b.T) * (1.0 - poles)[None, :]
+            e, r, x, P = _kalman_loop(y[:, j], base, drive, poles.tolist(), m.q.tolist(),
+                                      m.noise**2, float(self.protect), state.x[j],
+                                      state.P[j])
+            eps[:, j] = e
+            innov[:, j] = r
+            xs[j] = x
+            Ps[j] = P
+        return eps, innov, xs, Ps, phi[-1].tolist(), aux
+
+    @staticmethod
+    def _equilibrium(m: _OutputModel, level: np.ndarray, feed: np.ndarray,
+                     aux: list[float]) -> tuple[np.ndarray, list[float]]:
+        """Memoryless check of a physics output: its low-passed measurement minus the
+        equilibrium ``((a q + c) / -b)²`` of its low-passed measured driver."""
+        pole = math.exp(-1.0 / m.rho_tau)
+        start = [float(level[0]), float(feed[0])] if not aux and level.size else aux
+        if level.size == 0:
+            return np.zeros(0), list(aux)
+        ly, _ = lfilter([1 - pole], [1, -pole], level, zi=[pole * start[0]])
+        lq, _ = lfilter([1 - pole], [1, -pole], feed, zi=[pole * start[1]])
+        if m.eq.size == 2:
+            root = np.maximum(m.eq[0] * lq + m.eq[1], 0.0)
+        else:
+            a, b, c = m.theta
+            root = np.maximum(a * lq + c, 0.0) / -b
+        rho = ly - root**2
+        return rho, [float(ly[-1]), float(lq[-1])]
+
+    def _fit_equilibrium(self, m: _OutputModel, j: int, runs) -> None:
+        """The equilibrium map ``sqrt(y_j) = e0 q + e1`` of a physics output against
+        its low-passed measured driver, fitted on the training samples the model
+        calls steady (its drift over one linearised time constant is below two
+        noise standard deviations), and the spread of the check there."""
+        pole = math.exp(-1.0 / m.rho_tau)
+        a, b, c = m.theta
+        level_med = float(np.median(np.concatenate([y[:, j] for _, y in runs])))
+        tau_lin = 1.0 / max(1.0 - self._physics_pole(m, level_med), 1e-12)
+        ly_all, lq_all, steady = [], [], []
+        for _, y in runs:
+            ly, _ = lfilter([1 - pole], [1, -pole], y[:, j], zi=[pole * y[0, j]])
+            lq, _ = lfilter([1 - pole], [1, -pole], y[:, m.driver], zi=[pole * y[0, m.driver]])
+            drift = a * lq + b * np.sqrt(np.maximum(ly, 0.0)) + c
+            ly_all.append(ly)
+            lq_all.append(lq)
+            steady.append(np.abs(drift) * tau_lin < 2.0 * m.noise)
+        ly, lq, ok = np.concatenate(ly_all), np.concatenate(lq_all), np.concatenate(steady)
+        m.eq = np.zeros(0)
+        if ok.sum() >= 100:
+            X = np.column_stack([lq[ok], np.ones(int(ok.sum()))])
+            coef = np.linalg.lstsq(X, np.sqrt(np.maximum(ly[ok], 0.0)), rcond=None)[0]
+            m.eq = np.asarray(coef, dtype=np.float64)
+        rho = ly - np.maximum((m.eq[0] * lq + m.eq[1]) if m.eq.size == 2 else
+                              (np.maximum(a * lq + c, 0.0) / -b), 0.0) ** 2
+        sample = rho[ok] if ok.sum() >= 100 else rho
+        mad = float(np.median(np.abs(sample - np.median(sample))))
+        m.rho_scale = max(mad / 0.6744897501960817, m.noise / 10)
+
+    # calibration -----------------------------------------------------------------
+    def _calibrate(self, runs) -> None:
+        lengths = [u.shape[0] for u, _ in runs]
+        folds = self._folds(lengths)
+        # measurement noise of each output from the in-sample simulation residuals
+        resid = np.vstack([y - self._simulate(u, s)
+                           for (u, y), s in zip(runs, self.starts_, strict=True)])
+        y_all = np.vstack([y for _, y in runs])
+        for j, m in enumerate(self.models_):
+            m.noise = _robust_noise(resid[:, j])
+            if m.kind == "physics":
+                driver = self.models_[m.driver]
+                m.rho_tau = max(float(np.max(driver.taus, initial=1.0)), 1.0)
+                self._fit_equilibrium(m, j, runs)
+                pole = self._physics_pole(m, float(np.median(y_all[:, j])))
+                m.q = _process_noise(np.array([pole]), m.noise**2, float(self.retention))
+            else:
+                m.q = _process_noise(m.poles, m.noise**2, float(self.retention))
+        # cross-validated innovations: each fold filtered cold by a model fitted
+        # without it
+        segments, inside = self._oof_innovations(runs, folds)
+        lam = float(self.ewma)
+        zs = []
+        for eps, keep in zip(segments, inside, strict=True):
+            _, z, _ = mewma(self._clip(eps), lam, np.eye(eps.shape[1]))
+            if keep.any():
+                zs.append(z[keep])
+        Z = np.vstack(zs)
+        cov = np.cov(Z, rowvar=False).reshape(Z.shape[1], Z.shape[1])
+        cov[np.diag_indices_from(cov)] += 1e-12
+        self.precision_ = np.linalg.inv(cov)
+        t2s = [np.einsum("ij,jk,ik->i", z, self.precision_, z) for z in zs]
+        pooled = np.concatenate(t2s)
+        base = float(np.quantile(pooled, float(self.quantile)))
+        self.release_ = float(np.quantile(pooled, float(self.release_quantile)))
+        self.z_scale_ = np.sqrt(np.diag(cov))
+        # margin: the smallest factor (>= margin) at which the full alarm logic on the
+        # cross-validated training statistics alarms on <= target_alarm_rate samples
+        factor = float(self.margin)
+        for _ in range(200):
+            rate = self._alarm_rate(t2s, base * factor)
+            if rate <= float(self.target_alarm_rate):
+                break
+            factor *= 1.05
+        self.limit_ = base * factor
+        self.release_ = min(self.release_, self.limit_)
+        self.margin_ = factor
+        self.training_alarm_rate_ = self._alarm_rate(t2s, self.limit_)
+        del self._physics_grams, self._cv_mse
+
+    def _alarm_rate(self, t2s: list[np.ndarray], limit: float) -> float:
+        release = min(self.release_, limit)
+        alarms = total = 0
+        for t in t2s:
+            a, _ = hysteresis(t > limit, t < release, int(self.on_delay),
+                              int(self.off_delay))
+            alarms += int(a.sum())
+            total += t.size
+        return alarms / max(total, 1)
+
+    def _oof_innovations(self, runs, folds) -> list[np.ndarray]:
+        """Whitened innovations of each fold, filtered from a cold start by the model
+        refitted (same structure) on the other folds."""
+        n_folds = max(f for rf in folds for _, _, f in rf) + 1
+        full_models = [_OutputModel.from_dict(m.to_dict()) for m in self.models_]
+        M = self._phi(runs[0][0][:1]).shape[1]
+        # exact Gram per fold for the chosen columns of each output
+        grams: list[Any] = []
+        for j, m in enumerate(full_models):
+            if m.kind == "physics":
+                grams.append(self._physics_grams[j])
+                continue
+            G = None
+            for (u, y), start, run_folds in zip(runs, self.starts_, folds, strict=True):
+                phi = self._phi(u)
+                phi0 = self._phi(start[None, :])[0]
+                sel = np.flatnonzero(m.basis)
+                lagged = np.vstack([phi0[None, :], phi[:-1]])[:, sel]
+                cols = [np.ones((u.shape[0], 1)), lagged]
+                for p in m.poles:
+                    cols.append(_lowpass_regressor(phi[:, sel], float(p), phi0[sel]))
+                Xr = np.hstack(cols)
+                if G is None:
+                    G = np.zeros((n_folds, Xr.shape[1], Xr.shape[1]))
+                    h = np.zeros((n_folds, Xr.shape[1]))
+                for a, b, f in run_folds:
+                    G[f] += Xr[a:b].T @ Xr[a:b]
+                    h[f] += Xr[a:b].T @ y[a:b, j]
+            grams.append((G, h))
+        # range of the outputs in the data of every fold
+        ranges = np.full((n_folds, 2, len(full_models)), np.nan)
+        for (_, y), run_folds in zip(runs, folds, strict=True):
+            for a, b, f in run_folds:
+                lo, hi = y[a:b].min(axis=0), y[a:b].max(axis=0)
+                ranges[f, 0] = np.fmin(ranges[f, 0], lo)
+                ranges[f, 1] = np.fmax(ranges[f, 1], hi)
+        taus = [float(t) for m in full_models for t in m.taus]
+        memory = int(np.ceil(5.0 / float(self.ewma) + 5.0 * max(taus, default=0.0)))
+        segments, inside = [], []
+        for (u, y), run_folds in zip(runs, folds, strict=True):
+            for a, b, f in run_folds:
+                others = [g for g in range(n_folds) if g != f]
+                lo = np.nanmin(ranges[others, 0], axis=0)
+                hi = np.nanmax(ranges[others, 1], axis=0)
+                outside = np.any((y[a:b] < lo) | (y[a:b] > hi), axis=1).astype(float)
+                # and the MEWMA's memory of it
+                spread = np.convolve(outside, np.ones(memory))[: b - a] > 0
+                inside.append(~spread)
+                fold_models = []
+                for j, m in enumerate(full_models):
+                    if m.kind == "physics":
+                        G, h, B = grams[j]
+                        th = self._solve(G.sum(axis=0) - G[f], h.sum(axis=0) - h[f]) / B
+                        if not th[1] < 0:
+                            th = m.theta
+                        fold_models.append(_OutputModel.from_dict(
+                            {**m.to_dict(), "theta": th.tolist()}))
+                        continue
+                    G, h = grams[j]
+                    w = self._solve(G.sum(axis=0) - G[f], h.sum(axis=0) - h[f])
+                    sel = np.flatnonzero(m.basis)
+                    d = np.zeros(M)
+                    d[sel] = w[1: 1 + sel.size]
+                    bmat = np.zeros_like(m.b)
+                    for i in range(m.taus.size):
+                        bmat[i, sel] = w[1 + sel.size * (1 + i): 1 + sel.size * (2 + i)]
+                    fold_models.append(_OutputModel(
+                        taus=m.taus, basis=m.basis, b=bmat, d=d, c=float(w[0]),
+                        noise=m.noise, q=m.q, p0=m.p0))
+                self.models_ = fold_models
+                try:
+                    state = self._initial_state(u[a])
+                    eps = self._filter(u[a:b], y[a:b], state)[0]
+                finally:
+                    self.models_ = full_models
+                segments.append(eps)
+        return segments, inside
+
+    def _clip(self, eps: np.ndarray) -> np.ndarray:
+        """Whitened innovations limited to +-clip: a large fault is still far
+        beyond the limit, and the MEWMA forgets it within a few samples."""
+        c = float(self.clip)
+        return np.clip(eps, -c, c)
+
+    # -- scoring ----------------------------------------------------------------
+    def evaluate(self, X: object, *, state: KalmanState | None = None) -> Result:
+        """Innovations, T², limit and alarm of each sample (pure, causal, chunkable).
+
+        Parameters
+        ----------
+        X : DataFrame or ndarray
+            Commands and outputs; an array has the columns of
+            :attr:`feature_names_in_` in that order.
+        state : KalmanState, optional
+            The previous chunk's ``result.state``; None starts a new record.
+
+        Returns
+        -------
+        Result
+            ``statistics={"t2": ...}``, ``columns`` with each output's innovation
+            (``innovation_<name>``), ``blame`` per output.
+        """
+        self.check_fitted()
+        u, y, index = self._arrays(X)
+        n = u.shape[0]
+        if state is None:
+            if n == 0:
+                raise DataError("Empty record.")
+            state = self._initial_state(u[0])
+        eps, innov, xs, Ps, phi_last, aux = self._filter(u, y, state)
+        t2, z, z_last = mewma(self._clip(eps), float(self.ewma), self.precision_,
+                              np.asarray(state.z, dtype=np.float64))
+        exceed = t2 > self.limit_
+        release = t2 < self.release_
+        alarm, hyst = hysteresis(exceed, release, int(self.on_delay), int(self.off_delay),
+                                 state.alarm)
+        new_state = KalmanState(x=xs, P=Ps, phi_last=phi_last if n else state.phi_last,
+                                z=z_last.tolist(), alarm=hyst, n_seen=state.n_seen + n,
+                                aux=aux)
+        blame = pd.DataFrame((z / self.z_scale_) ** 2, columns=self.outputs_)
+        if index is not None:
+            blame.index = index
+        columns = {f"innovation_{name}": innov[:, j] for j, name in enumerate(self.outputs_)}
+        return Result(statistics={"t2": t2}, limits={"t2": self.limit_},
+                      exceed={"t2": exceed}, alarm=alarm, rule="t2", state=new_state,
+                      blame=blame, columns=columns, index=index)
+
+    def summary(self) -> str:
+        """One line describing the fitted model."""
+        self.check_fitted()
+        parts = [(f"{name}: {m.taus.size} pole(s) tau={np.round(m.taus, 1).tolist()}"
+                  if m.kind != "physics" else
+                  f"{name}: fed by {self.outputs_[m.driver]}, sqrt outflow")
+                 for name, m in zip(self.outputs_, self.models_, strict=True)]
+        refs = f"; set-points {self.references_} not used" if self.references_ else ""
+        return (f"KalmanMonitor on {self.plant_inputs_} -> {self.outputs_} ({'; '.join(parts)}"
+                f"{refs}); limit {self.limit_:.3g}")
+
+    # -- persistence ------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Parameters and fitted arrays as JSON-able data."""
+        self.check_fitted()
+        params = self.get_params()
+        params["inputs"] = list(params["inputs"])
+        params["exclude"] = list(params["exclude"])
+        return {
+            "params": params,
+            "inputs": list(self.inputs_),
+            "outputs": list(self.outputs_),
+            "plant_index": self.plant_index_.tolist(),
+            "references": list(self.references_),
+            "input_mean": self.input_mean_.tolist(),
+            "input_scale": self.input_scale_.tolist(),
+            "knots": self.knots_.tolist(),
+            "output_range": self.output_range_.tolist(),
+            "models": [m.to_dict() for m in self.models_],
+            "precision": self.precision_.tolist(),
+            "z_scale": self.z_scale_.tolist(),
+            "limit": float(self.limit_),
+            "release": float(self.release_),
+            "training_alarm_rate": float(self.training_alarm_rate_),
+            "margin": float(self.margin_),
+            "cv": self.cv_,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> KalmanMonitor:
+        """Rebuild a fitted detector from :meth:`to_dict` output."""
+        try:
+            monitor = cls(**data["params"])
+            monitor.inputs_ = list(data["inputs"])
+            monitor.outputs_ = list(data["outputs"])
+            monitor.plant_index_ = np.asarray(data["plant_index"], dtype=int)
+            monitor.plant_inputs_ = [monitor.inputs_[i] for i in monitor.plant_index_]
+            monitor.references_ = list(data["references"])
+            k = monitor.plant_index_.size
+            monitor.input_mean_ = np.asarray(data["input_mean"], dtype=np.float64)
+            monitor.input_scale_ = np.asarray(data["input_scale"], dtype=np.float64)
+            monitor.knots_ = np.asarray(data["knots"], dtype=np.float64).reshape(-1, k)
+            monitor.output_range_ = np.asarray(data["output_range"], dtype=np.float64)
+            monitor.models_ = [_OutputModel.from_dict(m) for m in data["models"]]
+            monitor.precision_ = np.asarray(data["precision"], dtype=np.float64)
+            monitor.z_scale_ = np.asarray(data["z_scale"], dtype=np.float64)
+            monitor.limit_ = float(data["limit"])
+            monitor.release_ = float(data["release"])
+            monitor.training_alarm_rate_ = float(data["training_alarm_rate"])
+            monitor.margin_ = float(data["margin"])
+            monitor.cv_ = dict(data["cv"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DataError(f"Corrupt KalmanMonitor model: {exc!r}.") from None
+        if len(monitor.models_) != len(monitor.outputs_):
+            raise DataError("Corrupt KalmanMonitor model: one model per output expected.")
+        return monitor

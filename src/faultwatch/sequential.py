@@ -1,0 +1,193 @@
+"""Sequential change-detection kernels on whitened vectors, with carried state.
+
+Pure functions on arrays, in the style of :func:`faultwatch.alarms._delays_kernel`:
+each takes the state left by the previous chunk and returns the new one, so a
+stream scored chunk by chunk gives exactly the batch numbers (the batch call is
+the streaming call on one chunk).
+
+- :func:`mewma`: the multivariate EWMA ``z_k = (1 - λ) z_{k-1} + λ ε_k`` and its
+  statistic ``T²_k = z_k' Σ_z⁻¹ z_k`` (Lowry et al. 1992);
+- :func:`cusum`: two-sided CUSUM per channel, ``g⁺_k = max(0, g⁺_{k-1} + ε_k - ν)``,
+  ``g⁻_k = max(0, g⁻_{k-1} - ε_k - ν)`` (Page 1954; Basseville & Nikiforov 1993,
+  §2.2), and the largest of them as the statistic;
+- :func:`hysteresis`: an alarm that starts after ``on_delay + 1`` samples above
+  a limit and ends after ``off_delay + 1`` samples below a (lower) release level.
+
+The recursions of :func:`mewma` run through :func:`scipy.signal.lfilter` with the
+carried filter state, which performs the same floating-point operations whatever
+the chunking; :func:`cusum` is a loop over samples (the ``max(0, ·)`` is not linear).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.signal import lfilter
+
+from .exceptions import DataError
+
+__all__ = ["HysteresisState", "cusum", "hysteresis", "mewma"]
+
+
+def _as_2d(values: object, name: str) -> np.ndarray:
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim == 1:
+        array = array[:, None]
+    if array.ndim != 2:
+        raise DataError(f"{name} must be (n_samples, n_channels); got shape {array.shape}.")
+    return array
+
+
+def mewma(
+    eps: object,
+    lam: float,
+    precision: object | None = None,
+    z0: object | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Multivariate EWMA of whitened vectors and its T² statistic.
+
+    Parameters
+    ----------
+    eps : array-like of shape (n, p)
+        Whitened vectors (innovations divided by their standard deviation).
+    lam : float
+        Weight λ in (0, 1] of the newest vector.
+    precision : array-like of shape (p, p), optional
+        Inverse covariance of ``z`` under normal operation; default the
+        asymptotic ``(2 - λ)/λ · I`` of white unit vectors.
+    z0 : array-like of shape (p,), optional
+        ``z`` before the first sample (the previous chunk's last ``z``); default 0.
+
+    Returns
+    -------
+    t2 : ndarray of shape (n,)
+    z : ndarray of shape (n, p)
+    z_last : ndarray of shape (p,)
+        The state to pass as ``z0`` with the next chunk.
+    """
+    e = _as_2d(eps, "eps")
+    lam = float(lam)
+    if not 0.0 < lam <= 1.0:
+        raise DataError(f"lam must lie in (0, 1]; got {lam}.")
+    p = e.shape[1]
+    start = np.zeros(p) if z0 is None else np.asarray(z0, dtype=np.float64).reshape(p)
+    if precision is None:
+        precision = np.eye(p) * (2.0 - lam) / lam
+    W = np.asarray(precision, dtype=np.float64)
+    if e.shape[0] == 0:
+        return np.zeros(0), np.zeros((0, p)), start.copy()
+    z, _ = lfilter([lam], [1.0, lam - 1.0], e, axis=0, zi=((1.0 - lam) * start)[None, :])
+    t2 = np.einsum("ij,jk,ik->i", z, W, z)
+    return t2, z, z[-1].copy()
+
+
+def cusum(
+    eps: object, drift: float, g0: object | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Two-sided CUSUM of each channel of whitened vectors.
+
+    Parameters
+    ----------
+    eps : array-like of shape (n, p)
+        Whitened vectors.
+    drift : float
+        Reference value ν ≥ 0 (half the smallest shift to detect, in standard
+        deviations).
+    g0 : array-like of shape (2, p), optional
+        ``(g⁺, g⁻)`` before the first sample; default zeros.
+
+    Returns
+    -------
+    statistic : ndarray of shape (n,)
+        ``max_j max(g⁺_j, g⁻_j)`` at each sample.
+    g : ndarray of shape (n, 2, p)
+    g_last : ndarray of shape (2, p)
+    """
+    e = _as_2d(eps, "eps")
+    n, p = e.shape
+    nu = float(drift)
+    if nu < 0:
+        raise DataError(f"drift must be >= 0; got {nu}.")
+    state = np.zeros((2, p)) if g0 is None else np.array(g0, dtype=np.float64).reshape(2, p)
+    g = np.empty((n, 2, p))
+    up = state[0].tolist()
+    down = state[1].tolist()
+    rows = e.tolist()
+    for k in range(n):
+        row = rows[k]
+        for j in range(p):
+            a = up[j] + row[j] - nu
+            b = down[j] - row[j] - nu
+            up[j] = a if a > 0.0 else 0.0
+            down[j] = b if b > 0.0 else 0.0
+        g[k, 0] = up
+        g[k, 1] = down
+    last = np.array([up, down])
+    statistic = g.max(axis=(1, 2)) if n else np.zeros(0)
+    return statistic, g, last
+
+
+@dataclass
+class HysteresisState:
+    """Carried state of :func:`hysteresis`: alarm on/off and the current run lengths."""
+
+    active: bool = False
+    above: int = 0
+    below: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form."""
+        return {"active": bool(self.active), "above": int(self.above), "below": int(self.below)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> HysteresisState:
+        """Inverse of :meth:`to_dict`."""
+        return cls(bool(data["active"]), int(data["above"]), int(data["below"]))
+
+
+def _run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
+    index = np.arange(flags.size)
+    last_false = np.maximum.accumulate(np.where(flags, -1 - carry, index))
+    return index - last_false
+
+
+def hysteresis(
+    exceed: object,
+    release: object,
+    on_delay: int,
+    off_delay: int,
+    state: HysteresisState | None = None,
+) -> tuple[np.ndarray, HysteresisState]:
+    """Alarm with on-delay, hysteresis and off-delay (causal, carried state).
+
+    The alarm starts once ``exceed`` has held for ``on_delay + 1`` samples and ends
+    once ``release`` has held for ``off_delay + 1`` samples; a start wins over an
+    end at the same sample. ``release`` should imply ``not exceed`` (a release
+    level at or below the limit), so one excursion gives one alarm.
+
+    Returns
+    -------
+    alarm : ndarray of bool
+    state : HysteresisState
+    """
+    exceed = np.asarray(exceed, dtype=bool)
+    release = np.asarray(release, dtype=bool)
+    state = HysteresisState() if state is None else state
+    on_runs = _run_lengths(exceed, state.above)
+    off_runs = _run_lengths(release, state.below)
+    start = on_runs >= on_delay + 1
+    stop = (off_runs >= off_delay + 1) & ~start
+    index = np.arange(exceed.size)
+    last_start = np.maximum.accumulate(np.where(start, index, -1))
+    last_stop = np.maximum.accumulate(np.where(stop, index, -1))
+    alarm = np.where((last_start < 0) & (last_stop < 0), state.active,
+                     last_start > last_stop).astype(bool)
+    if exceed.size == 0:
+        return alarm, HysteresisState(state.active, state.above, state.below)
+    return alarm, HysteresisState(
+        bool(alarm[-1]),
+        int(min(on_runs[-1], on_delay + 1)),
+        int(min(off_runs[-1], off_delay + 1)),
+    )
