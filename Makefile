@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= out/thesis
 
-.PHONY: venv demo test bench tep suite clean
+.PHONY: venv demo test bench tep suite skab clean
 
 $(VENV)/.installed: requirements/lock.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,11 @@ tep: venv
 
 suite: venv
 	$(VENV)/bin/faultwatch experiment suite --out out/suite
+
+## The SKAB benchmark on the development subset in ../shared/skab (GPL-3.0 data, not shipped).
+SKAB ?= ../shared/skab
+skab: venv
+	$(VENV)/bin/faultwatch benchmark skab --data $(SKAB) --out out/skab
 
 clean:
 	rm -rf $(VENV) out

@@ -497,7 +497,60 @@ def k_of_n(exceed: object, k: int, n: int) -> np.ndarray:
 # ---------------------------------------------------------------------------
 
 
-class AlarmDelayFilter:
+class _ChunkFilter:
+    """What the streaming alarm filters share: chunk checks and saved-state checks.
+
+    Subclasses implement ``_filter(values)`` on a checked bool chunk and name
+    their configuration (``_config_names``) and state kind (``_kind``).
+    """
+
+    _kind = "filter"
+    _config_names: tuple[str, ...] = ()
+
+    def _filter(self, values: np.ndarray) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    def update(self, chunk: object) -> np.ndarray:
+        """Filter the next chunk of the exceedance signal.
+
+        Parameters
+        ----------
+        chunk : array-like of shape (n_chunk,)
+            Bool or 0/1 exceedances (may be empty).
+
+        Returns
+        -------
+        ndarray of shape (n_chunk,), dtype bool
+        """
+        return self._filter(_check_bool_signal(chunk, name="chunk"))
+
+    def _saved(self, state: dict[str, Any], names: tuple[str, ...]) -> tuple[Any, ...]:
+        """The entries ``names`` of a saved state, whose configuration must be ours.
+
+        Raises
+        ------
+        DataError
+            If an entry is missing or the state was saved with another
+            configuration.
+        """
+        try:
+            config = tuple(state[name] for name in self._config_names)
+            values = tuple(state[name] for name in names)
+        except (KeyError, TypeError) as exc:
+            raise DataError(f"{self._kind} state is malformed ({exc!r}).") from None
+        mine = tuple(getattr(self, name) for name in self._config_names)
+        if config != mine:
+            def show(items: tuple[Any, ...]) -> str:
+                pairs = zip(self._config_names, items, strict=True)
+                return ", ".join(f"{name}={value}" for name, value in pairs)
+
+            raise DataError(
+                f"state was saved with {show(config)}; this filter has {show(mine)}."
+            )
+        return values
+
+
+class AlarmDelayFilter(_ChunkFilter):
     """On-/off-delay alarm filter for chunked streams.
 
     The batch form is :func:`apply_alarm_delays`; see it for the exact
@@ -525,6 +578,9 @@ class AlarmDelayFilter:
     {'on_delay': 1, 'off_delay': 0, 'active': False, 'run_exceed': 0, 'run_normal': 1}
     """
 
+    _kind = "alarm-delay"
+    _config_names = ("on_delay", "off_delay")
+
     def __init__(self, *, on_delay: int = 0, off_delay: int = 0) -> None:
         self.on_delay = check_int(on_delay, "on_delay", 0)
         self.off_delay = check_int(off_delay, "off_delay", 0)
@@ -542,19 +598,7 @@ class AlarmDelayFilter:
         self._run_normal = 0
         return self
 
-    def update(self, chunk: object) -> np.ndarray:
-        """Filter the next chunk of the exceedance signal.
-
-        Parameters
-        ----------
-        chunk : array-like of shape (n_chunk,)
-            Bool or 0/1 exceedances (may be empty).
-
-        Returns
-        -------
-        ndarray of shape (n_chunk,), dtype bool
-        """
-        values = _check_bool_signal(chunk, name="chunk")
+    def _filter(self, values: np.ndarray) -> np.ndarray:
         out, self._active, self._run_exceed, self._run_normal = _delays_kernel(
             values,
             self.on_delay,
@@ -599,20 +643,7 @@ class AlarmDelayFilter:
         DataError
             If the state is malformed or was saved with other delays.
         """
-        try:
-            on, off = state["on_delay"], state["off_delay"]
-            active, run_e, run_n = (
-                state["active"],
-                state["run_exceed"],
-                state["run_normal"],
-            )
-        except (KeyError, TypeError) as exc:
-            raise DataError(f"alarm-delay state is malformed ({exc!r}).") from None
-        if (on, off) != (self.on_delay, self.off_delay):
-            raise DataError(
-                f"state was saved with on_delay={on}, off_delay={off}; this filter "
-                f"has on_delay={self.on_delay}, off_delay={self.off_delay}."
-            )
+        active, run_e, run_n = self._saved(state, ("active", "run_exceed", "run_normal"))
         if not isinstance(active, bool):
             raise DataError(f"state 'active' must be a bool; got {active!r}.")
         self._run_exceed = check_int(run_e, "run_exceed", 0)
@@ -621,7 +652,7 @@ class AlarmDelayFilter:
         return self
 
 
-class KOfNFilter:
+class KOfNFilter(_ChunkFilter):
     """k-of-n voting alarm filter for chunked streams.
 
     The batch form is :func:`k_of_n`; feeding a signal through :meth:`update`
@@ -639,6 +670,9 @@ class KOfNFilter:
     DataError
         If not ``1 <= k <= n``.
     """
+
+    _kind = "k-of-n"
+    _config_names = ("k", "n")
 
     def __init__(self, *, k: int, n: int) -> None:
         self.n = check_int(n, "n", 1)
@@ -660,19 +694,7 @@ class KOfNFilter:
         self._history = np.zeros(0, dtype=bool)
         return self
 
-    def update(self, chunk: object) -> np.ndarray:
-        """Filter the next chunk of the exceedance signal.
-
-        Parameters
-        ----------
-        chunk : array-like of shape (n_chunk,)
-            Bool or 0/1 exceedances (may be empty).
-
-        Returns
-        -------
-        ndarray of shape (n_chunk,), dtype bool
-        """
-        values = _check_bool_signal(chunk, name="chunk")
+    def _filter(self, values: np.ndarray) -> np.ndarray:
         out, self._history = _k_of_n_kernel(values, self.k, self.n, self._history)
         return out
 
@@ -706,15 +728,7 @@ class KOfNFilter:
         DataError
             If the state is malformed or was saved with another ``k``/``n``.
         """
-        try:
-            k, n, history = state["k"], state["n"], state["history"]
-        except (KeyError, TypeError) as exc:
-            raise DataError(f"k-of-n state is malformed ({exc!r}).") from None
-        if (k, n) != (self.k, self.n):
-            raise DataError(
-                f"state was saved with k={k}, n={n}; this filter has k={self.k}, "
-                f"n={self.n}."
-            )
+        (history,) = self._saved(state, ("history",))
         values = _check_bool_signal(np.asarray(history, dtype=np.int64), name="history")
         if values.size > self.n - 1:
             raise DataError(

@@ -359,7 +359,8 @@ class CVAMEWMAMonitor(Detector):
         sizes = [cva.residual_matrix_.shape[0], cva.n_features_in_]
         if self.chart_states:
             sizes.append(cva.n_states_)
-        return CVAMEWMAState(CVAState(LagState(cva.lags_)), 0, [np.zeros(p) for p in sizes])
+        zeros = [np.zeros(p) for p in sizes]
+        return CVAMEWMAState(CVAState(LagState(cva.lags_)), 0, zeros)
 
     # -- the charts of one chunk ------------------------------------------------
     def _charts(
@@ -395,7 +396,9 @@ class CVAMEWMAMonitor(Detector):
             sources.append(states)
         z_new = []
         for source, z0 in zip(sources, state.z, strict=True):
-            values, z_last = mewma_chart(source[live], float(self.lam), z0, n_live_before)
+            values, z_last = mewma_chart(
+                source[live], float(self.lam), z0, n_live_before
+            )
             columns.append(values)
             z_new.append(z_last)
         charts = np.zeros((array.shape[0], len(columns)))
@@ -407,7 +410,9 @@ class CVAMEWMAMonitor(Detector):
             q=q,
             blame=cva._bias_blame(residual, errors) if blame else np.empty((n, 0)),
             live=live,
-            state=CVAMEWMAState(CVAState(lagged.state), state.n_seen + n, z_new, recent),
+            state=CVAMEWMAState(
+                CVAState(lagged.state), state.n_seen + n, z_new, recent
+            ),
             index=index,
         )
 
@@ -462,8 +467,9 @@ class CVAMEWMAMonitor(Detector):
                     continue
                 start, stop = int(block[0]), int(block[-1]) + 1
                 first = max(0, start - int(self.history))
+                fresh = self._new_state(model)
                 charts = self._charts(
-                    model, whitener, array[first:stop], self._new_state(model), blame=False
+                    model, whitener, array[first:stop], fresh, blame=False
                 )
                 position = np.arange(first, stop)
                 keep = (position >= start) & (position - first >= n_warmup)
@@ -540,7 +546,11 @@ class CVAMEWMAMonitor(Detector):
             rule="combined",
             state=charts.state,
             blame=pd.DataFrame(charts.blame, columns=self.feature_names_in_),
-            columns={"t2_residual": charts.t2_residual, "q": charts.q, "warming_up": warm},
+            columns={
+                "t2_residual": charts.t2_residual,
+                "q": charts.q,
+                "warming_up": warm,
+            },
             index=charts.index,
         )
 
@@ -601,7 +611,9 @@ class CVAMEWMAMonitor(Detector):
         if detector.chart_names_ != detector._chart_names() or (
             detector.chart_limits_.shape != (len(detector.chart_names_),)
         ):
-            raise DataError("Corrupt CVA-MEWMA model: charts do not match the parameters.")
+            raise DataError(
+                "Corrupt CVA-MEWMA model: charts do not match the parameters."
+            )
         detector.n_features_in_ = m
         detector.feature_names_in_ = detector.cva_.feature_names_in_
         return detector

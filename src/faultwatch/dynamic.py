@@ -504,7 +504,7 @@ class DynamicPCAMonitor(Detector):
     >>> for t in range(1, 600):
     ...     x[t] = 0.8 * x[t - 1] + rng.normal(size=2) * [1.0, 0.5]
     >>> X = np.column_stack([x, x[:, 0] + 0.1 * rng.normal(size=600)])
-    >>> detector = DynamicPCAMonitor(lags=1, n_components=3).fit(X[:400])
+    >>> detector = DynamicPCAMonitor(lags=1, n_components=4).fit(X[:400])
     >>> bad = X[400:] + [0.0, 0.0, 1.0]
     >>> bool(detector.evaluate(bad).alarm.mean() > 0.9)
     True

@@ -110,6 +110,7 @@ class KalmanState:
     alarm: HysteresisState = field(default_factory=HysteresisState)
     n_seen: int = 0
     aux: list[list[float]] = field(default_factory=list)
+    loop: list[float] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -121,6 +122,7 @@ class KalmanState:
             "alarm": self.alarm.to_dict(),
             "n_seen": int(self.n_seen),
             "aux": [list(map(float, a)) for a in self.aux],
+            "loop": list(map(float, self.loop)),
         }
 
     @classmethod
@@ -135,6 +137,7 @@ class KalmanState:
                 alarm=HysteresisState.from_dict(data["alarm"]),
                 n_seen=int(data["n_seen"]),
                 aux=[list(map(float, a)) for a in data["aux"]],
+                loop=list(map(float, data["loop"])),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"Corrupt KalmanMonitor state: {exc!r}.") from None
@@ -450,7 +453,9 @@ class KalmanMonitor(Detector):
         beyond this many standard deviations.
     clip : float, default 8.0
         Whitened innovations enter the MEWMA limited to this many standard
-        deviations, so that it forgets a large fault within a few samples.
+        deviations (times the channel's normal MEWMA spread relative to white
+        noise, if larger), so that it forgets a large fault within a few samples
+        while one channel alone can still exceed the limit.
     quantile : float, default 0.999
         Quantile of each fold's cross-validated T² that sets the limit.
     margin : float, default 1.0
@@ -593,6 +598,21 @@ class KalmanMonitor(Detector):
             parts.append(np.maximum(z - self.knots_[k], 0.0))
         return np.hstack(parts)
 
+    @staticmethod
+    def _knots(z: np.ndarray, n_k: int) -> np.ndarray:
+        """Hinge knots of each input: quantiles (2 % to 98 %) of the samples strictly
+        inside its range, so that a command resting at a saturation limit does not
+        put knots on the limit (where they represent nothing)."""
+        if not n_k:
+            return np.zeros((0, z.shape[1]))
+        levels = np.linspace(0.02, 0.98, n_k)
+        out = np.empty((n_k, z.shape[1]))
+        for i in range(z.shape[1]):
+            col = z[:, i]
+            inner = col[(col > col.min()) & (col < col.max())]
+            out[:, i] = np.quantile(inner if inner.size >= 10 * n_k else col, levels)
+        return out
+
     def _basis_sets(self) -> list[np.ndarray]:
         """Candidate column masks: no hinges, every other knot pair (3 of 7), all."""
         m = len(self.plant_index_)
@@ -698,14 +718,14 @@ class KalmanMonitor(Detector):
         self.plant_inputs_ = [inputs[i] for i in plant]
         v = u_all[:, self.plant_index_]
         self.input_mean_ = v.mean(axis=0)
+        self.input_range_ = np.vstack([v.min(axis=0), v.max(axis=0)])
         self.input_scale_ = v.std(axis=0)
         if np.any(self.input_scale_ <= 1e-12):
             raise DataError(f"The command(s) {self.plant_inputs_} are constant in the "
                             "training data; the model needs them to vary.")
         z = (v - self.input_mean_) / self.input_scale_
         n_k = int(self.n_knots)
-        self.knots_ = (np.quantile(z, np.linspace(0.02, 0.98, n_k), axis=0)
-                       if n_k else np.zeros((0, z.shape[1])))
+        self.knots_ = self._knots(z, n_k)
         self.output_range_ = np.vstack([y_all.min(axis=0), y_all.max(axis=0)])
         self._identify(runs)
         self._calibrate(runs)
@@ -979,7 +999,7 @@ class KalmanMonitor(Detector):
                        for i in range(m.taus.size)])
         p = len(self.models_)
         return KalmanState(x=xs, P=Ps, phi_last=phi0.tolist(), z=[0.0] * p,
-                           aux=[[] for _ in range(p)])
+                           aux=[[] for _ in range(p)], loop=[])
 
     def _filter(self, u: np.ndarray, y: np.ndarray, state: KalmanState):
         """Whitened innovations of every output; the new filter part of the state."""
@@ -991,10 +1011,22 @@ class KalmanMonitor(Detector):
         xs: list[Any] = [None] * p
         Ps: list[Any] = [None] * p
         aux: list[list[float]] = [list(a) for a in state.aux]
+        closed, loop = None, list(state.loop)
         for j in self._order():
             m = self.models_[j]
             if m.kind == "physics":
                 v = y[:, m.driver] - innov[:, m.driver]  # the driver's prediction
+                if closed is None:
+                    closed, loop = self._closed_loop(u, y, state.loop)
+                # in closed loop, while the driver's channel is locked out, follow its
+                # measurement: the controller compensates an actuator fault, so the
+                # command-driven prediction is wrong and the plant is not (unless the
+                # command is saturated: then nothing is compensated)
+                locked = np.abs(eps[:, m.driver]) > float(self.protect)
+                command = u[:, self.plant_index_]
+                saturated = np.any((command <= self.input_range_[0])
+                                   | (command >= self.input_range_[1]), axis=1)
+                v = np.where(closed & locked & ~saturated, y[:, m.driver], v)
                 others = [i for i in range(p) if i != j and self.models_[i].kind != "physics"]
                 normal = np.all(np.abs(eps[:, others]) <= float(self.protect), axis=1)
                 rho, lp = self._equilibrium(m, y[:, j], y[:, m.driver], state.aux[j][:2])
@@ -1025,8 +1057,43 @@ class KalmanMonitor(Detector):
             innov[:, j] = r
             xs[j] = x
             Ps[j] = P
-        return eps, innov, xs, Ps, phi[-1].tolist(), aux
+        return eps, innov, xs, Ps, phi[-1].tolist(), aux, loop
 
+    def _closed_loop(self, u: np.ndarray, y: np.ndarray, loop: list[float]
+                     ) -> tuple[np.ndarray, list[float]]:
+        """Is the record in closed loop? A controller output reacts to the noise of
+        the measurement it acts on within the same sample, so the running
+        correlation of the sample-to-sample changes of the plant input and of some
+        output is strongly negative (< -0.5); an open-loop input does not.
+
+        State: the previous input and outputs, then the running means of
+        ``du dy_j``, ``du²`` and ``dy_j²`` over the samples where the input moves
+        (time constant 500 of them)."""
+        v = u[:, self.plant_index_[0]]
+        p = y.shape[1]
+        if not loop:
+            loop = [float(v[0]), *map(float, y[0]), *([0.0] * (2 * p + 1))]
+        prev_u, prev_y = loop[0], np.asarray(loop[1: 1 + p])
+        du = np.diff(np.concatenate([[prev_u], v]))
+        dy = np.diff(np.vstack([prev_y[None, :], y]), axis=0)
+        lam = 1.0 / 500.0
+        sums = np.asarray(loop[1 + p:], dtype=np.float64)
+        # only samples where the command moves are evidence (a saturated or held
+        # command says nothing about the loop)
+        moving = np.flatnonzero(du != 0)
+        products = np.column_stack([du[:, None] * dy, du**2, dy**2])[moving]
+        if moving.size:
+            upd, _ = lfilter([lam], [1.0, lam - 1.0], products, axis=0,
+                             zi=((1.0 - lam) * sums)[None, :])
+            last = np.searchsorted(moving, np.arange(du.size), side="right") - 1
+            means = np.where((last >= 0)[:, None], upd[np.maximum(last, 0)], sums[None, :])
+        else:
+            means = np.repeat(sums[None, :], du.size, axis=0)
+        cross, uu, yy = means[:, :p], means[:, p], means[:, p + 1:]
+        corr = cross / np.sqrt(np.maximum(uu[:, None] * yy, 1e-300))
+        closed = np.any(corr < -0.5, axis=1)
+        new = [float(v[-1]), *map(float, y[-1]), *map(float, means[-1])]
+        return closed, new
     @staticmethod
     def _equilibrium(m: _OutputModel, level: np.ndarray, feed: np.ndarray,
                      aux: list[float]) -> tuple[np.ndarray, list[float]]:
@@ -1097,6 +1164,14 @@ class KalmanMonitor(Detector):
         # without it
         segments, inside = self._oof_innovations(runs, folds)
         lam = float(self.ewma)
+        # per-channel clip: a channel whose normal innovations are autocorrelated
+        # (slow model error) has a wider normal MEWMA spread; scale its clip so that
+        # it alone can still reach far beyond the limit
+        self.clip_scale_ = np.ones(len(self.models_))
+        white = math.sqrt(lam / (2.0 - lam))
+        pilot = np.vstack([mewma(self._clip(e), lam)[1][k] for e, k in
+                           zip(segments, inside, strict=True) if k.any()])
+        self.clip_scale_ = np.maximum(1.0, pilot.std(axis=0) / white)
         zs = []
         for eps, keep in zip(segments, inside, strict=True):
             _, z, _ = mewma(self._clip(eps), lam, np.eye(eps.shape[1]))
@@ -1216,8 +1291,8 @@ class KalmanMonitor(Detector):
     def _clip(self, eps: np.ndarray) -> np.ndarray:
         """Whitened innovations limited to +-clip: a large fault is still far
         beyond the limit, and the MEWMA forgets it within a few samples."""
-        c = float(self.clip)
-        return np.clip(eps, -c, c)
+        c = float(self.clip) * getattr(self, "clip_scale_", np.ones(eps.shape[1]))
+        return np.clip(eps, -c[None, :], c[None, :])
 
     # -- scoring ----------------------------------------------------------------
     def evaluate(self, X: object, *, state: KalmanState | None = None) -> Result:
@@ -1244,7 +1319,7 @@ class KalmanMonitor(Detector):
             if n == 0:
                 raise DataError("Empty record.")
             state = self._initial_state(u[0])
-        eps, innov, xs, Ps, phi_last, aux = self._filter(u, y, state)
+        eps, innov, xs, Ps, phi_last, aux, loop = self._filter(u, y, state)
         t2, z, z_last = mewma(self._clip(eps), float(self.ewma), self.precision_,
                               np.asarray(state.z, dtype=np.float64))
         exceed = t2 > self.limit_
@@ -1253,7 +1328,7 @@ class KalmanMonitor(Detector):
                                  state.alarm)
         new_state = KalmanState(x=xs, P=Ps, phi_last=phi_last if n else state.phi_last,
                                 z=z_last.tolist(), alarm=hyst, n_seen=state.n_seen + n,
-                                aux=aux)
+                                aux=aux, loop=loop)
         blame = pd.DataFrame((z / self.z_scale_) ** 2, columns=self.outputs_)
         if index is not None:
             blame.index = index
@@ -1288,11 +1363,13 @@ class KalmanMonitor(Detector):
             "references": list(self.references_),
             "input_mean": self.input_mean_.tolist(),
             "input_scale": self.input_scale_.tolist(),
+            "input_range": self.input_range_.tolist(),
             "knots": self.knots_.tolist(),
             "output_range": self.output_range_.tolist(),
             "models": [m.to_dict() for m in self.models_],
             "precision": self.precision_.tolist(),
             "z_scale": self.z_scale_.tolist(),
+            "clip_scale": self.clip_scale_.tolist(),
             "limit": float(self.limit_),
             "release": float(self.release_),
             "training_alarm_rate": float(self.training_alarm_rate_),
@@ -1313,11 +1390,14 @@ class KalmanMonitor(Detector):
             k = monitor.plant_index_.size
             monitor.input_mean_ = np.asarray(data["input_mean"], dtype=np.float64)
             monitor.input_scale_ = np.asarray(data["input_scale"], dtype=np.float64)
+            monitor.input_range_ = np.asarray(data["input_range"], dtype=np.float64
+                                              ).reshape(2, k)
             monitor.knots_ = np.asarray(data["knots"], dtype=np.float64).reshape(-1, k)
             monitor.output_range_ = np.asarray(data["output_range"], dtype=np.float64)
             monitor.models_ = [_OutputModel.from_dict(m) for m in data["models"]]
             monitor.precision_ = np.asarray(data["precision"], dtype=np.float64)
             monitor.z_scale_ = np.asarray(data["z_scale"], dtype=np.float64)
+            monitor.clip_scale_ = np.asarray(data["clip_scale"], dtype=np.float64)
             monitor.limit_ = float(data["limit"])
             monitor.release_ = float(data["release"])
             monitor.training_alarm_rate_ = float(data["training_alarm_rate"])

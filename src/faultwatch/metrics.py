@@ -256,6 +256,34 @@ def _alarm(alarm: object) -> np.ndarray:
     return _check_bool_signal(alarm, name="alarm")
 
 
+def _alarm_and_faults(
+    alarm: object, faults: object
+) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+    """The checked alarm, its length, the fault mask and the fault intervals."""
+    values = _alarm(alarm)
+    fault, intervals = _faults(faults, values.size)
+    return values, values.size, fault, intervals
+
+
+def _prefix_counts(mask: np.ndarray) -> np.ndarray:
+    """``counts[i]`` = number of True in ``mask[:i]`` (length n + 1)."""
+    return np.concatenate(([0], np.cumsum(mask, dtype=np.int64)))
+
+
+def _rate_or_none(numerator: np.ndarray, denominator: np.ndarray) -> float | None:
+    """``#(numerator & denominator) / #denominator``; None when nothing is scored."""
+    total = int(denominator.sum())
+    return int((numerator & denominator).sum()) / total if total else None
+
+
+def _rate(numerator: np.ndarray, denominator: np.ndarray, undefined: str) -> float:
+    """:func:`_rate_or_none`, raising ``DataError(undefined)`` instead of None."""
+    rate = _rate_or_none(numerator, denominator)
+    if rate is None:
+        raise DataError(undefined)
+    return rate
+
+
 # ---------------------------------------------------------------------------
 # rates
 # ---------------------------------------------------------------------------
@@ -298,19 +326,16 @@ def false_alarm_rate(
     >>> false_alarm_rate([1, 0, 0, 1, 1, 0], [(3, 5)])
     0.25
     """
-    values = _alarm(alarm)
-    n = values.size
-    fault, _ = _faults(faults, n)
+    values, n, fault, _ = _alarm_and_faults(alarm, faults)
     scored = ~fault & ~_mask(ignore, n, "ignore")
     if within is not None:
         scored &= _mask(within, n, "within")
-    total = int(scored.sum())
-    if total == 0:
-        raise DataError(
-            "no scored fault-free sample: the false-alarm rate is undefined. Check "
-            "the fault intervals and the ignore/within masks."
-        )
-    return int((values & scored).sum()) / total
+    return _rate(
+        values,
+        scored,
+        "no scored fault-free sample: the false-alarm rate is undefined. Check "
+        "the fault intervals and the ignore/within masks.",
+    )
 
 
 def detection_rate(alarm: object, faults: object, *, ignore: object = None) -> float:
@@ -340,18 +365,14 @@ def detection_rate(alarm: object, faults: object, *, ignore: object = None) -> f
     >>> detection_rate([1, 0, 0, 1, 1, 0], [(2, 6)])
     0.5
     """
-    values = _alarm(alarm)
-    n = values.size
-    fault, _ = _faults(faults, n)
-    scored = fault & ~_mask(ignore, n, "ignore")
-    total = int(scored.sum())
-    if total == 0:
-        raise DataError(
-            "no scored fault sample: the detection rate is undefined for a "
-            "fault-free record. Use false_alarm_rate, or evaluate_alarms (which "
-            "reports None)."
-        )
-    return int((values & scored).sum()) / total
+    values, n, fault, _ = _alarm_and_faults(alarm, faults)
+    return _rate(
+        values,
+        fault & ~_mask(ignore, n, "ignore"),
+        "no scored fault sample: the detection rate is undefined for a "
+        "fault-free record. Use false_alarm_rate, or evaluate_alarms (which "
+        "reports None).",
+    )
 
 
 def missed_detection_rate(
@@ -423,9 +444,7 @@ def detection_delay(
     >>> detection_delay([0, 0, 0, 1, 0, 0], [(1, 4), (4, 6)])
     (array([ 2., inf]), array([ True, False]))
     """
-    values = _alarm(alarm)
-    n = values.size
-    _, intervals = _faults(faults, n)
+    values, n, _, intervals = _alarm_and_faults(alarm, faults)
     starts, ends = intervals[:, 0], intervals[:, 1]
     alarmed = np.flatnonzero(values)
     # first alarmed sample at or after each start; n (a sentinel) if none
@@ -469,12 +488,10 @@ def alarm_fragments(alarm: object, faults: object) -> np.ndarray:
     >>> alarm_fragments([0, 1, 0, 1, 1, 0, 1, 0], [(1, 7)])
     array([3])
     """
-    values = _alarm(alarm)
-    n = values.size
-    _, intervals = _faults(faults, n)
+    values, _, _, intervals = _alarm_and_faults(alarm, faults)
     starts, ends = intervals[:, 0], intervals[:, 1]
     rising = values & ~np.concatenate(([False], values[:-1]))
-    cumulative = np.concatenate(([0], np.cumsum(rising, dtype=np.int64)))
+    cumulative = _prefix_counts(rising)
     if starts.size == 0:
         return np.zeros(0, dtype=np.int64)
     inside = cumulative[ends] - cumulative[starts + 1]  # rises in (start, end)
@@ -638,11 +655,6 @@ class AlarmScore:
         return out
 
 
-def _rate_or_none(numerator: np.ndarray, denominator: np.ndarray) -> float | None:
-    total = int(denominator.sum())
-    return int((numerator & denominator).sum()) / total if total else None
-
-
 def evaluate_alarms(
     alarm: object,
     faults: object,
@@ -686,9 +698,7 @@ def evaluate_alarms(
     >>> score.fragments, score.n_false_alarm_events, score.false_alarm_rate
     ((2,), 1, 0.25)
     """
-    values = _alarm(alarm)
-    n = values.size
-    fault, intervals = _faults(faults, n)
+    values, n, fault, intervals = _alarm_and_faults(alarm, faults)
     skip = _mask(ignore, n, "ignore")
     scored = ~skip
     healthy = ~fault & scored
@@ -701,8 +711,8 @@ def evaluate_alarms(
     delays, detected = detection_delay(values, intervals, time=time)
     fragments = alarm_fragments(values, intervals)
     starts, ends = alarm_runs(values)
-    fault_count = np.concatenate(([0], np.cumsum(fault, dtype=np.int64)))
-    scored_count = np.concatenate(([0], np.cumsum(scored, dtype=np.int64)))
+    fault_count = _prefix_counts(fault)
+    scored_count = _prefix_counts(scored)
     false_events = (fault_count[ends] - fault_count[starts] == 0) & (
         scored_count[ends] - scored_count[starts] > 0
     )

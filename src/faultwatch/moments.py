@@ -7,8 +7,8 @@ pass in constant memory (:func:`fit_table_out_of_core`, via
 :func:`iter_table_batches`), ending in :meth:`PCAMonitor.fit_moments`. The merge
 is associative, so the same moments can be tree-reduced across processes.
 
-May import: NumPy, pandas, pyarrow, :mod:`faultwatch.io` (table conventions) and
-:mod:`faultwatch.monitor`.
+May import: NumPy, pandas, pyarrow, :mod:`faultwatch.io` (the column resolution
+and the cell checks every table reader shares) and :mod:`faultwatch.monitor`.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import pandas as pd
 
 from ._validation import check_array
 from .exceptions import DataError
+from .io import TimeMark, check_block, csv_separator, resolve_columns, table_header
 from .monitor import PCAMonitor
 
 __all__ = [
@@ -171,97 +172,42 @@ def fit_from_batches(
     return monitor.fit_moments(total.mean, total.scatter, total.n, feature_names=names)
 
 
-def _numeric_block(
-    frame: pd.DataFrame, variables: Sequence[str], source: str, first_row: int
-) -> np.ndarray:
-    """Variables of a chunk as float64, naming the first bad cell (absolute row)."""
-    columns = []
-    for name in variables:
-        series = frame[name]
-        if pd.api.types.is_bool_dtype(series):
-            values = series.to_numpy(dtype=np.float64)
-        elif pd.api.types.is_numeric_dtype(series):
-            values = series.to_numpy(dtype=np.float64, na_value=np.nan)
-        else:
-            numbers = pd.to_numeric(series, errors="coerce")
-            bad = (numbers.isna() & series.notna()).to_numpy()
-            if bad.any():
-                row = int(np.flatnonzero(bad)[0])
-                raise DataError(
-                    f"{source}: column '{name}' holds non-numeric text at row "
-                    f"{first_row + row}: {series.iloc[row]!r}. Fix the export."
-                )
-            values = numbers.to_numpy(dtype=np.float64, na_value=np.nan)
-        columns.append(values)
-    return np.column_stack(columns) if columns else np.empty((len(frame), 0))
-
-
 def table_columns(
     path: str | Path,
     *,
     time_column: str | None = "auto",
     exclude: Sequence[str] = (),
+    sep: str | None = None,
 ) -> tuple[str | None, list[str]]:
     """The time column and the variable columns of a CSV/Parquet file's header.
 
-    Reads only the header (CSV) or the schema (Parquet).
+    Reads only the header (CSV) or the schema (Parquet); the columns are resolved
+    as by :func:`faultwatch.io.read_table` (:func:`faultwatch.io.resolve_columns`).
 
     Parameters
     ----------
     path : str or Path
     time_column : str or None
-        ``"auto"`` takes a column named ``time``/``timestamp``; ``None``/``"none"``
-        means no time column.
+        ``"auto"`` takes a column named ``time``/``timestamp``/``datetime``;
+        ``None``/``"none"`` means no time column.
     exclude : sequence of str
         Columns to leave out; each must exist.
+    sep : str or None
+        CSV field separator; None (default) sniffs it.
 
     Returns
     -------
     time_name : str or None
     variables : list of str
     """
-    from .io import TIME_COLUMN_CANDIDATES
-
-    path = Path(path)
-    source = str(path)
-    if not path.exists():
-        raise DataError(f"{path}: no such file.")
-    if path.stat().st_size == 0:
-        raise DataError(f"{path}: the file is empty.")
-    suffix = path.suffix.lower()
-    if suffix == ".parquet":
-        import pyarrow.parquet as pq
-
-        try:
-            all_columns = [str(c) for c in pq.read_schema(path).names]
-        except Exception as exc:  # pyarrow raises its own error types
-            raise DataError(f"{path}: cannot be read as Parquet ({exc}).") from None
-    elif suffix in (".csv", ".txt"):
-        try:
-            header = pd.read_csv(path, nrows=0)
-        except pd.errors.EmptyDataError:
-            raise DataError(f"{path}: the file is empty.") from None
-        all_columns = [str(c).strip() for c in header.columns]
-    else:
-        raise DataError(f"{path}: unknown file type {suffix!r}; use .csv or .parquet.")
-    missing = [c for c in exclude if c not in all_columns]
-    if missing:
-        raise DataError(f"{source}: cannot exclude {missing}: no such column(s).")
-    time_name: str | None = None
-    if time_column == "auto":
-        time_name = next(
-            (c for c in all_columns if c.lower() in TIME_COLUMN_CANDIDATES), None
-        )
-    elif time_column is not None and time_column.lower() != "none":
-        if time_column not in all_columns:
-            raise DataError(
-                f"Time column {time_column!r} not found; the columns are {all_columns}."
-            )
-        time_name = time_column
-    variables = [c for c in all_columns if c != time_name and c not in exclude]
-    if not variables:
-        raise DataError(f"{source}: no variable columns left to fit.")
-    return time_name, variables
+    columns = resolve_columns(
+        table_header(path, sep=sep),
+        time_column=time_column,
+        exclude=exclude,
+        source=str(path),
+        purpose="fit",
+    )
+    return columns.time_name, columns.variables
 
 
 def iter_table_batches(
@@ -271,6 +217,7 @@ def iter_table_batches(
     time_column: str | None = "auto",
     exclude: Sequence[str] = (),
     nan_policy: str = "error",
+    sep: str | None = None,
 ) -> Iterator[tuple[list[str], np.ndarray]]:
     """Read a CSV or Parquet file in batches of rows, validating each.
 
@@ -286,13 +233,15 @@ def iter_table_batches(
         Rows per batch.
     time_column : str or None
         As :func:`faultwatch.io.read_table`: ``"auto"`` skips a column named
-        ``time``/``timestamp``; the time column is checked not to go backwards
+        ``time``/``timestamp``/``datetime``; the time column is checked not to go backwards
         (also across batches).
     exclude : sequence of str
         Columns to leave out.
     nan_policy : {"error", "drop"}
         Missing values stop with an error naming the cell, or their rows are
         dropped. (Forward filling is not offered out of core.)
+    sep : str or None
+        CSV field separator; None (default) sniffs ``,``, ``;`` or tab.
 
     Yields
     ------
@@ -308,8 +257,12 @@ def iter_table_batches(
         )
     if not isinstance(batch_rows, int) or batch_rows < 1:
         raise DataError(f"batch_rows must be a positive int; got {batch_rows!r}.")
-    time_name, variables = table_columns(path, time_column=time_column, exclude=exclude)
+    time_name, variables = table_columns(
+        path, time_column=time_column, exclude=exclude, sep=sep
+    )
     suffix = path.suffix.lower()
+    if suffix != ".parquet":
+        sep = csv_separator(path, sep)
     if suffix == ".parquet":
         import pyarrow.parquet as pq
 
@@ -338,7 +291,7 @@ def iter_table_batches(
                 del arrays
         else:
             try:
-                with pd.read_csv(path, chunksize=batch_rows) as reader:
+                with pd.read_csv(path, chunksize=batch_rows, sep=sep) as reader:
                     for chunk in reader:
                         chunk.columns = [str(c).strip() for c in chunk.columns]
                         yield chunk[wanted]
@@ -356,6 +309,14 @@ def iter_table_batches(
             handle.close()
 
 
+#: The hints of out-of-core messages (the reader's options, not the CLI's).
+_OUT_OF_CORE_HINTS = {
+    "non-numeric": "Fix the export.",
+    "missing": "Choose nan_policy='drop' to drop such rows.",
+    "backwards": "Sort the data by time or fix the export.",
+}
+
+
 def _validated_batches(
     frames: Iterator[pd.DataFrame],
     variables: list[str],
@@ -363,52 +324,26 @@ def _validated_batches(
     source: str,
     nan_policy: str,
 ) -> Iterator[tuple[list[str], np.ndarray]]:
+    """Each frame checked by :func:`faultwatch.io.check_block`; stops at a problem."""
     first_row = 0
-    last_time: float | None = None
+    last_time: TimeMark | None = None
     any_rows = False
     for frame in frames:
         n = len(frame)
         if n == 0:
             continue
-        values = _numeric_block(frame, variables, source, first_row)
-        if np.isinf(values).any():
-            rows, cols = np.nonzero(np.isinf(values))
-            raise DataError(
-                f"{source}: column '{variables[cols[0]]}' holds inf at row "
-                f"{first_row + rows[0]}."
-            )
-        nan = np.isnan(values)
-        if time_name is not None:
-            time = frame[time_name]
-            if pd.api.types.is_numeric_dtype(time):
-                stamps = time.to_numpy(dtype=np.float64, na_value=np.nan)
-            else:
-                parsed = pd.to_datetime(time, errors="coerce")
-                stamps = parsed.to_numpy().astype("datetime64[ns]").astype(np.float64)
-                stamps[parsed.isna().to_numpy()] = np.nan
-            if np.isnan(stamps).any():
-                row = int(np.flatnonzero(np.isnan(stamps))[0])
-                raise DataError(
-                    f"{source}: time column '{time_name}' is missing or not a time "
-                    f"at row {first_row + row}."
-                )
-            joined = stamps if last_time is None else np.concatenate([[last_time], stamps])
-            back = np.flatnonzero(np.diff(joined) < 0)
-            if back.size:
-                row = first_row + int(back[0]) + (0 if last_time is not None else 1)
-                raise DataError(
-                    f"{source}: time goes backwards at row {row}. Sort the data by "
-                    "time or fix the export."
-                )
-            last_time = float(stamps[-1])
-        if nan.any():
-            if nan_policy == "error":
-                rows, cols = np.nonzero(nan)
-                raise DataError(
-                    f"{source}: missing value in column '{variables[cols[0]]}' at row "
-                    f"{first_row + rows[0]}. Choose nan_policy='drop' to drop such rows."
-                )
-            values = values[~nan.any(axis=1)]
+        check = check_block(
+            frame,
+            variables,
+            time_name=time_name,
+            source=source,
+            first_row=first_row,
+            last_time=last_time,
+            nan_policy=nan_policy,
+        )
+        check.raise_first(_OUT_OF_CORE_HINTS)
+        last_time = check.last_time
+        values = check.values if check.complete.all() else check.values[check.complete]
         first_row += n
         if values.shape[0]:
             any_rows = True
@@ -425,6 +360,7 @@ def fit_table_out_of_core(
     time_column: str | None = "auto",
     exclude: Sequence[str] = (),
     nan_policy: str = "error",
+    sep: str | None = None,
 ) -> PCAMonitor:
     """Fit a :class:`PCAMonitor` on a CSV/Parquet file larger than memory.
 
@@ -443,7 +379,7 @@ def fit_table_out_of_core(
         which needs the data).
     batch_rows : int
         Rows per batch (default 32768).
-    time_column, exclude, nan_policy
+    time_column, exclude, nan_policy, sep
         See :func:`iter_table_batches`.
 
     Returns
@@ -465,6 +401,7 @@ def fit_table_out_of_core(
         time_column=time_column,
         exclude=exclude,
         nan_policy=nan_policy,
+        sep=sep,
     ):
         total = merge_moments(total, batch_moments(values))
     monitor = PCAMonitor() if monitor is None else monitor

@@ -249,7 +249,12 @@ def _draw_statistic(
     if log_scale:
         ax.set_yscale("log")
     ax.set_ylabel(statistic_name)
-    ax.grid(True, color="0.9", linewidth=0.6)
+    _light_grid(ax)
+
+
+def _light_grid(ax: Axes, axis: str = "both") -> None:
+    """The light grid of every chart, drawn below the data."""
+    ax.grid(True, axis=axis, color="0.9", linewidth=0.6)
     ax.set_axisbelow(True)
 
 
@@ -261,8 +266,7 @@ def _draw_alarm(ax: Axes, time: Any, alarm: np.ndarray) -> None:
     ax.set_ylim(-0.15, 1.15)
     ax.set_yticks([0, 1])
     ax.set_ylabel("alarm")
-    ax.grid(True, axis="x", color="0.9", linewidth=0.6)
-    ax.set_axisbelow(True)
+    _light_grid(ax, "x")
 
 
 def _legend(ax: Axes) -> None:
@@ -277,6 +281,14 @@ def _figure_of(ax: Axes) -> Figure:
             "ax does not belong to a figure; create it with fig.subplots()."
         )
     return fig
+
+
+def _single_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes]:
+    """``ax`` and its figure, or a new figure of ``figsize`` with one Axes."""
+    if ax is not None:
+        return _figure_of(ax), ax
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.subplots()
 
 
 def _time_label(given: object) -> str:
@@ -609,12 +621,7 @@ def contribution_bars(
     heights = array[shown_positions]
     shown_limits = None if limits is None else limits[shown_positions]
 
-    if ax is None:
-        width = min(max(4.0, 0.45 * len(labels) + 1.5), 16.0)
-        fig = Figure(figsize=(width, 3.6), layout="constrained")
-        ax = fig.subplots()
-    else:
-        fig = _figure_of(ax)
+    fig, ax = _single_axes(ax, (min(max(4.0, 0.45 * len(labels) + 1.5), 16.0), 3.6))
     x = np.arange(len(labels))
     over = (
         np.zeros(len(labels), dtype=bool)
@@ -653,8 +660,7 @@ def contribution_bars(
     )
     ax.set_xlim(-0.6, len(labels) - 0.4)
     ax.set_ylabel(ylabel)
-    ax.grid(True, axis="y", color="0.9", linewidth=0.6)
-    ax.set_axisbelow(True)
+    _light_grid(ax, "y")
     if title is not None:
         ax.set_title(title)
     return fig
@@ -738,13 +744,7 @@ def scree_plot(
             f"n_components must be an integer in [1, {m}]; got {n_components!r}."
         )
 
-    if ax is None:
-        fig = Figure(
-            figsize=(min(max(5.0, 0.4 * m + 2.0), 14.0), 3.6), layout="constrained"
-        )
-        ax = fig.subplots()
-    else:
-        fig = _figure_of(ax)
+    fig, ax = _single_axes(ax, (min(max(5.0, 0.4 * m + 2.0), 14.0), 3.6))
     index = np.arange(1, m + 1)
     retained = index <= (n_components if n_components is not None else m)
     colors = np.where(retained, _STATISTIC_COLOR, _MUTED_COLOR).tolist()
@@ -762,8 +762,7 @@ def scree_plot(
     ax.set_ylabel("eigenvalue λ")
     ax.set_xticks(index if m <= 25 else index[:: int(np.ceil(m / 25))])
     ax.set_xlim(0.4, m + 0.6)
-    ax.grid(True, axis="y", color="0.9", linewidth=0.6)
-    ax.set_axisbelow(True)
+    _light_grid(ax, "y")
 
     cpv_ax = ax.twinx()
     cpv_ax.plot(
@@ -848,8 +847,7 @@ def signals_plot(
         _shade_faults(ax, intervals, label=k == 0)
         ax.plot(times, values, color=_STATISTIC_COLOR, linewidth=0.9)
         ax.set_ylabel(name)
-        ax.grid(True, color="0.9", linewidth=0.6)
-        ax.set_axisbelow(True)
+        _light_grid(ax)
     if intervals:
         axes[0].legend(loc="upper right", fontsize="small", frameon=False)
     _format_time_axis(axes[-1], times, time)

@@ -28,7 +28,13 @@ SQLite schema); the ``watch`` command's parser and handler are in
 ``add_parser``, ``run_watch`` and ``main`` are still reachable here for one
 release (deprecated location).
 
-May import: the standard library, numpy, :mod:`faultwatch.exceptions`,
+Rows are read and checked as every table is (:func:`faultwatch.io.check_block`);
+a bad row (wrong field count, non-numeric, missing or infinite value, a time that
+is not a time or goes backwards) is recorded with its reason and skipped. The
+field separator is sniffed from the header (``,``, ``;`` or tab) unless ``--sep``
+gives it.
+
+May import: the standard library, numpy, pandas, :mod:`faultwatch.exceptions`,
 :mod:`faultwatch.io`, :mod:`faultwatch.streaming`, :mod:`faultwatch.wavelets`;
 never :mod:`faultwatch.cli` (except the deprecated aliases above, on first use).
 """
@@ -36,8 +42,8 @@ never :mod:`faultwatch.cli` (except the deprecated aliases above, on first use).
 from __future__ import annotations
 
 import csv
+import io
 import json
-import math
 import os
 import select
 import sqlite3
@@ -49,8 +55,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import pandas as pd
 
 from .exceptions import DataError
+from .io import TimeMark, check_block, resolve_columns, sniff_separator
 
 if TYPE_CHECKING:
     import argparse
@@ -133,13 +141,6 @@ class _LineSource:
                 lines.append(self.buffer)
                 self.buffer = b""
         return lines
-
-
-def _parse_time(token: str) -> float:
-    try:
-        return float(token)
-    except ValueError:
-        return datetime.fromisoformat(token).timestamp()
 
 
 class Watcher:
@@ -342,86 +343,77 @@ class Watcher:
             _time.sleep(source.poll)
 
     def _set_columns(self, header: str) -> None:
-        columns = [c.strip() for c in next(csv.reader([header.strip("\r\n")]))]
-        args = self.args
-        time_name = None
-        if args.time_column == "auto":
-            time_name = next((c for c in columns if c.lower() in ("time", "timestamp")), None)
-        elif args.time_column.lower() != "none":
-            if args.time_column not in columns:
-                raise DataError(
-                    f"Time column {args.time_column!r} not found; the columns are {columns}."
-                )
-            time_name = args.time_column
-        missing = [c for c in self.names if c not in columns]
-        if missing:
+        """Resolve the header's columns (:func:`faultwatch.io.resolve_columns`)."""
+        header = header.strip("\r\n").lstrip("\ufeff")
+        self.sep = getattr(self.args, "sep", None) or sniff_separator([header])
+        self.columns = [c.strip() for c in next(csv.reader([header], delimiter=self.sep))]
+        resolved = resolve_columns(
+            self.columns,
+            time_column=self.args.time_column,
+            exclude=[c for c in self.columns if c in self.excluded],
+            variables=self.names,
+            source=self.input_name,
+        )
+        if resolved.extra and not self.args.ignore_extra:
             raise DataError(
-                f"{self.input_name}: variable(s) {missing} of the model are missing from "
-                f"the header (its columns: {columns})."
+                f"{self.input_name}: column(s) {resolved.extra} are not in the model. "
+                "Pass --ignore-extra to leave them out."
             )
-        extra = [c for c in columns
-                 if c not in self.names and c != time_name and c not in self.excluded]
-        if extra and not args.ignore_extra:
-            raise DataError(
-                f"{self.input_name}: column(s) {extra} are not in the model. Pass "
-                "--ignore-extra to leave them out."
-            )
-        self.n_fields = len(columns)
-        self.var_index = [columns.index(c) for c in self.names]
-        self.time_name = time_name
-        self.time_index = None if time_name is None else columns.index(time_name)
+        self.n_fields = len(self.columns)
+        self.time_name = resolved.time_name
+        self.time_index = None if self.time_name is None else self.columns.index(
+            self.time_name
+        )
 
     def _parse(self, lines: list[bytes], first_line: int) -> tuple[np.ndarray, list[str]]:
-        """Good rows as an array, plus their time tokens; bad ones are recorded."""
-        rows: list[list[float]] = []
-        times: list[str] = []
+        """Good rows as an array, plus their time tokens; bad ones are recorded.
+
+        A row with the wrong number of fields is bad here; the cells of the others
+        are read as :func:`faultwatch.io.read_table` reads a file and checked by
+        :func:`faultwatch.io.check_block` (the time against the last good row).
+        """
+        numbers: list[int] = []
+        texts: list[str] = []
         for k, raw in enumerate(lines):
-            line_no = first_line + k
             text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
             if not text.strip():
                 continue
-            fields = next(csv.reader([text]))
-            reason = None
-            if len(fields) != self.n_fields:
-                reason = f"{len(fields)} fields, expected {self.n_fields}"
-            else:
-                try:
-                    values = [float(fields[i]) for i in self.var_index]
-                except ValueError:
-                    bad = next(
-                        self.names[j]
-                        for j, i in enumerate(self.var_index)
-                        if not _is_float(fields[i])
-                    )
-                    reason = f"non-numeric value in '{bad}'"
-                else:
-                    if not all(math.isfinite(v) for v in values):
-                        bad = next(
-                            self.names[j] for j, v in enumerate(values) if not math.isfinite(v)
-                        )
-                        reason = f"missing or infinite value in '{bad}'"
-                if reason is None and self.time_index is not None:
-                    token = fields[self.time_index].strip()
-                    try:
-                        stamp = _parse_time(token)
-                    except ValueError:
-                        reason = f"time {token!r} is not a time"
-                    else:
-                        if self.last_time is not None and stamp < self.last_time:
-                            reason = (
-                                f"time goes backwards ({token} after {self.last_token})"
-                            )
-                        else:
-                            self.last_time = stamp
-                            self.last_token = token
-                            times.append(token)
-            if reason is not None:
-                _log(f"{self.input_name}: line {line_no}: bad row ({reason}): {text[:200]}")
-                self.pending_bad.append((line_no, reason, text))
+            n = len(next(csv.reader([text], delimiter=self.sep)))
+            if n != self.n_fields:
+                self._bad(first_line + k, f"{n} fields, expected {self.n_fields}", text)
                 continue
-            rows.append(values)
-        array = np.array(rows, dtype=np.float64).reshape(-1, len(self.names))
-        return array, times
+            numbers.append(first_line + k)
+            texts.append(text)
+        if not texts:
+            return np.empty((0, len(self.names))), []
+        frame = pd.read_csv(
+            io.StringIO("\n".join(texts)),
+            sep=self.sep,
+            header=None,
+            names=self.columns,
+            usecols=[*self.names, *([] if self.time_name is None else [self.time_name])],
+            dtype=None if self.time_name is None else {self.time_name: str},
+            skip_blank_lines=False,
+        )
+        if self.time_name is not None:
+            frame[self.time_name] = frame[self.time_name].str.strip()
+        last = None if self.last_time is None else TimeMark(self.last_time, self.last_token)
+        check = check_block(
+            frame, self.names, time_name=self.time_name, source=self.input_name,
+            last_time=last,
+        )
+        for row, problem in check.row_problems().items():
+            self._bad(numbers[row], check.reason(problem), texts[row])
+        good = ~check.bad
+        if check.last_time is not None:
+            self.last_time, self.last_token = check.last_time
+        times = [] if self.time_name is None else frame[self.time_name][good].tolist()
+        return check.values[good], times
+
+    def _bad(self, line_no: int, reason: str, text: str) -> None:
+        """Log a bad row and keep it for the next commit."""
+        _log(f"{self.input_name}: line {line_no}: bad row ({reason}): {text[:200]}")
+        self.pending_bad.append((line_no, reason, text))
 
     # -- main loop --------------------------------------------------------------------
 
@@ -532,14 +524,6 @@ class Watcher:
         else:
             lines = (",".join(map(repr, row)) for row in rows)
         self.out.write("".join(line + "\n" for line in lines))
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 # -- deprecated location of the command line, kept one release ---------------------

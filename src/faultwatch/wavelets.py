@@ -271,6 +271,27 @@ class _ParamsMixin(ParamsMixin):
         """
         return self.fit(X).transform(X)
 
+    def _fit_sigma(self, values: np.ndarray, wave: pywt.Wavelet, extension: str) -> None:
+        """Set ``sigma_`` (MAD of the finest details) and ``noise_free_``."""
+        _, detail = pywt.dwt(values, wave, mode=extension, axis=0)
+        self.sigma_ = _mad_sigma(detail, values, wave)
+        self.noise_free_ = self.sigma_ == 0
+
+    def _base_dict(self) -> dict[str, Any]:
+        """``{"class", "format_version", "params", "fitted"}`` of :meth:`to_dict`."""
+        fitted = None
+        if hasattr(self, "sigma_"):
+            fitted = {
+                "sigma": [float(s) for s in self.sigma_],
+                "feature_names": self.feature_names_in_,
+            }
+        return {
+            "class": type(self).__name__,
+            "format_version": _FORMAT_VERSION,
+            "params": self.get_params(),
+            "fitted": fitted,
+        }
+
     @classmethod
     def _rebuild(cls, data: object) -> tuple[Any, dict[str, Any]]:
         """A de-noiser with the parameters and fitted values of ``data``."""
@@ -496,9 +517,7 @@ class WaveletDenoiser(_ParamsMixin):
         wave, level, _, _, _, extension = self._validated()
         values = self._check_X(X, reset=True)
         _check_length(values.shape[0], wave, level, "X")
-        _, detail = pywt.dwt(values, wave, mode=extension, axis=0)
-        self.sigma_ = _mad_sigma(detail, values, wave)
-        self.noise_free_ = self.sigma_ == 0
+        self._fit_sigma(values, wave, extension)
         return self
 
     def transform(self, X: object) -> np.ndarray | pd.DataFrame:
@@ -550,18 +569,7 @@ class WaveletDenoiser(_ParamsMixin):
             ``{"class", "format_version", "params", "fitted"}``; ``fitted``
             is None for an unfitted transformer.
         """
-        fitted = None
-        if hasattr(self, "sigma_"):
-            fitted = {
-                "sigma": [float(s) for s in self.sigma_],
-                "feature_names": self.feature_names_in_,
-            }
-        return {
-            "class": type(self).__name__,
-            "format_version": _FORMAT_VERSION,
-            "params": self.get_params(),
-            "fitted": fitted,
-        }
+        return self._base_dict()
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> WaveletDenoiser:
@@ -811,9 +819,7 @@ class CausalWaveletDenoiser(_ParamsMixin):
                 f"least window={window} training samples. Give more training data "
                 "or a smaller window/level."
             )
-        _, detail = pywt.dwt(values, wave, mode=extension, axis=0)
-        self.sigma_ = _mad_sigma(detail, values, wave)
-        self.noise_free_ = self.sigma_ == 0
+        self._fit_sigma(values, wave, extension)
         self._build()
         self.reset()
         return self
@@ -1053,19 +1059,8 @@ class CausalWaveletDenoiser(_ParamsMixin):
         -------
         dict
         """
-        fitted = None
-        if hasattr(self, "sigma_"):
-            fitted = {
-                "sigma": [float(s) for s in self.sigma_],
-                "feature_names": self.feature_names_in_,
-            }
-        data: dict[str, Any] = {
-            "class": type(self).__name__,
-            "format_version": _FORMAT_VERSION,
-            "params": self.get_params(),
-            "fitted": fitted,
-        }
-        if include_state and fitted is not None:
+        data = self._base_dict()
+        if include_state and data["fitted"] is not None:
             data["state"] = self.state_dict()
         return data
 

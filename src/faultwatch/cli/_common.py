@@ -1,7 +1,7 @@
 """Option helpers shared by the ``faultwatch`` commands.
 
 Holds the table options every command that reads data takes (``--time-column``,
-``--non-numeric``, ``--nan-policy``) and :func:`_read`, which applies them; the
+``--sep``, ``--non-numeric``, ``--nan-policy``) and :func:`_read`, which applies them; the
 argument types ``_parse_components`` and ``_parse_rows``; ``_split_names`` for
 comma-separated column lists; and :func:`save_figure`.
 
@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 __all__ = [
+    "_add_sep_option",
     "_add_table_options",
     "_parse_components",
     "_parse_rows",
@@ -54,13 +55,39 @@ def _split_names(text: str | None) -> list[str]:
     return [name.strip() for name in text.split(",") if name.strip()] if text else []
 
 
+#: ``--sep`` names for separators that are awkward to type.
+_SEPARATOR_NAMES = {"auto": None, "comma": ",", "semicolon": ";", "tab": "\t", "\\t": "\t"}
+
+
+def _parse_sep(text: str) -> str | None:
+    """``--sep``: one character, or auto/comma/semicolon/tab; None means sniff."""
+    if text.lower() in _SEPARATOR_NAMES:
+        return _SEPARATOR_NAMES[text.lower()]
+    if len(text) != 1:
+        raise argparse.ArgumentTypeError(
+            f"expected one character or auto, comma, semicolon, tab; got {text!r}"
+        )
+    return text
+
+
+def _add_sep_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--sep",
+        type=_parse_sep,
+        default=None,
+        help="CSV field separator: one character, or comma, semicolon, tab; 'auto' "
+        "(default) sniffs ',', ';' or tab from the header",
+    )
+
+
 def _add_table_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--time-column",
         default="auto",
-        help="time column name; 'auto' (default) takes 'time' or 'timestamp' if "
-        "present; 'none' for no time column",
+        help="time column name; 'auto' (default) takes 'time', 'timestamp' or "
+        "'datetime' if present; 'none' for no time column",
     )
+    _add_sep_option(parser)
     parser.add_argument(
         "--non-numeric",
         choices=("error", "missing"),
@@ -85,6 +112,7 @@ def _read(path: str, args: argparse.Namespace, exclude: Sequence[str] = ()):
         exclude=exclude,
         non_numeric=args.non_numeric,
         nan_policy=args.nan_policy,
+        sep=getattr(args, "sep", None),
     )
 
 

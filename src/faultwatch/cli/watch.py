@@ -7,8 +7,8 @@ checkpoints, SQLite events). Errors are printed by the single handler in
 :func:`faultwatch.cli.main`; run it as ``faultwatch watch ...`` or
 ``python -m faultwatch.cli watch ...``.
 
-May import: the standard library at module level; :mod:`faultwatch.watch` only
-inside the handler. Nothing in the library imports this module.
+May import: the standard library and :mod:`faultwatch.cli._common` at module
+level; :mod:`faultwatch.watch` only inside the handler. Nothing in the library imports this module.
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ from __future__ import annotations
 import argparse
 import signal
 from typing import Any
+
+from ._common import _add_sep_option
 
 __all__ = ["add_parser", "run_watch"]
 
@@ -68,7 +70,9 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--top", type=int, default=3,
                         help="top variables (by RBC) stored with each event")
     parser.add_argument("--time-column", default="auto",
-                        help="time column; 'auto' takes 'time' or 'timestamp'; 'none'")
+                        help="time column; 'auto' takes 'time', 'timestamp' or "
+                        "'datetime'; 'none'")
+    _add_sep_option(parser)
     parser.add_argument("--ignore-extra", action="store_true",
                         help="ignore columns that are not in the model")
     parser.add_argument("--ignore-denoiser", action="store_true",

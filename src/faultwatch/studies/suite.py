@@ -216,6 +216,20 @@ def build_suite(seed: int = 0, *, quick: bool = False) -> list[Scenario]:
     def t0(low, high):
         return float(np.round(rng.uniform(low, high), 2))
 
+    def add_fault_runs(plant, faults, duration, starts, durations, levels):
+        """One run per fault and loop it applies to; ``levels[loop]`` are the
+        constant set-points (closed) or inputs (open) drawn from."""
+        for name, make, loops in faults:
+            for loop in ("open", "closed"):
+                if loops not in ("both", loop):
+                    continue
+                start, length = t0(*starts), t0(*durations)
+                noise = float(rng.choice(NOISE_SCALES))
+                profile = P.constant(float(rng.choice(levels[loop])))
+                add(f"{plant}-{loop}-{name}", plant, loop, duration, profile,
+                    [make(start, length)], noise,
+                    description=f"{name} from {start:g} s for {length:g} s")
+
     # ---- motor ---------------------------------------------------------------
     md = 20.0
     speed_range = SPEED_LEVELS[-1] - SPEED_LEVELS[0]
@@ -232,19 +246,8 @@ def build_suite(seed: int = 0, *, quick: bool = False) -> list[Scenario]:
         ("speed-gain", lambda s, d: P.SensorGain(signal="speed", gain=1.05, start=s, duration=d), "both"),
         ("load", lambda s, d: P.LoadDisturbance(amount=0.004, start=s, duration=d), "both"),
     ]
-    for name, make, loops in motor_faults:
-        for loop in ("open", "closed"):
-            if loops not in ("both", loop):
-                continue
-            start, duration = t0(6, 10), t0(3, 7)
-            noise = float(rng.choice(NOISE_SCALES))
-            if loop == "closed":
-                level = float(rng.choice(SPEED_LEVELS))
-                profile = P.constant(level)
-            else:
-                profile = P.constant(float(rng.choice(VOLT_LEVELS)))
-            add(f"motor-{loop}-{name}", "motor", loop, md, profile, [make(start, duration)], noise,
-                description=f"{name} from {start:g} s for {duration:g} s")
+    add_fault_runs("motor", motor_faults, md, (6, 10), (3, 7),
+                   {"closed": SPEED_LEVELS, "open": VOLT_LEVELS})
     # faults during set-point tracking
     for name, make in [("speed-bias-5pct", motor_faults[5][1]), ("actuator-loss-30", motor_faults[2][1]),
                        ("speed-disconnection", motor_faults[3][1])]:
@@ -282,18 +285,8 @@ def build_suite(seed: int = 0, *, quick: bool = False) -> list[Scenario]:
         ("level-drift-slow", lambda s, d: P.SensorDrift(signal="level", slope=0.005, start=s, duration=d), "both"),
         ("outflow-leak", lambda s, d: P.LoadDisturbance(amount=0.3, start=s, duration=d), "closed"),
     ]
-    for name, make, loops in tank_faults:
-        for loop in ("open", "closed"):
-            if loops not in ("both", loop):
-                continue
-            start, duration = t0(180, 220), t0(60, 120)
-            noise = float(rng.choice(NOISE_SCALES))
-            if loop == "closed":
-                profile = P.constant(float(rng.choice(LEVEL_LEVELS)))
-            else:
-                profile = P.constant(float(rng.choice(PUMP_LEVELS)))
-            add(f"tank-{loop}-{name}", "tank", loop, td, profile, [make(start, duration)], noise,
-                description=f"{name} from {start:g} s for {duration:g} s")
+    add_fault_runs("tank", tank_faults, td, (180, 220), (60, 120),
+                   {"closed": LEVEL_LEVELS, "open": PUMP_LEVELS})
     add("tank-closed-tracking-level-bias", "tank", "closed", td,
         _steps(LEVEL_LEVELS, (80.0, 140.0), td, int(rng.integers(1 << 30))),
         [P.SensorBias(signal="level", bias=0.05 * level_range, start=210.0, duration=80.0)],
