@@ -21,7 +21,13 @@ import pytest
 from faultwatch import DataError, PCAMonitor
 from faultwatch.cli import build_parser
 from faultwatch.cli import main as cli_main
-from faultwatch.io import check_block, read_table, resolve_columns, save_model, sniff_separator
+from faultwatch.io import (
+    check_block,
+    read_table,
+    resolve_columns,
+    save_model,
+    sniff_separator,
+)
 from faultwatch.moments import iter_table_batches, table_columns
 from faultwatch.watch import Watcher
 
@@ -72,7 +78,8 @@ def _watch_rows(model: Path, data: Path, tmp_path: Path, *extra: str):
 
 
 def _batches(path: Path, **options) -> np.ndarray:
-    return np.vstack([v for _, v in iter_table_batches(path, batch_rows=BATCH, **options)])
+    batches = iter_table_batches(path, batch_rows=BATCH, **options)
+    return np.vstack([values for _, values in batches])
 
 
 def test_the_three_readers_give_the_same_values(tmp_path, model):
@@ -92,7 +99,8 @@ def test_the_three_readers_give_the_same_values(tmp_path, model):
     assert table_columns(path) == ("datetime", NAMES)
 
 
-#: bad cell -> (column, what read_table and the out-of-core reader say, watch's reason)
+#: bad cell -> (column, cell, what read_table and the out-of-core reader say,
+#: watch's reason)
 BAD_CELLS = {
     "text": ("b", "I/O Timeout", "'b' holds non-numeric text",
              "non-numeric value in 'b'"),
@@ -100,7 +108,8 @@ BAD_CELLS = {
     "nan": ("a", "nan", "missing value(s)", "missing or infinite value in 'a'"),
     "time backwards": ("time", "1.0", "time goes backwards at row 24 (11.5 then 1.0)",
                        "time goes backwards (1.0 after 11.5)"),
-    "time not a time": ("time", "soon", "'time' has a value that is not a time at row 24",
+    "time not a time": ("time", "soon",
+                        "'time' has a value that is not a time at row 24",
                         "time 'soon' is not a time"),
 }
 
@@ -121,14 +130,15 @@ def test_the_three_readers_name_the_same_bad_cell(tmp_path, model, case):
         _batches(path)
     for error in (in_memory, out_of_core):
         text = str(error.value)
-        assert text.startswith(f"{path}: ") and message in text, text
-        assert f"row {BAD_ROW}" in text and f"'{column}'" in text or "backwards" in text
+        assert text.startswith(f"{path}: "), text
+        assert message in text, text
+        assert f"row {BAD_ROW}" in text, text
+        assert f"'{column}'" in text or case == "time backwards", text
     values, _, bad = _watch_rows(model, path, tmp_path)
     assert [(line, why) for line, why, _ in bad] == [(BAD_ROW + 2, reason)]
-    good = read_table(path, nan_policy="drop", non_numeric="missing") if case in (
-        "text", "nan") else None
     assert values.shape == (39, 3)
-    if good is not None:  # the rows watch keeps are the rows read_table keeps
+    if case in ("text", "nan"):  # the rows watch keeps are the rows read_table keeps
+        good = read_table(path, nan_policy="drop", non_numeric="missing")
         np.testing.assert_array_equal(values, good.data.to_numpy())
 
 
@@ -163,7 +173,8 @@ def test_check_block_reports_every_bad_cell_in_absolute_rows():
     ]
     assert check.problems[2].previous == "1"  # row 101 is bad, so row 100 is the last
     assert check.last_time.stamp == 1.0
-    assert np.isnan(check.values[1, 0]) and np.isinf(check.values[4, 0])
+    assert np.isnan(check.values[1, 0])
+    assert np.isinf(check.values[4, 0])
     assert check.bad.tolist() == [False, True, True, True, True]
     # carried across blocks: the next block goes back from row 100's time
     later = check_block(pd.DataFrame({"t": [0.9], "u": [1.0]}), ["u"], time_name="t",
@@ -177,7 +188,8 @@ def test_columns_are_resolved_once():
     columns = resolve_columns(["DateTime", "x", "y", "label"], exclude=["label"])
     assert (columns.time_name, columns.variables) == ("DateTime", ["x", "y"])
     model = resolve_columns(["time", "y", "x", "z"], variables=["x", "y"])
-    assert model.variables == ["x", "y"] and model.extra == ["z"]
+    assert model.variables == ["x", "y"]
+    assert model.extra == ["z"]
     with pytest.raises(DataError, match=r"variable\(s\) \['w'\] of the model"):
         resolve_columns(["time", "x"], variables=["x", "w"])
     with pytest.raises(DataError, match="cannot exclude"):
@@ -214,7 +226,9 @@ def test_watch_sniffs_the_separator(tmp_path, model):
     path = tmp_path / "semicolon.csv"
     path.write_text("\n".join(_lines(_frame(), sep=";")) + "\n")
     values, times, bad = _watch_rows(model, path, tmp_path)
-    assert bad == [] and values.shape == (40, 3) and times[:2] == ["0.0", "0.5"]
+    assert bad == []
+    assert values.shape == (40, 3)
+    assert times[:2] == ["0.0", "0.5"]
     values, _, _ = _watch_rows(model, path, tmp_path, "--sep", ";")
     assert values.shape == (40, 3)
 
@@ -231,7 +245,8 @@ def test_skab_file_fits_and_monitors_with_only_exclude(tmp_path, capsys):
     assert cli_main(["monitor", str(model), str(data), "-o", str(out)]) == 0
     results = pd.read_csv(out)
     n_rows = len(pd.read_csv(data, sep=";"))
-    assert len(results) == n_rows and results.columns[0] == "datetime"
+    assert len(results) == n_rows
+    assert results.columns[0] == "datetime"
     assert "alarm" in results.columns
     capsys.readouterr()
     db = tmp_path / "alarms.sqlite"

@@ -405,3 +405,23 @@ def test_default_detector_on_one_development_file():
     result = score_predictions([f.frame.iloc[TRAIN_ROWS:]], [alarm])
     assert result["f1"] > 0.8
     assert result["false_cp"] < 10
+
+
+@needs_skab
+def test_cli_with_no_options_reads_skab_files_as_they_are(tmp_path, capsys):
+    """``faultwatch fit`` / ``monitor`` on SKAB's own file format, no options: the
+    ``;`` separator is sniffed, ``datetime`` is the time, the label columns are left
+    out, and the alarms are the benchmark's default detector's."""
+    source = SKAB / "valve1" / "3.csv"
+    lines = source.read_text().splitlines(keepends=True)
+    train = tmp_path / "train.csv"
+    train.write_text("".join(lines[: 1 + TRAIN_ROWS]))  # header + the 400 rows
+    model, out = tmp_path / "model.json", tmp_path / "out.csv"
+    assert cli_main(["fit", str(train), "-o", str(model)]) == 0
+    printed = capsys.readouterr().out
+    assert "fitted drift" in printed and "anomaly, changepoint" in printed
+    assert cli_main(["monitor", str(model), str(source), "-o", str(out)]) == 0
+    alarm = pd.read_csv(out)["alarm"].to_numpy()[TRAIN_ROWS:]
+    sensors = read_skab(source)[list(skab.SENSORS)]
+    expected = DriftAwareMonitor().fit(sensors.iloc[:TRAIN_ROWS]).evaluate(sensors).alarm
+    np.testing.assert_array_equal(alarm, expected[TRAIN_ROWS:].astype(int))

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -498,16 +498,25 @@ def k_of_n(exceed: object, k: int, n: int) -> np.ndarray:
 
 
 class _ChunkFilter:
-    """What the streaming alarm filters share: chunk checks and saved-state checks.
+    """What the streaming alarm filters share: chunks, state dicts and their checks.
 
-    Subclasses implement ``_filter(values)`` on a checked bool chunk and name
-    their configuration (``_config_names``) and state kind (``_kind``).
+    Subclasses implement ``_filter(values)`` on a checked bool chunk, ``_state()``
+    (the stream state as JSON-able entries) and ``_restore(*entries)``, and name
+    their configuration (``_config_names``), state entries (``_state_names``) and
+    state kind (``_kind``, for messages).
     """
 
     _kind = "filter"
     _config_names: tuple[str, ...] = ()
+    _state_names: tuple[str, ...] = ()
 
     def _filter(self, values: np.ndarray) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    def _state(self) -> dict[str, Any]:  # pragma: no cover
+        raise NotImplementedError
+
+    def _restore(self, *entries: Any) -> None:  # pragma: no cover
         raise NotImplementedError
 
     def update(self, chunk: object) -> np.ndarray:
@@ -524,18 +533,40 @@ class _ChunkFilter:
         """
         return self._filter(_check_bool_signal(chunk, name="chunk"))
 
-    def _saved(self, state: dict[str, Any], names: tuple[str, ...]) -> tuple[Any, ...]:
-        """The entries ``names`` of a saved state, whose configuration must be ours.
+    def state_dict(self) -> dict[str, Any]:
+        """Return the filter's configuration and stream state as a JSON-able dict.
+
+        Returns
+        -------
+        dict
+            The configuration (the delays; or ``k`` and ``n``), then the state
+            (whether the alarm is on and the current exceedance / normal run
+            lengths, capped at ``delay + 1``; or the last ``n - 1`` samples).
+        """
+        config = {name: getattr(self, name) for name in self._config_names}
+        return {**config, **self._state()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> Self:
+        """Restore a state written by :meth:`state_dict`.
+
+        Parameters
+        ----------
+        state : dict
+            The saved state.
+
+        Returns
+        -------
+        self
 
         Raises
         ------
         DataError
-            If an entry is missing or the state was saved with another
-            configuration.
+            If the state is malformed or was saved with another configuration
+            (other delays, or another ``k``/``n``).
         """
         try:
             config = tuple(state[name] for name in self._config_names)
-            values = tuple(state[name] for name in names)
+            entries = tuple(state[name] for name in self._state_names)
         except (KeyError, TypeError) as exc:
             raise DataError(f"{self._kind} state is malformed ({exc!r}).") from None
         mine = tuple(getattr(self, name) for name in self._config_names)
@@ -547,7 +578,8 @@ class _ChunkFilter:
             raise DataError(
                 f"state was saved with {show(config)}; this filter has {show(mine)}."
             )
-        return values
+        self._restore(*entries)
+        return self
 
 
 class AlarmDelayFilter(_ChunkFilter):
@@ -580,6 +612,7 @@ class AlarmDelayFilter(_ChunkFilter):
 
     _kind = "alarm-delay"
     _config_names = ("on_delay", "off_delay")
+    _state_names = ("active", "run_exceed", "run_normal")
 
     def __init__(self, *, on_delay: int = 0, off_delay: int = 0) -> None:
         self.on_delay = check_int(on_delay, "on_delay", 0)
@@ -609,47 +642,19 @@ class AlarmDelayFilter(_ChunkFilter):
         )
         return out
 
-    def state_dict(self) -> dict[str, Any]:
-        """Return the filter state as a JSON-able dict.
-
-        Returns
-        -------
-        dict
-            The delays, whether the alarm is on, and the current exceedance /
-            normal run lengths (capped at ``delay + 1``).
-        """
+    def _state(self) -> dict[str, Any]:
         return {
-            "on_delay": self.on_delay,
-            "off_delay": self.off_delay,
             "active": self._active,
             "run_exceed": self._run_exceed,
             "run_normal": self._run_normal,
         }
 
-    def load_state_dict(self, state: dict[str, Any]) -> AlarmDelayFilter:
-        """Restore a state written by :meth:`state_dict`.
-
-        Parameters
-        ----------
-        state : dict
-            The saved state.
-
-        Returns
-        -------
-        self
-
-        Raises
-        ------
-        DataError
-            If the state is malformed or was saved with other delays.
-        """
-        active, run_e, run_n = self._saved(state, ("active", "run_exceed", "run_normal"))
+    def _restore(self, active: Any, run_exceed: Any, run_normal: Any) -> None:
         if not isinstance(active, bool):
             raise DataError(f"state 'active' must be a bool; got {active!r}.")
-        self._run_exceed = check_int(run_e, "run_exceed", 0)
-        self._run_normal = check_int(run_n, "run_normal", 0)
+        self._run_exceed = check_int(run_exceed, "run_exceed", 0)
+        self._run_normal = check_int(run_normal, "run_normal", 0)
         self._active = active
-        return self
 
 
 class KOfNFilter(_ChunkFilter):
@@ -673,6 +678,7 @@ class KOfNFilter(_ChunkFilter):
 
     _kind = "k-of-n"
     _config_names = ("k", "n")
+    _state_names = ("history",)
 
     def __init__(self, *, k: int, n: int) -> None:
         self.n = check_int(n, "n", 1)
@@ -698,37 +704,10 @@ class KOfNFilter(_ChunkFilter):
         out, self._history = _k_of_n_kernel(values, self.k, self.n, self._history)
         return out
 
-    def state_dict(self) -> dict[str, Any]:
-        """Return the state (``k``, ``n`` and the last ``n - 1`` samples) as a dict.
+    def _state(self) -> dict[str, Any]:
+        return {"history": [int(v) for v in self._history]}
 
-        Returns
-        -------
-        dict
-        """
-        return {
-            "k": self.k,
-            "n": self.n,
-            "history": [int(v) for v in self._history],
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> KOfNFilter:
-        """Restore a state written by :meth:`state_dict`.
-
-        Parameters
-        ----------
-        state : dict
-            The saved state.
-
-        Returns
-        -------
-        self
-
-        Raises
-        ------
-        DataError
-            If the state is malformed or was saved with another ``k``/``n``.
-        """
-        (history,) = self._saved(state, ("history",))
+    def _restore(self, history: Any) -> None:
         values = _check_bool_signal(np.asarray(history, dtype=np.int64), name="history")
         if values.size > self.n - 1:
             raise DataError(
@@ -736,4 +715,3 @@ class KOfNFilter(_ChunkFilter):
                 f"{self.n - 1} are kept."
             )
         self._history = values
-        return self

@@ -38,8 +38,10 @@ __all__ = [
     "MODEL_FORMAT_VERSION",
     "NAN_POLICIES",
     "NON_NUMERIC_POLICIES",
+    "REASONS",
     "SEPARATORS",
     "TIME_COLUMN_CANDIDATES",
+    "LABEL_COLUMN_CANDIDATES",
     "BlockCheck",
     "Problem",
     "SavedModel",
@@ -63,6 +65,10 @@ MODEL_FORMAT = "faultwatch-model"
 MODEL_FORMAT_VERSION = 1
 #: Column names ``time_column="auto"`` takes as the time column (any case).
 TIME_COLUMN_CANDIDATES = ("time", "timestamp", "datetime")
+#: Column names that hold labels (a fault flag or change point), not measurements:
+#: ``faultwatch fit`` leaves them out unless told otherwise (SKAB's files carry
+#: ``anomaly`` and ``changepoint``).
+LABEL_COLUMN_CANDIDATES = ("anomaly", "changepoint", "label", "labels", "is_anomaly")
 #: CSV field separators :func:`sniff_separator` chooses from, preferred first.
 SEPARATORS = (",", ";", "\t")
 NAN_POLICIES = ("error", "drop", "ffill")
@@ -286,7 +292,8 @@ def resolve_columns(
         raise DataError(f"{source}: duplicated column name(s) {duplicated}.")
     time_name: str | None = None
     if time_column == "auto":
-        time_name = next((c for c in names if c.lower() in TIME_COLUMN_CANDIDATES), None)
+        candidates = (c for c in names if c.lower() in TIME_COLUMN_CANDIDATES)
+        time_name = next(candidates, None)
     elif time_column is not None and time_column.lower() != "none":
         if time_column not in names:
             raise DataError(
@@ -321,9 +328,8 @@ def resolve_columns(
 
 #: Problem reasons, most severe first (the first problem of a row is reported).
 REASONS = ("non-numeric", "inf", "missing", "time missing", "not a time", "backwards")
-_CELL_REASONS = REASONS[:3]
-_SEVERITY = {"non-numeric": 0, "inf": 1, "missing": 1, "time missing": 2,
-             "not a time": 2, "backwards": 3}
+#: Severity of each reason (``REASONS`` order); equal ones go by column order.
+_SEVERITY = np.array([0, 1, 1, 2, 2, 3])
 #: What each reason tells a user, after the message (``read_table``'s wording).
 READ_TABLE_HINTS = {
     "non-numeric": "Fix the export or pass --non-numeric missing to treat such cells "
@@ -369,12 +375,6 @@ class Problem(NamedTuple):
     reason: str
     value: object = None
     previous: object = None
-
-
-def _cell(series: pd.Series, i: int) -> object:
-    """The cell as read, None where it is missing."""
-    value = series.iloc[i]
-    return None if pd.isna(value) else value
 
 
 def _show(value: object) -> str:
@@ -530,6 +530,47 @@ def _parse_time(series: pd.Series) -> tuple[pd.Series, np.ndarray]:
     return parsed, _datetime_seconds(parsed)
 
 
+def _problems(
+    frame: pd.DataFrame,
+    variables: list[str],
+    codes: np.ndarray,
+    time_name: str | None,
+    time_codes: np.ndarray,
+    previous: np.ndarray,
+    first_row: int,
+) -> list[Problem]:
+    """The problems of a block (``codes``: 1 + index into :data:`REASONS`), sorted
+    by row, then severity, then column (the time column last)."""
+    rows, cols = np.nonzero(codes)
+    reasons = codes[rows, cols]
+    if time_name is not None:
+        time_rows = np.flatnonzero(time_codes)
+        rows = np.concatenate([rows, time_rows])
+        cols = np.concatenate([cols, np.full(time_rows.size, len(variables))])
+        reasons = np.concatenate([reasons, time_codes[time_rows]])
+    if not rows.size:
+        return []
+    order = np.lexsort((cols, _SEVERITY[reasons - 1], rows))
+    rows, cols, reasons = rows[order], cols[order], reasons[order]
+    names = [*variables, time_name]
+    cells: dict[int, np.ndarray] = {}
+    for j in np.unique(cols).tolist():
+        column = frame[names[j]]
+        cell = column.to_numpy(dtype=object)
+        cell[column.isna().to_numpy()] = None
+        cells[j] = cell
+    return [
+        Problem(
+            first_row + i,
+            names[j],
+            REASONS[r - 1],
+            cells[j][i],
+            previous[i] if j == len(variables) else None,
+        )
+        for i, j, r in zip(rows.tolist(), cols.tolist(), reasons.tolist(), strict=True)
+    ]
+
+
 def check_block(
     frame: pd.DataFrame,
     variables: Sequence[str],
@@ -597,7 +638,7 @@ def check_block(
     cell_bad = (codes > 0).any(axis=1)
     time = stamps = None
     time_codes = np.zeros(n, dtype=np.int8)
-    previous: dict[int, object] = {}
+    previous = np.full(n, None, dtype=object)
     mark = None
     if last_time is not None:
         mark = last_time if isinstance(last_time, TimeMark) else TimeMark(
@@ -619,26 +660,18 @@ def check_block(
         back = candidate & (stamps < before)
         time_codes[back] = 6
         accepted = np.flatnonzero(candidate & ~back)
-        for i in np.flatnonzero(back):
-            k = np.searchsorted(accepted, i) - 1
-            previous[int(i)] = raw.iloc[accepted[k]] if k >= 0 else mark.label
+        back_rows = np.flatnonzero(back)
+        if back_rows.size:
+            k = np.searchsorted(accepted, back_rows) - 1
+            labels = raw.to_numpy(dtype=object)
+            previous[back_rows] = [
+                labels[accepted[j]] if j >= 0 else mark.label for j in k.tolist()
+            ]
         if accepted.size:
             last = int(accepted[-1])
             mark = TimeMark(float(stamps[last]), raw.iloc[last])
-    problems: list[Problem] = []
-    for i in np.flatnonzero(cell_bad | (time_codes > 0)):
-        found = [
-            Problem(first_row + int(i), variables[j], REASONS[codes[i, j] - 1],
-                    _cell(frame[variables[j]], i))
-            for j in np.flatnonzero(codes[i])
-        ]
-        if time_codes[i]:
-            found.append(
-                Problem(first_row + int(i), time_name, REASONS[time_codes[i] - 1],
-                        _cell(raw, i), previous.get(int(i)))
-            )
-        found.sort(key=lambda p: _SEVERITY[p.reason])
-        problems.extend(found)
+    problems = _problems(frame, variables, codes, time_name, time_codes, previous,
+                         first_row)
     return BlockCheck(
         values=values,
         time=time,

@@ -75,7 +75,7 @@ from scipy.signal import lfilter
 from ._base import Detector, Result, as_runs, register_detector
 from ._validation import check_array, frame_to_array
 from .exceptions import DataError
-from .sequential import HysteresisState, hysteresis, mewma
+from .sequential import HysteresisState, hysteresis, mewma, quadratic_form
 
 __all__ = ["KalmanMonitor", "KalmanState"]
 
@@ -111,6 +111,7 @@ class KalmanState:
     n_seen: int = 0
     aux: list[list[float]] = field(default_factory=list)
     loop: list[float] = field(default_factory=list)
+    z_hist: list[list[float]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -123,6 +124,7 @@ class KalmanState:
             "n_seen": int(self.n_seen),
             "aux": [list(map(float, a)) for a in self.aux],
             "loop": list(map(float, self.loop)),
+            "z_hist": [list(map(float, r)) for r in self.z_hist],
         }
 
     @classmethod
@@ -138,6 +140,7 @@ class KalmanState:
                 n_seen=int(data["n_seen"]),
                 aux=[list(map(float, a)) for a in data["aux"]],
                 loop=list(map(float, data["loop"])),
+                z_hist=[list(map(float, r)) for r in data["z_hist"]],
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"Corrupt KalmanMonitor state: {exc!r}.") from None
@@ -168,6 +171,7 @@ class _OutputModel:
     rho_tau: float = 1.0  # physics: low-pass time constant of the equilibrium check
     rho_scale: float = np.inf  # physics: normal spread of the equilibrium residual
     eq: np.ndarray = field(default_factory=lambda: np.zeros(0))  # sqrt(y) = eq0 q + eq1
+    fir: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (lags 2.., inputs)
 
     @property
     def poles(self) -> np.ndarray:
@@ -180,6 +184,7 @@ class _OutputModel:
                 "kind": self.kind, "driver": int(self.driver),
                 "theta": self.theta.tolist(), "floor": float(self.floor),
                 "rho_tau": float(self.rho_tau), "eq": self.eq.tolist(),
+                "fir": self.fir.tolist(), "fir_inputs": int(self.fir.shape[1]),
                 "rho_scale": float(self.rho_scale) if np.isfinite(self.rho_scale) else None}
 
     @classmethod
@@ -197,6 +202,8 @@ class _OutputModel:
                    theta=np.asarray(data["theta"], dtype=np.float64).reshape(3),
                    floor=float(data["floor"]), rho_tau=float(data["rho_tau"]),
                    eq=np.asarray(data["eq"], dtype=np.float64).reshape(-1),
+                   fir=np.asarray(data["fir"], dtype=np.float64).reshape(
+                       -1, int(data["fir_inputs"])),
                    rho_scale=(np.inf if data["rho_scale"] is None
                               else float(data["rho_scale"])))
 
@@ -465,8 +472,12 @@ class KalmanMonitor(Detector):
     target_alarm_rate : float, default 0.001
     release_quantile : float, default 0.99
         Quantile of the cross-validated T² below which an alarm may end.
-    on_delay : int, default 2
-    off_delay : int, default 5
+    on_delay : int, optional
+        Extra samples above the limit before an alarm starts; default
+        ``round(1/ewma)`` (the MEWMA's time constant).
+    off_delay : int, optional
+        Extra samples below the release level before an alarm ends; default
+        ``round(2/ewma)``.
     n_folds : int, default 5
         Cross-validation folds: fold ``f`` holds the ``f``-th of ``n_folds``
         contiguous blocks of every run.
@@ -508,8 +519,8 @@ class KalmanMonitor(Detector):
         margin: float = 1.0,
         target_alarm_rate: float = 0.001,
         release_quantile: float = 0.99,
-        on_delay: int = 2,
-        off_delay: int = 5,
+        on_delay: int | None = None,
+        off_delay: int | None = None,
         n_folds: int = 5,
     ) -> None:
         self.inputs = inputs
@@ -611,6 +622,25 @@ class KalmanMonitor(Detector):
             col = z[:, i]
             inner = col[(col > col.min()) & (col < col.max())]
             out[:, i] = np.quantile(inner if inner.size >= 10 * n_k else col, levels)
+        return out
+
+    #: longest FIR of the commands (samples): fast, decaying dynamics such as a
+    #: lightly damped shaft mode, without filter states
+    _FIR_MAX: ClassVar[int] = 32
+    _FIR_CHOICES: ClassVar[tuple[int, ...]] = (1, 8, 32)
+
+    def _z(self, u: np.ndarray) -> np.ndarray:
+        return (u[:, self.plant_index_] - self.input_mean_) / self.input_scale_
+
+    def _fir_regressors(self, z: np.ndarray, history: np.ndarray) -> np.ndarray:
+        """Columns ``z(k - l)`` for lags l = 2..FIR_MAX (blocks of inputs), with the
+        ``FIR_MAX`` rows before the record in ``history`` (oldest first)."""
+        L = self._FIR_MAX
+        full = np.vstack([history, z])
+        n, m = z.shape
+        out = np.empty((n, (L - 1) * m))
+        for lag in range(2, L + 1):
+            out[:, (lag - 2) * m: (lag - 1) * m] = full[L - lag: L - lag + n]
         return out
 
     def _basis_sets(self) -> list[np.ndarray]:
@@ -742,6 +772,8 @@ class KalmanMonitor(Detector):
             cols = [np.ones((rows.size, 1))]
             lagged = np.vstack([phi0[None, :], phi[:-1]])
             cols.append(lagged[rows])
+            z0 = self._z(start[None, :])
+            cols.append(self._fir_regressors(self._z(u), np.repeat(z0, self._FIR_MAX, 0))[rows])
             for tau in taus:
                 cols.append(_lowpass_regressor(phi, float(np.exp(-1.0 / tau)), phi0)[rows])
             blocks_X.append(np.hstack(cols))
@@ -790,6 +822,7 @@ class KalmanMonitor(Detector):
                       for m in self.models_],
             "cv_rmse_hammerstein": [float(c[3]) for c in choice],
             "cv_rmse": [float(math.sqrt(e)) for e in self._cv_mse],
+            "fir": [self._n_fir(m) if m.kind != "physics" else 0 for m in self.models_],
             "row_step": int(step),
             "folds": int(n_folds),
         }
@@ -872,12 +905,17 @@ class KalmanMonitor(Detector):
     def _physics_pole(m: _OutputModel, level: float) -> float:
         return 1.0 + 0.5 * float(m.theta[1]) / math.sqrt(max(level, m.floor))
 
-    @staticmethod
-    def _columns(k_taus: list[int], basis: np.ndarray, M: int) -> np.ndarray:
+    def _columns(self, k_taus: list[int], basis: np.ndarray, M: int, n_fir: int = 1
+                 ) -> np.ndarray:
+        """Design columns: constant, lag-1 basis, FIR lags 2..n_fir of each input,
+        then the low-passed basis of each chosen pole."""
+        m = len(self.plant_index_)
+        F = (self._FIR_MAX - 1) * m
         cols = [0]
         cols += [1 + i for i in np.flatnonzero(basis)]
+        cols += [1 + M + i for i in range((n_fir - 1) * m)]
         for t in k_taus:
-            cols += [1 + M + t * M + i for i in np.flatnonzero(basis)]
+            cols += [1 + M + F + t * M + i for i in np.flatnonzero(basis)]
         return np.asarray(cols, dtype=int)
 
     @staticmethod
@@ -905,44 +943,63 @@ class KalmanMonitor(Detector):
 
     def _select(self, Gt, Ht, G, H, YY, j, taus, M, sets):
         best = None
-        for basis in sets:
-            chosen: list[int] = []
-            err = self._cv_error(self._columns(chosen, basis, M), G, H, YY, Gt, Ht, j)
-            while len(chosen) < int(self.max_poles):
-                trial = [(self._cv_error(self._columns([*chosen, t], basis, M), G, H, YY,
-                                         Gt, Ht, j), t)
-                         for t in range(taus.size) if t not in chosen]
-                e, t = min(trial)
-                if e >= err * 0.99:
-                    break
-                chosen.append(t)
-                err = e
-            if best is None or err < best[2] * 0.99:
-                best = (sorted(chosen, key=lambda t: taus[t]), basis, err, math.sqrt(err))
+        for n_fir in self._FIR_CHOICES:
+            for basis in sets:
+                chosen: list[int] = []
+                err = self._cv_error(self._columns(chosen, basis, M, n_fir), G, H, YY,
+                                     Gt, Ht, j)
+                while len(chosen) < int(self.max_poles):
+                    trial = [(self._cv_error(self._columns([*chosen, t], basis, M, n_fir),
+                                             G, H, YY, Gt, Ht, j), t)
+                             for t in range(taus.size) if t not in chosen]
+                    e, t = min(trial)
+                    if e >= err * 0.99:
+                        break
+                    chosen.append(t)
+                    err = e
+                if best is None or err < best[2] * 0.99:
+                    best = (sorted(chosen, key=lambda t: taus[t]), basis, err,
+                            math.sqrt(err), n_fir)
         return best
 
     def _set_models(self, Gt, Ht, choice, taus, M) -> None:
         models = []
-        for j, (chosen, basis, _, _) in enumerate(choice):
-            cols = self._columns(chosen, basis, M)
+        for j, (chosen, basis, _, _, n_fir) in enumerate(choice):
+            cols = self._columns(chosen, basis, M, n_fir)
             w = self._solve(Gt[np.ix_(cols, cols)], Ht[cols, j])
-            full = np.zeros(1 + M + len(chosen) * M)
-            sel = np.flatnonzero(basis)
-            full[0] = w[0]
-            d = np.zeros(M)
-            d[sel] = w[1: 1 + sel.size]
-            b = np.zeros((len(chosen), M))
-            for i in range(len(chosen)):
-                b[i, sel] = w[1 + sel.size * (1 + i): 1 + sel.size * (2 + i)]
+            c, d, fir, b = self._unpack(w, basis, M, n_fir, len(chosen))
             span = float(self.output_range_[1, j] - self.output_range_[0, j]) or 1.0
             models.append(_OutputModel(taus=np.asarray([taus[t] for t in chosen]),
-                                       basis=basis.copy(), b=b, d=d, c=float(w[0]),
+                                       basis=basis.copy(), b=b, d=d, c=c, fir=fir,
                                        noise=1.0, q=np.zeros(len(chosen)), p0=span**2))
         self.models_ = models
 
+    def _unpack(self, w: np.ndarray, basis: np.ndarray, M: int, n_fir: int, nf: int):
+        """Weights of the chosen columns -> (c, d, fir, b)."""
+        m = len(self.plant_index_)
+        sel = np.flatnonzero(basis)
+        d = np.zeros(M)
+        d[sel] = w[1: 1 + sel.size]
+        fir = np.zeros((self._FIR_MAX - 1, m))
+        k = (n_fir - 1) * m
+        fir[: n_fir - 1] = w[1 + sel.size: 1 + sel.size + k].reshape(n_fir - 1, m)
+        off = 1 + sel.size + k
+        b = np.zeros((nf, M))
+        for i in range(nf):
+            b[i, sel] = w[off + sel.size * i: off + sel.size * (i + 1)]
+        return float(w[0]), d, fir, b
+
+    @staticmethod
+    def _n_fir(m: _OutputModel) -> int:
+        nz = np.flatnonzero(np.any(m.fir != 0, axis=1)) if m.fir.size else np.zeros(0, int)
+        return int(nz[-1]) + 2 if nz.size else 1
+
     def _steady_output(self, u0: np.ndarray) -> np.ndarray:
         phi = self._phi(u0[None, :])[0]
-        out = np.array([m.c + m.d @ phi + float(np.sum(m.b @ phi)) for m in self.models_])
+        z0 = self._z(u0[None, :])[0]
+        out = np.array([m.c + m.d @ phi + float(np.sum(m.b @ phi))
+                        + float(np.sum(m.fir @ z0)) if m.fir.size else
+                        m.c + m.d @ phi + float(np.sum(m.b @ phi)) for m in self.models_])
         for j, m in enumerate(self.models_):
             if m.kind == "physics":
                 a, b, c = m.theta
@@ -966,6 +1023,8 @@ class KalmanMonitor(Detector):
         phi = self._phi(u)
         phi0 = self._phi(start[None, :])[0]
         lagged = np.vstack([phi0[None, :], phi[:-1]])
+        firx = self._fir_regressors(self._z(u), np.repeat(self._z(start[None, :]),
+                                                          self._FIR_MAX, 0))
         out = np.empty((u.shape[0], len(self.models_)))
         steady = None
         for j in self._order():
@@ -978,7 +1037,7 @@ class KalmanMonitor(Detector):
                                               float(self.output_range_[0, j]) - span,
                                               float(self.output_range_[1, j]) + span)
                 continue
-            pred = m.c + lagged @ m.d
+            pred = m.c + lagged @ m.d + firx @ m.fir.ravel()
             for i, p in enumerate(m.poles):
                 pred = pred + _lowpass_regressor(phi @ m.b[i][:, None], float(p),
                                                  np.array([phi0 @ m.b[i]]))[:, 0]
@@ -998,13 +1057,19 @@ class KalmanMonitor(Detector):
             Ps.append([[m.p0 if i == j else 0.0 for j in range(m.taus.size)]
                        for i in range(m.taus.size)])
         p = len(self.models_)
+        z0 = self._z(u0[None, :])[0].tolist()
         return KalmanState(x=xs, P=Ps, phi_last=phi0.tolist(), z=[0.0] * p,
-                           aux=[[] for _ in range(p)], loop=[])
+                           aux=[[] for _ in range(p)], loop=[],
+                           z_hist=[list(z0) for _ in range(self._FIR_MAX)])
 
     def _filter(self, u: np.ndarray, y: np.ndarray, state: KalmanState):
         """Whitened innovations of every output; the new filter part of the state."""
         phi = self._phi(u)
         lagged = np.vstack([np.asarray(state.phi_last)[None, :], phi[:-1]])
+        z = self._z(u)
+        history = np.asarray(state.z_hist, dtype=np.float64).reshape(self._FIR_MAX, -1)
+        firx = self._fir_regressors(z, history)
+        z_hist = np.vstack([history, z])[-self._FIR_MAX:].tolist()
         eps = np.empty_like(y)
         innov = np.empty_like(y)
         p = len(self.models_)
@@ -1048,7 +1113,7 @@ class KalmanMonitor(Detector):
                 Ps[j] = [[P1]]
                 continue
             poles = m.poles
-            base = m.c + lagged @ m.d
+            base = m.c + lagged @ m.d + firx @ m.fir.ravel()
             drive = (phi @ m.b.T) * (1.0 - poles)[None, :]
             e, r, x, P = _kalman_loop(y[:, j], base, drive, poles.tolist(), m.q.tolist(),
                                       m.noise**2, float(self.protect), state.x[j],
@@ -1057,7 +1122,7 @@ class KalmanMonitor(Detector):
             innov[:, j] = r
             xs[j] = x
             Ps[j] = P
-        return eps, innov, xs, Ps, phi[-1].tolist(), aux, loop
+        return eps, innov, xs, Ps, phi[-1].tolist(), aux, loop, z_hist
 
     def _closed_loop(self, u: np.ndarray, y: np.ndarray, loop: list[float]
                      ) -> tuple[np.ndarray, list[float]]:
@@ -1181,7 +1246,7 @@ class KalmanMonitor(Detector):
         cov = np.cov(Z, rowvar=False).reshape(Z.shape[1], Z.shape[1])
         cov[np.diag_indices_from(cov)] += 1e-12
         self.precision_ = np.linalg.inv(cov)
-        t2s = [np.einsum("ij,jk,ik->i", z, self.precision_, z) for z in zs]
+        t2s = [quadratic_form(z, self.precision_) for z in zs]
         pooled = np.concatenate(t2s)
         base = float(np.quantile(pooled, float(self.quantile)))
         self.release_ = float(np.quantile(pooled, float(self.release_quantile)))
@@ -1204,8 +1269,8 @@ class KalmanMonitor(Detector):
         release = min(self.release_, limit)
         alarms = total = 0
         for t in t2s:
-            a, _ = hysteresis(t > limit, t < release, int(self.on_delay),
-                              int(self.off_delay))
+            a, _ = hysteresis(t > limit, t < release, self._on_delay(),
+                              self._off_delay())
             alarms += int(a.sum())
             total += t.size
         return alarms / max(total, 1)
@@ -1228,7 +1293,11 @@ class KalmanMonitor(Detector):
                 phi0 = self._phi(start[None, :])[0]
                 sel = np.flatnonzero(m.basis)
                 lagged = np.vstack([phi0[None, :], phi[:-1]])[:, sel]
-                cols = [np.ones((u.shape[0], 1)), lagged]
+                n_fir = self._n_fir(m)
+                firx = self._fir_regressors(self._z(u), np.repeat(
+                    self._z(start[None, :]), self._FIR_MAX, 0))[:, : (n_fir - 1) * len(
+                        self.plant_index_)]
+                cols = [np.ones((u.shape[0], 1)), lagged, firx]
                 for p in m.poles:
                     cols.append(_lowpass_regressor(phi[:, sel], float(p), phi0[sel]))
                 Xr = np.hstack(cols)
@@ -1270,14 +1339,10 @@ class KalmanMonitor(Detector):
                         continue
                     G, h = grams[j]
                     w = self._solve(G.sum(axis=0) - G[f], h.sum(axis=0) - h[f])
-                    sel = np.flatnonzero(m.basis)
-                    d = np.zeros(M)
-                    d[sel] = w[1: 1 + sel.size]
-                    bmat = np.zeros_like(m.b)
-                    for i in range(m.taus.size):
-                        bmat[i, sel] = w[1 + sel.size * (1 + i): 1 + sel.size * (2 + i)]
+                    c, d, fir, bmat = self._unpack(w, m.basis, M, self._n_fir(m),
+                                                   m.taus.size)
                     fold_models.append(_OutputModel(
-                        taus=m.taus, basis=m.basis, b=bmat, d=d, c=float(w[0]),
+                        taus=m.taus, basis=m.basis, b=bmat, d=d, c=c, fir=fir,
                         noise=m.noise, q=m.q, p0=m.p0))
                 self.models_ = fold_models
                 try:
@@ -1287,6 +1352,13 @@ class KalmanMonitor(Detector):
                     self.models_ = full_models
                 segments.append(eps)
         return segments, inside
+
+    def _on_delay(self) -> int:
+        return int(self.on_delay) if self.on_delay is not None else round(1 / float(self.ewma))
+
+    def _off_delay(self) -> int:
+        return (int(self.off_delay) if self.off_delay is not None
+                else round(2 / float(self.ewma)))
 
     def _clip(self, eps: np.ndarray) -> np.ndarray:
         """Whitened innovations limited to +-clip: a large fault is still far
@@ -1319,16 +1391,16 @@ class KalmanMonitor(Detector):
             if n == 0:
                 raise DataError("Empty record.")
             state = self._initial_state(u[0])
-        eps, innov, xs, Ps, phi_last, aux, loop = self._filter(u, y, state)
+        eps, innov, xs, Ps, phi_last, aux, loop, z_hist = self._filter(u, y, state)
         t2, z, z_last = mewma(self._clip(eps), float(self.ewma), self.precision_,
                               np.asarray(state.z, dtype=np.float64))
         exceed = t2 > self.limit_
         release = t2 < self.release_
-        alarm, hyst = hysteresis(exceed, release, int(self.on_delay), int(self.off_delay),
+        alarm, hyst = hysteresis(exceed, release, self._on_delay(), self._off_delay(),
                                  state.alarm)
         new_state = KalmanState(x=xs, P=Ps, phi_last=phi_last if n else state.phi_last,
                                 z=z_last.tolist(), alarm=hyst, n_seen=state.n_seen + n,
-                                aux=aux, loop=loop)
+                                aux=aux, loop=loop, z_hist=z_hist)
         blame = pd.DataFrame((z / self.z_scale_) ** 2, columns=self.outputs_)
         if index is not None:
             blame.index = index

@@ -23,6 +23,7 @@ and :func:`evaluate_alarms` reports ``None``; no NaN is ever returned.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -42,6 +43,7 @@ __all__ = [
     "intervals_to_mask",
     "isas",
     "mask_to_intervals",
+    "merge_intervals",
     "missed_detection_rate",
     "time_intervals_to_samples",
 ]
@@ -162,6 +164,33 @@ def mask_to_intervals(mask: object) -> list[tuple[int, int]]:
     """
     starts, ends = alarm_runs(mask)
     return list(zip(starts.tolist(), ends.tolist(), strict=True))
+
+
+def merge_intervals(intervals: Iterable[tuple[Any, Any]]) -> list[tuple[Any, Any]]:
+    """Sort intervals and merge the ones that overlap or touch.
+
+    Parameters
+    ----------
+    intervals : iterable of (start, end)
+        Intervals of any comparable numbers (samples or seconds), in any order.
+
+    Returns
+    -------
+    list of (start, end)
+        Sorted, disjoint intervals covering the same points.
+
+    Examples
+    --------
+    >>> merge_intervals([(5, 8), (0, 2), (1, 3), (3, 4)])
+    [(0, 4), (5, 8)]
+    """
+    merged: list[tuple[Any, Any]] = []
+    for start, end in sorted(intervals):
+        if merged and start <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], end))
+        else:
+            merged.append((start, end))
+    return merged
 
 
 def time_intervals_to_samples(time: object, intervals: object) -> list[tuple[int, int]]:

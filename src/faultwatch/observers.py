@@ -397,15 +397,22 @@ class LuenbergerObserver:
         DataError
             For NaN/inf, wrong widths, or ``u`` and ``y`` of different lengths.
         """
+        uu, yy = self._inputs_outputs(u, y, "records")
+        residual, _ = self._filter(uu, yy, self._start(uu))
+        return self._wrap(residual, y)
+
+    def _inputs_outputs(
+        self, u: object, y: object, what: str
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``u`` and ``y`` as checked 2-D arrays of the same length."""
         uu = self._as_2d(u, self.n_inputs_, "u")
         yy = self._as_2d(y, self.n_outputs_, "y")
         if uu.shape[0] != yy.shape[0]:
             raise DataError(
-                f"u has {uu.shape[0]} samples but y has {yy.shape[0]}; pass records of "
+                f"u has {uu.shape[0]} samples but y has {yy.shape[0]}; pass {what} of "
                 "equal length."
             )
-        residual, _ = self._filter(uu, yy, self._start(uu))
-        return self._wrap(residual, y)
+        return uu, yy
 
     def update(self, u: object, y: object) -> Any:
         """Consume a chunk of samples and return its residuals (streaming).
@@ -422,13 +429,7 @@ class LuenbergerObserver:
         -------
         ndarray or pandas object, shaped like ``y``
         """
-        uu = self._as_2d(u, self.n_inputs_, "u")
-        yy = self._as_2d(y, self.n_outputs_, "y")
-        if uu.shape[0] != yy.shape[0]:
-            raise DataError(
-                f"u has {uu.shape[0]} samples but y has {yy.shape[0]}; pass chunks of "
-                "equal length."
-            )
+        uu, yy = self._inputs_outputs(u, y, "chunks")
         start = self._start(uu) if self.state_ is None else self.state_
         residual, self.state_ = self._filter(uu, yy, start)
         self.n_samples_seen_ += uu.shape[0]

@@ -115,6 +115,28 @@ class _Design:
     poles: np.ndarray  # a_k = exp(-1/tau_k)
 
 
+def _low_pass_bank(
+    columns: np.ndarray, poles: np.ndarray, filters: np.ndarray | None, out: np.ndarray
+) -> np.ndarray:
+    """Low-pass every column with every pole, ``y[t] = a y[t-1] + (1 - a) x[t]``.
+
+    Writes column ``j`` filtered with pole ``i`` into ``out[:, j * k + i]`` and
+    returns the final filter states in the same order. ``filters`` holds the
+    states carried from the previous chunk (None: start steady at the first row).
+    """
+    n, p = columns.shape
+    k = poles.size
+    new_state = np.empty(p * k)
+    for j in range(p):
+        for i, a in enumerate(poles):
+            index = j * k + i
+            previous = columns[0, j] if filters is None else filters[index]
+            filtered, _ = lfilter([1.0 - a], [1.0, -a], columns[:, j], zi=[a * previous])
+            out[:, index] = filtered
+            new_state[index] = filtered[-1] if n else previous
+    return new_state
+
+
 @register_detector
 class ResidualMonitor(Detector):
     """Command-driven residual detector with activity-dependent limits.
@@ -299,14 +321,7 @@ class ResidualMonitor(Detector):
         out = np.empty((n, 1 + p + p * k + m * k))
         out[:, 0] = 1.0
         out[:, 1 : 1 + p] = phi
-        new_state = np.empty(p * k)
-        for j in range(p):
-            for i, a in enumerate(poles):
-                index = j * k + i
-                previous = phi[0, j] if filters is None else filters[index]
-                y, _ = lfilter([1.0 - a], [1.0, -a], phi[:, j], zi=[a * previous])
-                out[:, 1 + p + index] = y
-                new_state[index] = y[-1] if n else previous
+        new_state = _low_pass_bank(phi, poles, filters, out[:, 1 + p : 1 + p + p * k])
         # Wiener terms: z is column j = 0 .. m-1 of phi (inputs first)
         base = 1 + p + p * k
         for j in range(m):
@@ -323,17 +338,8 @@ class ResidualMonitor(Detector):
         z = (y - self.output_mean_) / self.output_scale_
         psi = np.hstack([z, z**2])
         poles = self.design_.poles
-        n, p = psi.shape
-        k = poles.size
-        out = np.empty((n, p * k))
-        new_state = np.empty(p * k)
-        for j in range(p):
-            for i, a in enumerate(poles):
-                index = j * k + i
-                previous = psi[0, j] if filters is None else filters[index]
-                filtered, _ = lfilter([1.0 - a], [1.0, -a], psi[:, j], zi=[a * previous])
-                out[:, index] = filtered
-                new_state[index] = filtered[-1] if n else previous
+        out = np.empty((psi.shape[0], psi.shape[1] * poles.size))
+        new_state = _low_pass_bank(psi, poles, filters, out)
         return out, new_state
 
     def _cross_mask(self) -> np.ndarray:

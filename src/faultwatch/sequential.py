@@ -28,7 +28,7 @@ from scipy.signal import lfilter
 
 from .exceptions import DataError
 
-__all__ = ["HysteresisState", "cusum", "hysteresis", "mewma"]
+__all__ = ["HysteresisState", "cusum", "hysteresis", "mewma", "quadratic_form"]
 
 
 def _as_2d(values: object, name: str) -> np.ndarray:
@@ -79,8 +79,19 @@ def mewma(
     if e.shape[0] == 0:
         return np.zeros(0), np.zeros((0, p)), start.copy()
     z, _ = lfilter([lam], [1.0, lam - 1.0], e, axis=0, zi=((1.0 - lam) * start)[None, :])
-    t2 = np.einsum("ij,jk,ik->i", z, W, z)
-    return t2, z, z[-1].copy()
+    return quadratic_form(z, W), z, z[-1].copy()
+
+
+def quadratic_form(z: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """``z_k' W z_k`` for each row, from elementwise products only, so that the
+    result of a row does not depend on how many rows are computed together (a
+    matrix product may take another summation path for one row than for many)."""
+    p = z.shape[1]
+    out = np.zeros(z.shape[0])
+    for i in range(p):
+        for j in range(p):
+            out += W[i, j] * (z[:, i] * z[:, j])
+    return out
 
 
 def cusum(

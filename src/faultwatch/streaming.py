@@ -45,23 +45,14 @@ __all__ = [
 CHECKPOINT_FORMAT = "faultwatch-online-state"
 _CHECKPOINT_VERSION = 2
 
-#: Names that moved to :mod:`faultwatch.moments`, re-exported for one release.
-_MOVED_TO_MOMENTS = (
-    "Moments",
-    "batch_moments",
-    "fit_from_batches",
-    "fit_table_out_of_core",
-    "iter_table_batches",
-    "merge_moments",
-    "table_columns",
-)
-
-
 def __getattr__(name: str) -> Any:
-    if name in _MOVED_TO_MOMENTS:
+    """The names of :mod:`faultwatch.moments` (``moments.__all__``), which moved
+    there, re-exported for one release."""
+    if not name.startswith("__"):
         from . import moments
 
-        return getattr(moments, name)
+        if name in moments.__all__:
+            return getattr(moments, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

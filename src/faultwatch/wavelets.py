@@ -26,7 +26,7 @@ import pandas as pd
 import pywt
 
 from ._base import ParamsMixin
-from ._validation import check_array, check_is_fitted
+from ._validation import check_array, check_int, check_is_fitted
 from .exceptions import DataError, ModelFileError
 
 __all__ = [
@@ -65,11 +65,7 @@ def _check_wavelet(wavelet: object) -> pywt.Wavelet:
 
 
 def _check_level(level: object) -> int:
-    if isinstance(level, bool) or not isinstance(level, int | np.integer):
-        raise TypeError(f"level must be an int; got {type(level).__name__}.")
-    if level < 1:
-        raise DataError(f"level must be at least 1; got {level}.")
-    return int(level)
+    return check_int(level, "level", 1)
 
 
 def _check_choice(value: object, name: str, options: tuple[str, ...]) -> str:
@@ -271,7 +267,9 @@ class _ParamsMixin(ParamsMixin):
         """
         return self.fit(X).transform(X)
 
-    def _fit_sigma(self, values: np.ndarray, wave: pywt.Wavelet, extension: str) -> None:
+    def _fit_sigma(
+        self, values: np.ndarray, wave: pywt.Wavelet, extension: str
+    ) -> None:
         """Set ``sigma_`` (MAD of the finest details) and ``noise_free_``."""
         _, detail = pywt.dwt(values, wave, mode=extension, axis=0)
         self.sigma_ = _mad_sigma(detail, values, wave)

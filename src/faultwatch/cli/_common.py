@@ -1,8 +1,8 @@
 """Option helpers shared by the ``faultwatch`` commands.
 
 Holds the table options every command that reads data takes (``--time-column``,
-``--sep``, ``--non-numeric``, ``--nan-policy``) and :func:`_read`, which applies them; the
-argument types ``_parse_components`` and ``_parse_rows``; ``_split_names`` for
+``--sep``, ``--non-numeric``, ``--nan-policy``) and :func:`_read`, which applies
+them; the argument types ``_parse_components`` and ``_parse_rows``; ``_split_names`` for
 comma-separated column lists; and :func:`save_figure`.
 
 May import: the standard library at module level; faultwatch library modules,
@@ -56,7 +56,9 @@ def _split_names(text: str | None) -> list[str]:
 
 
 #: ``--sep`` names for separators that are awkward to type.
-_SEPARATOR_NAMES = {"auto": None, "comma": ",", "semicolon": ";", "tab": "\t", "\\t": "\t"}
+_SEPARATOR_NAMES = {
+    "auto": None, "comma": ",", "semicolon": ";", "tab": "\t", "\\t": "\t"
+}
 
 
 def _parse_sep(text: str) -> str | None:

@@ -107,6 +107,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     method = args.method or default
     cls = detector_for_method(method)
     excluded = _split_names(args.exclude)
+    labels = [] if args.keep_labels else _label_columns(args, excluded + commands)
+    excluded += labels
     params = _detector_params(args, cls, commands)
     if args.out_of_core:
         if method != "pca":
@@ -149,6 +151,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             f"inputs ({method}); name the commanded inputs (e.g. --commands u_cmd "
             f"--exclude setpoint) to get the {DEFAULT_METHOD_WITH_COMMANDS} detector"
         )
+    if labels:
+        print(f"left out label column(s) {', '.join(labels)} (not measurements; "
+              "--keep-labels keeps them)")
     if dropped:
         print(f"dropped constant column(s): {', '.join(dropped)}")
     dropped_rows = sum(t.dropped_rows for t in tables)
@@ -170,6 +175,19 @@ def _constant_columns(runs: list) -> list[str]:
     return [c for c in data.columns if not std[c] > 1e-12 * max(1.0, abs(data[c].mean()))]
 
 
+def _label_columns(args: argparse.Namespace, taken: list[str]) -> list[str]:
+    """Label columns (``anomaly``, ``changepoint``, ...) of the training files."""
+    from ..io import LABEL_COLUMN_CANDIDATES
+    from ..moments import table_columns
+
+    found: list[str] = []
+    for path in args.train:
+        _, variables = table_columns(path, time_column=args.time_column, sep=args.sep)
+        found += [c for c in variables if c.lower() in LABEL_COLUMN_CANDIDATES
+                  and c not in taken and c not in found]
+    return found
+
+
 def _read_runs(args: argparse.Namespace, excluded: list[str]) -> list:
     """Read every training file; ``--exclude`` names may be absent from some runs."""
     from ..io import read_table
@@ -179,7 +197,8 @@ def _read_runs(args: argparse.Namespace, excluded: list[str]) -> list:
     tables = []
     seen: set[str] = set()
     for path in args.train:
-        probe = read_table(path, time_column=args.time_column, non_numeric="missing",
+        probe = read_table(path, time_column=args.time_column, sep=args.sep,
+                           non_numeric="missing",
                            nan_policy="drop")
         present = [c for c in excluded if c in probe.data.columns]
         seen.update(present)
@@ -204,12 +223,13 @@ def _fit_out_of_core(args: argparse.Namespace, excluded: list[str], params: dict
         raise DataError("--out-of-core supports --nan-policy error|drop and "
                         "--non-numeric error only.")
     path = args.train[0]
-    time_name, _ = table_columns(path, time_column=args.time_column, exclude=excluded)
+    time_name, _ = table_columns(path, time_column=args.time_column, exclude=excluded,
+                                 sep=args.sep)
     monitor = fit_table_out_of_core(
         path,
         monitor=PCAMonitor(**params),
         batch_rows=args.batch_rows, time_column=args.time_column, exclude=excluded,
-        nan_policy=args.nan_policy)
+        nan_policy=args.nan_policy, sep=args.sep)
     save_model(args.output, monitor, time_column=time_name,
                metadata={"method": "pca", "train_files": [str(path)], "out_of_core": True,
                          "train_rows": int(monitor.n_samples_),
@@ -405,6 +425,9 @@ def add_parser(commands: Any) -> None:
                      help="rows per batch for --out-of-core (default 32768)")
     fit.add_argument("--exclude", help="comma-separated columns to leave out "
                      "(remembered by the model and left out when monitoring)")
+    fit.add_argument("--keep-labels", action="store_true",
+                     help="use columns named anomaly, changepoint, label(s) or is_anomaly "
+                     "as variables (by default they are labels and left out)")
     fit.add_argument("--drop-constant", action="store_true",
                      help="drop constant columns instead of stopping")
     _add_table_options(fit)

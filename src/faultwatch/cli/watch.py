@@ -8,7 +8,8 @@ checkpoints, SQLite events). Errors are printed by the single handler in
 ``python -m faultwatch.cli watch ...``.
 
 May import: the standard library and :mod:`faultwatch.cli._common` at module
-level; :mod:`faultwatch.watch` only inside the handler. Nothing in the library imports this module.
+level; :mod:`faultwatch.watch` only inside the handler. Nothing in the library
+imports this module.
 """
 
 from __future__ import annotations

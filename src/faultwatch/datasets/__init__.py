@@ -6,7 +6,8 @@ in the package (about 4 MB), so they load with no network access.
 
 from __future__ import annotations
 
-from ._tep import (
+from . import _tep
+from ._tep import (  # noqa: F401 (re-exported: __all__ below)
     TEP_FAULTS,
     TEP_N_SAMPLES,
     TEP_ONSET,
@@ -18,14 +19,4 @@ from ._tep import (
     tep_fault_mask,
 )
 
-__all__ = [
-    "TEP_FAULTS",
-    "TEP_N_SAMPLES",
-    "TEP_ONSET",
-    "TEP_SAMPLING_MINUTES",
-    "TEP_SPLITS",
-    "TEP_VARIABLES",
-    "TEP_VARIABLE_DESCRIPTIONS",
-    "load_tep",
-    "tep_fault_mask",
-]
+__all__ = list(_tep.__all__)  # the names imported above

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Callable
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -46,6 +47,8 @@ class Plant(abc.ABC):
         Names (with units) of the continuous states.
     default_substeps : int
         Integration steps per sample.
+    params_type : type
+        The dataclass of the plant's physical parameters (``params``).
     """
 
     name: str
@@ -61,6 +64,25 @@ class Plant(abc.ABC):
     default_noise: dict[str, float]
     state_names: tuple[str, ...]
     default_substeps: int
+    params_type: ClassVar[type]
+
+    def __init__(self, params: Any = None) -> None:
+        if params is None:
+            params = self.params_type()
+        if not isinstance(params, self.params_type):
+            raise TypeError(
+                f"params must be a {self.params_type.__name__}; got "
+                f"{type(params).__name__}."
+            )
+        self.params = params
+        self.sensor_gains = self._sensor_gains(params)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.params!r})"
+
+    @abc.abstractmethod
+    def _sensor_gains(self, params: Any) -> dict[str, float]:
+        """Sensor output [V] per engineering unit of each signal, from ``params``."""
 
     @property
     def noise_channels(self) -> tuple[str, ...]:

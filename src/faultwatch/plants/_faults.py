@@ -138,8 +138,14 @@ class _IntervalFault(Fault):
         object.__setattr__(self, "end", end)
         self._validate()
 
+    #: Parameters that must be finite real numbers (stored as float).
+    _finite_fields: ClassVar[tuple[str, ...]] = ()
+
     def _validate(self) -> None:
-        return None
+        for name in self._finite_fields:
+            value = _real(getattr(self, name), name, type(self).__name__)
+            _check_finite(self, name, value)
+            object.__setattr__(self, name, value)
 
 
 def _check_signal(fault: object, signal: object) -> None:
@@ -195,10 +201,7 @@ class ActuatorOffset(_IntervalFault):
     target: ClassVar[str] = "actuator"
     offset: float
 
-    def _validate(self) -> None:
-        value = _real(self.offset, "offset", type(self).__name__)
-        _check_finite(self, "offset", value)
-        object.__setattr__(self, "offset", value)
+    _finite_fields: ClassVar[tuple[str, ...]] = ("offset",)
 
     def _apply(self, t: np.ndarray, effects: _Effects) -> None:
         effects.actuator_offset[self.active(t)] += self.offset
@@ -280,10 +283,7 @@ class SensorBias(_SensorFault):
     kind: ClassVar[str] = "sensor_bias"
     bias: float
 
-    def _validate(self) -> None:
-        value = _real(self.bias, "bias", type(self).__name__)
-        _check_finite(self, "bias", value)
-        object.__setattr__(self, "bias", value)
+    _finite_fields: ClassVar[tuple[str, ...]] = ("bias",)
 
     def _apply(self, t: np.ndarray, effects: _Effects) -> None:
         effects.sensor_offset[self.signal][self.active(t)] += self.bias
@@ -306,10 +306,7 @@ class SensorDrift(_SensorFault):
     kind: ClassVar[str] = "sensor_drift"
     slope: float
 
-    def _validate(self) -> None:
-        value = _real(self.slope, "slope", type(self).__name__)
-        _check_finite(self, "slope", value)
-        object.__setattr__(self, "slope", value)
+    _finite_fields: ClassVar[tuple[str, ...]] = ("slope",)
 
     def _apply(self, t: np.ndarray, effects: _Effects) -> None:
         mask = self.active(t)
@@ -442,10 +439,7 @@ class LoadDisturbance(_IntervalFault):
     target: ClassVar[str] = "disturbance"
     amount: float
 
-    def _validate(self) -> None:
-        value = _real(self.amount, "amount", type(self).__name__)
-        _check_finite(self, "amount", value)
-        object.__setattr__(self, "amount", value)
+    _finite_fields: ClassVar[tuple[str, ...]] = ("amount",)
 
     def _apply(self, t: np.ndarray, effects: _Effects) -> None:
         effects.disturbance[self.active(t)] += self.amount

@@ -195,18 +195,10 @@ class DCMotor(Plant):
     )
     default_substeps = 10
 
-    def __init__(self, params: DCMotorParams | None = None) -> None:
-        if params is None:
-            params = DCMotorParams()
-        if not isinstance(params, DCMotorParams):
-            raise TypeError(
-                f"params must be a DCMotorParams; got {type(params).__name__}."
-            )
-        self.params = params
-        self.sensor_gains = {"speed": params.tacho_gain, "current": params.current_gain}
+    params_type = DCMotorParams
 
-    def __repr__(self) -> str:
-        return f"DCMotor({self.params!r})"
+    def _sensor_gains(self, params: DCMotorParams) -> dict[str, float]:
+        return {"speed": params.tacho_gain, "current": params.current_gain}
 
     # ------------------------------------------------------------------ steady state
     def _load_torque_at(self, omega: float, disturbance: float) -> float:

@@ -110,18 +110,10 @@ class TankProcess(Plant):
     state_names = ("level_cm", "pump_flow_l_min")
     default_substeps = 1
 
-    def __init__(self, params: TankParams | None = None) -> None:
-        if params is None:
-            params = TankParams()
-        if not isinstance(params, TankParams):
-            raise TypeError(
-                f"params must be a TankParams; got {type(params).__name__}."
-            )
-        self.params = params
-        self.sensor_gains = {"level": params.level_gain, "flow": params.flow_gain}
+    params_type = TankParams
 
-    def __repr__(self) -> str:
-        return f"TankProcess({self.params!r})"
+    def _sensor_gains(self, params: TankParams) -> dict[str, float]:
+        return {"level": params.level_gain, "flow": params.flow_gain}
 
     def pump_flow(self, voltage: float) -> float:
         """Return the steady pump flow [L/min] at ``voltage`` [V]."""

@@ -35,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from .. import plants as P
+from ..metrics import merge_intervals
 
 __all__ = [
     "Scenario",
@@ -126,14 +127,7 @@ def _regions(run: P.SimulationResult, observable: np.ndarray) -> list[tuple[int,
                 i1 += 1
             if i1 > i0:
                 regions.append((i0, i1))
-    regions.sort()
-    merged: list[tuple[int, int]] = []
-    for start, end in regions:
-        if merged and start <= merged[-1][1]:
-            merged[-1] = (merged[-1][0], max(merged[-1][1], end))
-        else:
-            merged.append((start, end))
-    return merged
+    return merge_intervals(regions)
 
 
 def run_scenario(scenario: Scenario) -> ScenarioRun:

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..metrics import evaluate_alarms, time_intervals_to_samples
+from ..metrics import evaluate_alarms, merge_intervals, time_intervals_to_samples
 from ..monitor import PCAMonitor
 from ..stats import adaptive_z
 from ..wavelets import WaveletDenoiser
@@ -147,14 +147,7 @@ def fault_time_intervals(labels: dict[str, Any], duration: float) -> list[tuple[
         spans = fault.get("intervals") or [(fault["start"], fault.get("end"))]
         for start, end in spans:
             intervals.append((float(start), float(duration if end is None else end)))
-    intervals.sort()
-    merged: list[tuple[float, float]] = []
-    for start, end in intervals:
-        if merged and start <= merged[-1][1]:
-            merged[-1] = (merged[-1][0], max(merged[-1][1], end))
-        else:
-            merged.append((start, end))
-    return merged
+    return merge_intervals(intervals)
 
 
 def transient_mask(time: np.ndarray, changes: Sequence[float], seconds: float) -> np.ndarray:

@@ -1,0 +1,215 @@
+"""KalmanMonitor: warm starts, faults, set-points, streaming, persistence, limits."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.linalg import solve_discrete_are
+
+from faultwatch import plants as P
+from faultwatch._base import detector_for_method
+from faultwatch.exceptions import DataError
+from faultwatch.kalman import KalmanMonitor, KalmanState, _process_noise, _retention
+from faultwatch.studies.families import FAMILIES, family_plant, family_training
+
+FAMILY = FAMILIES[0]  # the development family
+
+
+def _frames(runs):
+    return [r.data.drop(columns=[c for c in ("time", "setpoint") if c in r.data.columns])
+            for r in runs]
+
+
+def _levels(runs):
+    values = np.concatenate([r.data["setpoint"].to_numpy() for r in runs
+                             if "setpoint" in r.data.columns])
+    return np.unique(values)
+
+
+@pytest.fixture(scope="module")
+def motor():
+    training = family_training(FAMILY, "motor", scale=0.25)
+    runs = training["envelope"]
+    model = KalmanMonitor(inputs=["u_cmd"]).fit(_frames(runs))
+    return model, family_plant(FAMILY, "motor"), _levels(runs)
+
+
+@pytest.fixture(scope="module")
+def tank():
+    training = family_training(FAMILY, "tank", scale=0.2)
+    runs = training["envelope"]
+    model = KalmanMonitor(inputs=["u_cmd"]).fit(_frames(runs))
+    return model, family_plant(FAMILY, "tank"), _levels(runs[:-2])
+
+
+def _record(plant, duration, seed, faults=(), **loop):
+    return P.simulate(plant, duration, initial="steady", rng=seed, faults=faults, **loop)
+
+
+def _data(run):
+    return run.data.drop(columns=[c for c in ("time", "setpoint") if c in run.data.columns])
+
+
+def test_it_is_registered_and_needs_commands():
+    assert detector_for_method("kalman") is KalmanMonitor
+    assert KalmanMonitor.needs_commands
+
+
+def test_motor_model_is_low_order_and_fast(motor):
+    model, _, _ = motor
+    for m in model.models_:
+        assert m.kind == "hammerstein"
+        assert 1 <= m.taus.size <= 2
+        # the mechanical time constant is well under a second (200 samples)
+        assert m.taus.max() < 100
+    assert model.training_alarm_rate_ <= model.target_alarm_rate
+
+
+def test_tank_level_gets_the_physics_shaped_model(tank):
+    model, _, _ = tank
+    kinds = {name: m.kind for name, m in zip(model.outputs_, model.models_, strict=True)}
+    assert kinds == {"level": "physics", "flow": "hammerstein"}
+    level = model.models_[model.outputs_.index("level")]
+    assert level.driver == model.outputs_.index("flow") and level.theta[1] < 0
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+def test_motor_warm_start_at_any_level_raises_no_alarm_after_one_second(motor, which):
+    model, plant, levels = motor
+    level = float(levels[[0, len(levels) // 2, -1][which]])
+    run = _record(plant, 6.0, 50 + which, setpoint=level)
+    alarm = model.evaluate(_data(run)).alarm
+    assert not alarm[200:].any()
+    # open loop, at an input level inside the envelope
+    volts = FAMILY.volt_levels[[0, len(FAMILY.volt_levels) // 2, -1][which]]
+    run = _record(plant, 6.0, 60 + which, u=float(volts))
+    assert not model.evaluate(_data(run)).alarm[200:].any()
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+def test_tank_warm_start_at_any_level_raises_no_alarm_after_25_seconds(tank, which):
+    model, plant, levels = tank
+    level = float(levels[[0, len(levels) // 2, -1][which]])
+    run = _record(plant, 90.0, 70 + which, setpoint=level)
+    assert not model.evaluate(_data(run)).alarm[5000:].any()
+
+
+def test_a_small_open_loop_speed_bias_gives_one_alarm_that_ends_with_it(motor):
+    model, plant, _ = motor
+    span = max(FAMILY.speed_levels) - min(FAMILY.speed_levels)
+    fault = P.SensorBias(signal="speed", bias=0.05 * span, start=3.0, duration=2.0)
+    run = _record(plant, 8.0, 5, faults=[fault], u=5.0)
+    alarm = model.evaluate(_data(run)).alarm
+    assert not alarm[:600].any()
+    inside = alarm[600:1000]
+    assert inside[20:].all() and np.flatnonzero(inside)[0] <= 20
+    assert not alarm[1100:].any()  # ended with the fault (0.5 s later at most)
+    assert np.count_nonzero(np.diff(alarm.astype(int)) == 1) == 1
+
+
+def test_a_level_sensor_bias_in_open_loop_alarms_while_it_lasts(tank):
+    model, plant, _ = tank
+    fault = P.SensorBias(signal="level", bias=0.3, start=60.0, duration=40.0)
+    run = _record(plant, 140.0, 9, faults=[fault], u=7.5)
+    alarm = model.evaluate(_data(run)).alarm
+    assert not alarm[:12000].any()
+    assert alarm[12100:20000].mean() > 0.98
+    assert not alarm[21000:].any()
+
+
+def test_set_point_named_as_command_is_recognised_and_not_used(motor):
+    training = family_training(FAMILY, "motor", scale=0.25)["envelope"][:3]
+    with_sp = [r.data.drop(columns=["time"]) for r in training]
+    without = [r.data.drop(columns=["time", "setpoint"]) for r in training]
+    a = KalmanMonitor(inputs=["setpoint", "u_cmd"]).fit(with_sp)
+    b = KalmanMonitor(inputs=["u_cmd"]).fit(without)
+    assert a.references_ == ["setpoint"] and a.plant_inputs_ == ["u_cmd"]
+    assert list(a.feature_names_in_) == ["setpoint", "u_cmd", "speed", "current"]
+    _, plant, _ = motor
+    run = _record(plant, 6.0, 3, setpoint=900.0,
+                  faults=[P.SensorBias(signal="speed", bias=60.0, start=3.0)])
+    ra = a.evaluate(run.data.drop(columns=["time"]))
+    rb = b.evaluate(run.data.drop(columns=["time", "setpoint"]))
+    np.testing.assert_allclose(ra.t2, rb.t2, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(ra.alarm, rb.alarm)
+    assert ra.alarm[700:].mean() > 0.95
+
+
+@settings(max_examples=8, deadline=None)
+@given(data=st.data())
+def test_chunked_equals_batch_for_both_plants(motor, tank, data):
+    for model, plant, n, seed, loop, fault in (
+        (motor[0], motor[1], 1200, 1, {"setpoint": 1000.0},
+         P.SensorBias(signal="speed", bias=80.0, start=2.5, duration=1.5)),
+        (tank[0], tank[1], 8000, 2, {"setpoint": 6.0},
+         P.ActuatorOffset(offset=-0.8, start=12.0, duration=10.0)),
+    ):
+        frame = _data(_record(plant, n * 0.005, seed, faults=[fault], **loop))
+        batch = model.evaluate(frame)
+        cuts = sorted(data.draw(st.lists(st.integers(1, n - 1), max_size=4)))
+        state, parts = None, []
+        for a, b in zip([0, *cuts], [*cuts, n], strict=True):
+            if b <= a:
+                continue
+            result = model.evaluate(frame.iloc[a:b], state=state)
+            state = KalmanState.from_dict(json.loads(json.dumps(result.state.to_dict())))
+            parts.append(result)
+        np.testing.assert_array_equal(np.concatenate([p.t2 for p in parts]), batch.t2)
+        np.testing.assert_array_equal(np.concatenate([p.alarm for p in parts]), batch.alarm)
+
+
+def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
+    model, plant, _ = tank
+    frame = _data(_record(plant, 40.0, 4, setpoint=6.0,
+                          faults=[P.SensorBias(signal="flow", bias=0.25, start=20.0)]))
+    before = model.fingerprint()
+    first = model.evaluate(frame)
+    assert model.fingerprint() == before
+    copy = KalmanMonitor.from_dict(json.loads(json.dumps(model.to_dict())))
+    second = copy.evaluate(frame)
+    np.testing.assert_array_equal(first.t2, second.t2)
+    np.testing.assert_array_equal(first.alarm, second.alarm)
+    assert copy.fingerprint() == before
+    assert list(first.blame.columns) == ["level", "flow"]
+
+
+def test_retention_rule_against_a_simulated_bias():
+    """The steady-state filter keeps the requested share of a persistent bias; checked
+    by running the innovation recursion on a step instead of the closed form."""
+    poles = np.array([0.9, 0.995])
+    r = 4.0
+    q = _process_noise(poles, r, 0.8)
+    assert _retention(poles, q, r) == pytest.approx(0.8, abs=1e-6)
+    A, C = np.diag(poles), np.ones((1, 2))
+    Pm = solve_discrete_are(A.T, C.T, np.diag(q), np.array([[r]]))
+    K = (Pm @ C.T / (C @ Pm @ C.T + r)).ravel()
+    x = np.zeros(2)
+    for _ in range(20_000):  # plant and model agree, the sensor reads +1 too much
+        e = 1.0 - x.sum()
+        x = poles * (x + K * e)
+    assert 1.0 - x.sum() == pytest.approx(0.8, abs=1e-3)
+
+
+def test_identification_recovers_a_first_order_plant_and_refuses_bad_data():
+    rng = np.random.default_rng(0)
+    u = np.repeat(rng.uniform(1.0, 5.0, 60), 150)
+    pole = np.exp(-1 / 20)
+    from scipy.signal import lfilter
+
+    y = lfilter([2 * (1 - pole)], [1, -pole], np.concatenate([[u[0]], u[:-1]]),
+                zi=[2 * u[0] * pole])[0]
+    frame = pd.DataFrame({"u": u, "y": y + 0.01 * rng.normal(size=u.size)})
+    model = KalmanMonitor(inputs=["u"]).fit(frame)
+    m = model.models_[0]
+    assert m.kind == "hammerstein"
+    assert 0.005 < m.noise < 0.02  # the white noise, not the model error
+    assert not model.evaluate(frame).alarm[200:].any()
+    with pytest.raises(DataError, match="Command"):
+        KalmanMonitor(inputs=["v"]).fit(frame)
+    with pytest.raises(DataError, match="constant"):
+        KalmanMonitor(inputs=["u"]).fit(frame.assign(y=1.0))
