@@ -19,8 +19,11 @@ venv: $(VENV)/.installed
 demo: venv
 	$(VENV)/bin/faultwatch demo --out $(OUT)
 
-## The test suite (what CI runs).
+## The test suite (what CI runs): lint and format check, then the tests and the
+## docstring examples (pytest collects both; see pyproject.toml).
 test: venv
+	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/ruff format --check src tests benchmarks
 	$(PY) -m pytest -n 2 -q
 
 BENCH_VENV := benchmarks/.venv

@@ -57,7 +57,9 @@ def _data(n: int, seed: int) -> np.ndarray:
     step = 250_000
     for lo in range(0, n, step):
         k = min(step, n - lo)
-        X[lo : lo + k] = rng.normal(size=(k, A)) @ mixing + 0.5 * rng.normal(size=(k, M))
+        X[lo : lo + k] = rng.normal(size=(k, A)) @ mixing + 0.5 * rng.normal(
+            size=(k, M)
+        )
     X *= np.linspace(0.5, 20.0, M)
     X += np.linspace(-100.0, 400.0, M)
     return X
@@ -70,8 +72,12 @@ def _blas_info() -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "env": {
             k: os.environ.get(k)
-            for k in ("OPENBLAS_NUM_THREADS", "OPENBLAS_CORETYPE", "OMP_NUM_THREADS",
-                      "MKL_NUM_THREADS")
+            for k in (
+                "OPENBLAS_NUM_THREADS",
+                "OPENBLAS_CORETYPE",
+                "OMP_NUM_THREADS",
+                "MKL_NUM_THREADS",
+            )
         },
     }
     try:
@@ -79,7 +85,9 @@ def _blas_info() -> dict[str, Any]:
             warnings.simplefilter("ignore")
             config = np.show_config(mode="dicts")
         blas = config.get("Build Dependencies", {}).get("blas", {})
-        info["blas"] = {k: blas.get(k) for k in ("name", "version", "openblas configuration")}
+        info["blas"] = {
+            k: blas.get(k) for k in ("name", "version", "openblas configuration")
+        }
     except Exception as exc:  # informational only
         info["blas"] = f"unavailable ({exc})"
     return info
@@ -115,8 +123,12 @@ def bench_scoring(n_fit: int, n_score: int, repeats: int, peer_repeats: int) -> 
 
     rows = {
         "bare X @ P": _median_time(lambda: X @ P, repeats),
-        "faultwatch PCAMonitor.evaluate": _median_time(lambda: model.evaluate(X), repeats),
-        "faultwatch OnlineMonitor.update (one chunk)": _median_time(online_score, repeats),
+        "faultwatch PCAMonitor.evaluate": _median_time(
+            lambda: model.evaluate(X), repeats
+        ),
+        "faultwatch OnlineMonitor.update (one chunk)": _median_time(
+            online_score, repeats
+        ),
     }
     # sanity: the same numbers
     online.reset()
@@ -277,7 +289,8 @@ _MEMORY_SNIPPET = textwrap.dedent(
     except OSError:
         pass
     print(json.dumps({{"seconds": time.perf_counter() - start,
-                       "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                       "max_rss_mb": """
+    """resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                        "vm_hwm_mb": hwm, "n_samples": model.n_samples_}}))
     """
 )
@@ -298,13 +311,15 @@ def bench_memory(n_rows: int, work: Path) -> dict:
             for lo in range(0, n_rows, step):
                 block = _data(min(step, n_rows - lo), 100 + lo // step)
                 writer.write_table(
-                    pa.Table.from_arrays([pa.array(block[:, j]) for j in range(M)],
-                                         schema=schema)
+                    pa.Table.from_arrays(
+                        [pa.array(block[:, j]) for j in range(M)], schema=schema
+                    )
                 )
         os.replace(temporary, path)
     snippet = _MEMORY_SNIPPET.format(src=str(HERE.parent / "src"), path=str(path))
-    run = subprocess.run([sys.executable, "-c", snippet], capture_output=True,
-                         text=True, check=True)
+    run = subprocess.run(
+        [sys.executable, "-c", snippet], capture_output=True, text=True, check=True
+    )
     result = json.loads(run.stdout.strip().splitlines()[-1])
     result.update({"n_rows": n_rows, "file_mb": path.stat().st_size / 2**20})
     return result
@@ -321,9 +336,16 @@ def bench_cli_start(repeats: int) -> dict:
     if script.exists():
         command, how = [str(script)], str(script.name)
     else:
-        command, how = [sys.executable, "-m", "faultwatch.cli"], "python -m faultwatch.cli"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(HERE.parent / "src"), *filter(None, [os.environ.get("PYTHONPATH")])]))
+        command, how = (
+            [sys.executable, "-m", "faultwatch.cli"],
+            "python -m faultwatch.cli",
+        )
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join(
+            [str(HERE.parent / "src"), *filter(None, [os.environ.get("PYTHONPATH")])]
+        ),
+    )
 
     def median_run(argv: list[str]) -> float:
         times = []
@@ -356,8 +378,13 @@ def bench_single_thread_matmul(n_score: int) -> float | None:
     )
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     try:
-        run = subprocess.run([sys.executable, "-c", snippet], capture_output=True,
-                             text=True, check=True, env=env)
+        run = subprocess.run(
+            [sys.executable, "-c", snippet],
+            capture_output=True,
+            text=True,
+            check=True,
+            env=env,
+        )
         return float(run.stdout.strip())
     except (subprocess.CalledProcessError, ValueError):
         return None
@@ -376,120 +403,219 @@ def evaluate_targets(r: dict) -> list[dict]:
     targets = []
     s = r["scoring"]["seconds"]
     bare = s["bare X @ P"]
-    for name in ("faultwatch PCAMonitor.evaluate", "faultwatch OnlineMonitor.update (one chunk)"):
+    for name in (
+        "faultwatch PCAMonitor.evaluate",
+        "faultwatch OnlineMonitor.update (one chunk)",
+    ):
         ratio = s[name] / bare
-        targets.append({"target": f"scoring ({name}) within 2.5x of bare X @ P",
-                        "value": f"{ratio:.2f}x", "ok": ratio <= 2.5,
-                        "by": None if ratio <= 2.5 else f"{ratio / 2.5:.2f}x over"})
-    for ours in ("faultwatch PCAMonitor.evaluate",
-                 "faultwatch OnlineMonitor.update (one chunk)"):
-        for peer, need in (("process-improve PCA.diagnose (T2 + SPE)", 10.0),
-                           ("bibmon PCA.test (SPE only)", 20.0)):
+        targets.append(
+            {
+                "target": f"scoring ({name}) within 2.5x of bare X @ P",
+                "value": f"{ratio:.2f}x",
+                "ok": ratio <= 2.5,
+                "by": None if ratio <= 2.5 else f"{ratio / 2.5:.2f}x over",
+            }
+        )
+    for ours in (
+        "faultwatch PCAMonitor.evaluate",
+        "faultwatch OnlineMonitor.update (one chunk)",
+    ):
+        for peer, need in (
+            ("process-improve PCA.diagnose (T2 + SPE)", 10.0),
+            ("bibmon PCA.test (SPE only)", 20.0),
+        ):
             if peer in s:
                 speedup = s[peer] / s[ours]
-                targets.append({
-                    "target": f"scoring ({ours}) at least {need:g}x faster than {peer}",
-                    "value": f"{speedup:.1f}x", "ok": speedup >= need,
-                    "by": None if speedup >= need else f"{need / speedup:.2f}x short"})
+                targets.append(
+                    {
+                        "target": f"scoring ({ours}) at least {need:g}x faster "
+                        f"than {peer}",
+                        "value": f"{speedup:.1f}x",
+                        "ok": speedup >= need,
+                        "by": None
+                        if speedup >= need
+                        else f"{need / speedup:.2f}x short",
+                    }
+                )
     f = r["fitting"]["seconds"]
     ratio = f["faultwatch PCAMonitor.fit"] / f["bare X.T @ X + eigh"]
-    targets.append({"target": "fitting within 2x of X.T @ X + eigh",
-                    "value": f"{ratio:.2f}x", "ok": ratio <= 2.0,
-                    "by": None if ratio <= 2.0 else f"{ratio / 2.0:.2f}x over"})
+    targets.append(
+        {
+            "target": "fitting within 2x of X.T @ X + eigh",
+            "value": f"{ratio:.2f}x",
+            "ok": ratio <= 2.0,
+            "by": None if ratio <= 2.0 else f"{ratio / 2.0:.2f}x over",
+        }
+    )
     worst = min(r["thresholds"]["samples_per_second"].values())
-    targets.append({"target": "thresholds >= 20 M samples/s (slowest kind)",
-                    "value": f"{worst / 1e6:.1f} M/s", "ok": worst >= 20e6,
-                    "by": None if worst >= 20e6 else f"{20e6 / worst:.2f}x short"})
+    targets.append(
+        {
+            "target": "thresholds >= 20 M samples/s (slowest kind)",
+            "value": f"{worst / 1e6:.1f} M/s",
+            "ok": worst >= 20e6,
+            "by": None if worst >= 20e6 else f"{20e6 / worst:.2f}x short",
+        }
+    )
     for kind in ("fixed", "combined"):
         one = r["online"][f"{kind}/1"]["median_us"]
-        targets.append({"target": f"single-row update median <= 30 us ({kind})",
-                        "value": f"{one:.1f} us", "ok": one <= 30,
-                        "by": None if one <= 30 else f"{one / 30:.2f}x over"})
+        targets.append(
+            {
+                "target": f"single-row update median <= 30 us ({kind})",
+                "value": f"{one:.1f} us",
+                "ok": one <= 30,
+                "by": None if one <= 30 else f"{one / 30:.2f}x over",
+            }
+        )
         rate = r["online"][f"{kind}/1000"]["rows_per_second"]
-        targets.append({"target": f"chunks of 1000 >= 2 M rows/s ({kind})",
-                        "value": f"{rate / 1e6:.2f} M rows/s", "ok": rate >= 2e6,
-                        "by": None if rate >= 2e6 else f"{2e6 / rate:.2f}x short"})
+        targets.append(
+            {
+                "target": f"chunks of 1000 >= 2 M rows/s ({kind})",
+                "value": f"{rate / 1e6:.2f} M rows/s",
+                "ok": rate >= 2e6,
+                "by": None if rate >= 2e6 else f"{2e6 / rate:.2f}x short",
+            }
+        )
     for name, sec in r.get("cli_start", {}).get("seconds", {}).items():
         if name.startswith("faultwatch"):
-            targets.append({"target": f"`{name}` starts in under 0.3 s",
-                            "value": f"{sec:.3f} s", "ok": sec < 0.3,
-                            "by": None if sec < 0.3 else f"{sec / 0.3:.2f}x over"})
+            targets.append(
+                {
+                    "target": f"`{name}` starts in under 0.3 s",
+                    "value": f"{sec:.3f} s",
+                    "ok": sec < 0.3,
+                    "by": None if sec < 0.3 else f"{sec / 0.3:.2f}x over",
+                }
+            )
     mem = r["memory"]["max_rss_mb"]
-    targets.append({"target": f"out-of-core fit of {r['memory']['n_rows']:,} x 52 "
-                              "Parquet under 500 MB peak",
-                    "value": f"{mem:.0f} MB", "ok": mem < 500,
-                    "by": None if mem < 500 else f"{mem - 500:.0f} MB over"})
+    targets.append(
+        {
+            "target": f"out-of-core fit of {r['memory']['n_rows']:,} x 52 "
+            "Parquet under 500 MB peak",
+            "value": f"{mem:.0f} MB",
+            "ok": mem < 500,
+            "by": None if mem < 500 else f"{mem - 500:.0f} MB over",
+        }
+    )
     return targets
 
 
 def to_markdown(r: dict) -> str:
     lines = ["# faultwatch benchmarks", ""]
     if r["quick"]:
-        lines += ["**Quick smoke run (`--quick`): small sizes, the numbers mean little.**", ""]
-    lines += [f"Run {r['date']}; command `{r['command']}`.", "",
-              f"Machine: {r['machine']['cpu_count']} CPUs, Python {r['machine']['python']}, "
-              f"NumPy {r['machine']['numpy']}, BLAS {r['machine']['blas']}, "
-              f"environment {r['machine']['env']}.", "",
-              "## Targets", "", "| target | value | result |", "| --- | --- | --- |"]
+        lines += [
+            "**Quick smoke run (`--quick`): small sizes, the numbers mean little.**",
+            "",
+        ]
+    lines += [
+        f"Run {r['date']}; command `{r['command']}`.",
+        "",
+        f"Machine: {r['machine']['cpu_count']} CPUs, Python {r['machine']['python']}, "
+        f"NumPy {r['machine']['numpy']}, BLAS {r['machine']['blas']}, "
+        f"environment {r['machine']['env']}.",
+        "",
+        "## Targets",
+        "",
+        "| target | value | result |",
+        "| --- | --- | --- |",
+    ]
     for t in r["targets"]:
         result = "met" if t["ok"] else f"**missed** by {t['by']}"
         lines.append(f"| {t['target']} | {t['value']} | {result} |")
     sc = r["scoring"]
-    lines += ["", f"## Batch scoring: T² and Q of {sc['n_score']:,} x 52 rows "
-              f"(a = 9, fitted on {sc['n_fit']:,})", "",
-              "| method | seconds (median) | vs bare matmul |", "| --- | --- | --- |"]
+    lines += [
+        "",
+        f"## Batch scoring: T² and Q of {sc['n_score']:,} x 52 rows "
+        f"(a = 9, fitted on {sc['n_fit']:,})",
+        "",
+        "| method | seconds (median) | vs bare matmul |",
+        "| --- | --- | --- |",
+    ]
     bare = sc["seconds"]["bare X @ P"]
     for name, sec in sc["seconds"].items():
         lines.append(f"| {name} | {sec:.4f} | {sec / bare:.2f}x |")
     for name, note in sc["notes"].items():
         lines.append(f"| {name} | {note} | |")
     if r.get("bare_matmul_one_thread") is not None:
-        lines += ["", f"The same bare `X @ P` with `OPENBLAS_NUM_THREADS=1` (separate "
-                  f"process): {r['bare_matmul_one_thread']:.4f} s. A (tall, 9-column) "
-                  "product is often slower with several BLAS threads; faultwatch scores "
-                  "in blocks of 1024 rows, below OpenBLAS' threading size."]
+        lines += [
+            "",
+            f"The same bare `X @ P` with `OPENBLAS_NUM_THREADS=1` (separate "
+            f"process): {r['bare_matmul_one_thread']:.4f} s. A (tall, 9-column) "
+            "product is often slower with several BLAS threads; faultwatch scores "
+            "in blocks of 1024 rows, below OpenBLAS' threading size.",
+        ]
     fi = r["fitting"]
-    lines += ["", f"## Fitting on {fi['n_fit']:,} x 52", "",
-              "| method | seconds (median) | vs X.T @ X + eigh |", "| --- | --- | --- |"]
+    lines += [
+        "",
+        f"## Fitting on {fi['n_fit']:,} x 52",
+        "",
+        "| method | seconds (median) | vs X.T @ X + eigh |",
+        "| --- | --- | --- |",
+    ]
     base = fi["seconds"]["bare X.T @ X + eigh"]
     for name, sec in fi["seconds"].items():
         lines.append(f"| {name} | {sec:.4f} | {sec / base:.2f}x |")
     for name, note in fi["notes"].items():
         lines.append(f"| {name} | {note} | |")
     th = r["thresholds"]
-    lines += ["", f"## Time-varying thresholds over {th['n']:,} samples (window 200)", "",
-              "| kind | M samples/s |", "| --- | --- |"]
+    lines += [
+        "",
+        f"## Time-varying thresholds over {th['n']:,} samples (window 200)",
+        "",
+        "| kind | M samples/s |",
+        "| --- | --- |",
+    ]
     for kind, rate in th["samples_per_second"].items():
         lines.append(f"| {kind} | {rate / 1e6:.1f} |")
     wv = r["wavelets"]
-    lines += ["", f"## Wavelet de-noising of {wv['n']:,} x 52 (db4, level 4)", "",
-              f"- offline (`WaveletDenoiser.transform`): {wv['offline_seconds']:.2f} s",
-              f"- causal (`CausalWaveletDenoiser.transform`): measured on "
-              f"{wv['causal_rows_measured']:,} rows in {wv['causal_seconds_measured']:.2f} s, "
-              f"**extrapolated** linearly to {wv['n']:,} rows: "
-              f"{wv['causal_seconds_extrapolated']:.1f} s"]
-    lines += ["", "## Online monitor (`OnlineMonitor.update`)", "",
-              "| threshold | rows per update | rows/s | median latency (µs) | p99 (µs) |",
-              "| --- | --- | --- | --- | --- |"]
+    lines += [
+        "",
+        f"## Wavelet de-noising of {wv['n']:,} x 52 (db4, level 4)",
+        "",
+        f"- offline (`WaveletDenoiser.transform`): {wv['offline_seconds']:.2f} s",
+        f"- causal (`CausalWaveletDenoiser.transform`): measured on "
+        f"{wv['causal_rows_measured']:,} rows in "
+        f"{wv['causal_seconds_measured']:.2f} s, "
+        f"**extrapolated** linearly to {wv['n']:,} rows: "
+        f"{wv['causal_seconds_extrapolated']:.1f} s",
+    ]
+    lines += [
+        "",
+        "## Online monitor (`OnlineMonitor.update`)",
+        "",
+        "| threshold | rows per update | rows/s | median latency (µs) | p99 (µs) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for v in r["online"].values():
-        lines.append(f"| {v['threshold']} | {v['chunk']} | {v['rows_per_second']:,.0f} | "
-                     f"{v['median_us']:.1f} | {v['p99_us']:.1f} |")
+        lines.append(
+            f"| {v['threshold']} | {v['chunk']} | {v['rows_per_second']:,.0f} | "
+            f"{v['median_us']:.1f} | {v['p99_us']:.1f} |"
+        )
     cs = r.get("cli_start")
     if cs:
-        lines += ["", "## Command-line start-up (fresh process, median of "
-                  f"{cs['repeats']}; run as `{cs['how']}`)", "",
-                  "| command | seconds (median) |", "| --- | --- |"]
+        lines += [
+            "",
+            "## Command-line start-up (fresh process, median of "
+            f"{cs['repeats']}; run as `{cs['how']}`)",
+            "",
+            "| command | seconds (median) |",
+            "| --- | --- |",
+        ]
         for name, sec in cs["seconds"].items():
             lines.append(f"| `{name}` | {sec:.3f} |")
     mem = r["memory"]
-    lines += ["", "## Out-of-core fit from Parquet", "",
-              f"{mem['n_rows']:,} x 52 rows ({mem['file_mb']:.0f} MB file), "
-              f"`fit_table_out_of_core` in a fresh process: peak RSS "
-              f"{mem['max_rss_mb']:.0f} MB (`ru_maxrss`; `VmHWM` {mem['vm_hwm_mb']} MB), "
-              f"{mem['seconds']:.1f} s.", "",
-              "All sections ran in one process on a shared 2-core machine; other jobs "
-              "may have run at the same time, so repeat runs can differ by 2x or more "
-              "(see the two bare-matmul figures).", ""]
+    lines += [
+        "",
+        "## Out-of-core fit from Parquet",
+        "",
+        f"{mem['n_rows']:,} x 52 rows ({mem['file_mb']:.0f} MB file), "
+        f"`fit_table_out_of_core` in a fresh process: peak RSS "
+        f"{mem['max_rss_mb']:.0f} MB (`ru_maxrss`; `VmHWM` {mem['vm_hwm_mb']} MB), "
+        f"{mem['seconds']:.1f} s.",
+        "",
+        "All sections ran in one process on a shared 2-core machine; other jobs "
+        "may have run at the same time, so repeat runs can differ by 2x or more "
+        "(see the two bare-matmul figures).",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -524,22 +650,33 @@ def main(argv: list[str] | None = None) -> int:
     steps = [
         ("memory", lambda: bench_memory(sizes["memory"], work)),
         ("cli_start", lambda: bench_cli_start(3 if quick else 7)),
-        ("scoring", lambda: bench_scoring(sizes["fit"], sizes["score"], repeats, peer_repeats)),
+        (
+            "scoring",
+            lambda: bench_scoring(sizes["fit"], sizes["score"], repeats, peer_repeats),
+        ),
         ("fitting", lambda: bench_fitting(sizes["fit"], repeats, peer_repeats)),
         ("thresholds", lambda: bench_thresholds(sizes["threshold"], repeats)),
-        ("wavelets", lambda: bench_wavelets(sizes["wavelet"], sizes["causal"], repeats)),
+        (
+            "wavelets",
+            lambda: bench_wavelets(sizes["wavelet"], sizes["causal"], repeats),
+        ),
         ("online", lambda: bench_online(sizes["online"])),
     ]
     for name, step in steps:
         start = time.perf_counter()
         results[name] = step()
-        print(f"{name}: {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
+        print(
+            f"{name}: {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True
+        )
     results["bare_matmul_one_thread"] = bench_single_thread_matmul(sizes["score"])
     results["targets"] = evaluate_targets(results)
     results["sections"] = [name for name, _ in steps]
     (out_dir / "results.json").write_text(json.dumps(results, indent=1, default=str))
     (out_dir / "results.md").write_text(to_markdown(results))
-    print(f"wrote {out_dir / 'results.md'} and {out_dir / 'results.json'}", file=sys.stderr)
+    print(
+        f"wrote {out_dir / 'results.md'} and {out_dir / 'results.json'}",
+        file=sys.stderr,
+    )
     return 0
 
 

@@ -11,21 +11,46 @@ from faultwatch._base import Detector, detector_methods
 
 PUBLIC = {
     # errors
-    "DataError", "FaultwatchError", "FaultwatchWarning", "ModelFileError",
-    "NotFittedError", "__version__",
+    "DataError",
+    "FaultwatchError",
+    "FaultwatchWarning",
+    "ModelFileError",
+    "NotFittedError",
+    "__version__",
     # the protocol
-    "Detector", "Result", "detector_class", "detector_methods", "register_detector",
+    "Detector",
+    "Result",
+    "detector_class",
+    "detector_methods",
+    "register_detector",
     # detectors
-    "PCAMonitor", "DynamicPCAMonitor", "CVAMonitor", "CalibratedCVAMonitor",
-    "CVAMEWMAMonitor", "DriftAwareMonitor", "KalmanMonitor", "ResidualMonitor",
+    "PCAMonitor",
+    "DynamicPCAMonitor",
+    "CVAMonitor",
+    "CalibratedCVAMonitor",
+    "CVAMEWMAMonitor",
+    "DriftAwareMonitor",
+    "KalmanMonitor",
+    "ResidualMonitor",
     # streaming, pre-processing, files
-    "OnlineMonitor", "WaveletDenoiser", "CausalWaveletDenoiser", "load_model",
-    "read_table", "save_model",
+    "OnlineMonitor",
+    "WaveletDenoiser",
+    "CausalWaveletDenoiser",
+    "load_model",
+    "read_table",
+    "save_model",
     # kernels
-    "adaptive_z", "hotelling_t2", "spe", "spe_limit", "t2_limit", "ThresholdResult",
-    "WindowState", "time_varying_threshold",
+    "adaptive_z",
+    "hotelling_t2",
+    "spe",
+    "spe_limit",
+    "t2_limit",
+    "ThresholdResult",
+    "WindowState",
+    "time_varying_threshold",
     # earlier names
-    "MonitorResult", "MonitorState",
+    "MonitorResult",
+    "MonitorState",
 }
 
 
@@ -41,7 +66,9 @@ def test_every_public_name_resolves_and_is_documented(name):
 
 
 def test_every_registered_detector_is_exported():
-    exported = {getattr(faultwatch, n) for n in faultwatch.__all__ if n != "__version__"}
+    exported = {
+        getattr(faultwatch, n) for n in faultwatch.__all__ if n != "__version__"
+    }
     for cls in detector_methods().values():
         if cls.__module__.startswith("faultwatch."):
             assert cls in exported, cls.__name__

@@ -37,29 +37,76 @@ def files(tmp_path):
 def test_fit_monitor_contributions_flow(files, capsys):
     folder, train, test = files
     model = folder / "model.json"
-    assert main(["fit", str(train), "--method", "pca", "-o", str(model),
-                 "--components", "2"]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                str(train),
+                "--method",
+                "pca",
+                "-o",
+                str(model),
+                "--components",
+                "2",
+            ]
+        )
+        == 0
+    )
     assert "2 component(s)" in capsys.readouterr().out
     out = folder / "out.csv"
     assert main(["monitor", str(model), str(test), "-o", str(out)]) == 0
     summary = capsys.readouterr().out
     assert "600 samples" in summary and "alarm event" in summary
     results = pd.read_csv(out)
-    assert list(results.columns) == ["time", "t2", "t2_limit", "q", "q_limit",
-                                     "alarm_t2", "alarm_q", "alarm"]
+    assert list(results.columns) == [
+        "time",
+        "t2",
+        "t2_limit",
+        "q",
+        "q_limit",
+        "alarm_t2",
+        "alarm_q",
+        "alarm",
+    ]
     assert len(results) == 600
     assert set(np.unique(results["alarm"])) <= {0, 1}
     assert results["alarm"][300:].mean() > 0.8 and results["alarm"][:300].mean() < 0.1
     # the causal combined threshold learns a persistent fault and lets it go
     combined = folder / "combined.csv"
-    assert main(["monitor", str(model), str(test), "-o", str(combined),
-                 "--threshold", "combined", "--window", "100"]) == 0
+    assert (
+        main(
+            [
+                "monitor",
+                str(model),
+                str(test),
+                "-o",
+                str(combined),
+                "--threshold",
+                "combined",
+                "--window",
+                "100",
+            ]
+        )
+        == 0
+    )
     late = pd.read_csv(combined)["alarm"][450:]
     assert late.mean() < results["alarm"][450:].mean()
     capsys.readouterr()
     chart = folder / "bars.png"
-    assert main(["contributions", str(model), str(test), "--rows", "300:600",
-                 "--chart", str(chart)]) == 0
+    assert (
+        main(
+            [
+                "contributions",
+                str(model),
+                str(test),
+                "--rows",
+                "300:600",
+                "--chart",
+                str(chart),
+            ]
+        )
+        == 0
+    )
     ranked = capsys.readouterr().out
     first = ranked.splitlines()[2].split()[0]
     assert first == "outlet_temperature"
@@ -81,11 +128,17 @@ def test_parquet_output_and_denoise(files):
     # causal: the first 300 rows score the same whatever comes after them
     head = folder / "head.csv"
     pd.read_parquet(test).iloc[:300].to_csv(head, index=False)
-    assert main(["monitor", str(model), str(head), "-o", str(folder / "head_out.csv")]) == 0
+    assert (
+        main(["monitor", str(model), str(head), "-o", str(folder / "head_out.csv")])
+        == 0
+    )
     early = pd.read_csv(folder / "head_out.csv")
-    np.testing.assert_allclose(early.drop(columns="time").to_numpy(dtype=float),
-                               full.drop(columns="time").to_numpy(dtype=float)[:300],
-                               rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        early.drop(columns="time").to_numpy(dtype=float),
+        full.drop(columns="time").to_numpy(dtype=float)[:300],
+        rtol=1e-10,
+        atol=1e-12,
+    )
 
 
 def _run_error(argv, capsys):
@@ -118,40 +171,83 @@ def test_bad_inputs_through_the_cli(files, capsys, tmp_path):
     for name, (data, message) in cases.items():
         path = tmp_path / f"{name}.csv"
         write_table(data, path)
-        err = _run_error(["monitor", str(model), str(path), "-o", str(tmp_path / "o.csv")], capsys)
+        err = _run_error(
+            ["monitor", str(model), str(path), "-o", str(tmp_path / "o.csv")], capsys
+        )
         assert message in err, name
     empty = tmp_path / "empty.csv"
     empty.write_text("")
-    assert "empty" in _run_error(["fit", str(empty), "-o", str(tmp_path / "m.json")], capsys)
+    assert "empty" in _run_error(
+        ["fit", str(empty), "-o", str(tmp_path / "m.json")], capsys
+    )
     constant = tmp_path / "constant.csv"
     write_table(frame.assign(valve=5.0), constant)
-    assert "constant" in _run_error(["fit", str(constant), "-o", str(tmp_path / "m.json")], capsys)
-    assert main(["fit", str(constant), "-o", str(tmp_path / "m.json"), "--drop-constant"]) == 0
+    assert "constant" in _run_error(
+        ["fit", str(constant), "-o", str(tmp_path / "m.json")], capsys
+    )
+    assert (
+        main(["fit", str(constant), "-o", str(tmp_path / "m.json"), "--drop-constant"])
+        == 0
+    )
     few = tmp_path / "few.csv"
     write_table(frame.head(2), few)
-    assert "needs at least" in _run_error(["fit", str(few), "-o", str(tmp_path / "m.json")],
-                                          capsys)
+    assert "needs at least" in _run_error(
+        ["fit", str(few), "-o", str(tmp_path / "m.json")], capsys
+    )
     assert "at least 3" in _run_error(
-        ["fit", str(few), "--method", "pca", "-o", str(tmp_path / "m.json")], capsys)
+        ["fit", str(few), "--method", "pca", "-o", str(tmp_path / "m.json")], capsys
+    )
     assert "more than the data allow" in _run_error(
-        ["fit", str(train), "--method", "pca", "-o", str(tmp_path / "m.json"),
-         "--components", "9"], capsys)
+        [
+            "fit",
+            str(train),
+            "--method",
+            "pca",
+            "-o",
+            str(tmp_path / "m.json"),
+            "--components",
+            "9",
+        ],
+        capsys,
+    )
     corrupt = tmp_path / "corrupt.json"
     corrupt.write_text("{not json")
     assert "not a valid JSON" in _run_error(
-        ["monitor", str(corrupt), str(test), "-o", str(tmp_path / "o.csv")], capsys)
+        ["monitor", str(corrupt), str(test), "-o", str(tmp_path / "o.csv")], capsys
+    )
     # the extra column can be ignored on request
     extra = tmp_path / "extra.csv"
     write_table(frame.assign(spare=1.0), extra)
     capsys.readouterr()
-    assert main(["monitor", str(model), str(extra), "-o", str(tmp_path / "o.csv"), "--ignore-extra"]) == 0
+    assert (
+        main(
+            [
+                "monitor",
+                str(model),
+                str(extra),
+                "-o",
+                str(tmp_path / "o.csv"),
+                "--ignore-extra",
+            ]
+        )
+        == 0
+    )
 
 
 def test_subprocess_exit_code_and_one_line(tmp_path):
     completed = subprocess.run(
-        [sys.executable, "-m", "faultwatch.cli", "fit", str(tmp_path / "absent.csv"),
-         "-o", str(tmp_path / "m.json")],
-        capture_output=True, text=True, check=False,
+        [
+            sys.executable,
+            "-m",
+            "faultwatch.cli",
+            "fit",
+            str(tmp_path / "absent.csv"),
+            "-o",
+            str(tmp_path / "m.json"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert completed.returncode == 1
     assert completed.stderr.strip().count("\n") == 0
@@ -160,8 +256,8 @@ def test_subprocess_exit_code_and_one_line(tmp_path):
 
 
 def test_recommended_detector_through_the_cli(tmp_path, capsys):
-    from faultwatch.studies.suite import training_runs
     from faultwatch import plants as P
+    from faultwatch.studies.suite import training_runs
 
     runs = training_runs(scale=0.5, plants=("motor",))["motor"]["envelope"]
     paths = []
@@ -170,22 +266,44 @@ def test_recommended_detector_through_the_cli(tmp_path, capsys):
         run.data.to_csv(path, index=False)
         paths.append(str(path))
     model = tmp_path / "model.json"
-    assert main(["fit", *paths, "--commands", "u_cmd", "--exclude", "setpoint",
-                 "-o", str(model)]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                *paths,
+                "--commands",
+                "u_cmd",
+                "--exclude",
+                "setpoint",
+                "-o",
+                str(model),
+            ]
+        )
+        == 0
+    )
     assert "residual detector" in capsys.readouterr().out
-    test = P.simulate(P.DCMotor(), 10.0, setpoint=P.constant(1112.0), rng=5, initial="steady",
-                      faults=[P.ActuatorGain(gain=0.7, start=5.0)])
+    test = P.simulate(
+        P.DCMotor(),
+        10.0,
+        setpoint=P.constant(1112.0),
+        rng=5,
+        initial="steady",
+        faults=[P.ActuatorGain(gain=0.7, start=5.0)],
+    )
     data = tmp_path / "test.csv"
     test.data.to_csv(data, index=False)
     out = tmp_path / "out.csv"
     assert main(["monitor", str(model), str(data), "-o", str(out)]) == 0
     results = pd.read_csv(out)
-    assert {"time", "t2", "t2_limit", "q", "q_limit", "alarm", "blame_speed"} <= set(results)
+    assert {"time", "t2", "t2_limit", "q", "q_limit", "alarm", "blame_speed"} <= set(
+        results
+    )
     assert results["alarm"][:900].mean() < 0.01
     assert results["alarm"][1000:].mean() > 0.95
     assert main(["contributions", str(model), str(data), "--rows", "1000:2000"]) == 0
     assert "do not apply to a ResidualMonitor" in _run_error(
-        ["monitor", str(model), str(data), "-o", str(out), "--threshold", "vsa"], capsys)
+        ["monitor", str(model), str(data), "-o", str(out), "--threshold", "vsa"], capsys
+    )
 
 
 NO_COMMAND_METHODS = {
@@ -206,8 +324,20 @@ def test_every_detector_fits_monitors_and_streams_through_the_cli(
 
     folder, train, test = files
     model = folder / f"{method}.json"
-    assert main(["fit", str(train), "--method", method, "-o", str(model),
-                 *NO_COMMAND_METHODS[method]]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                str(train),
+                "--method",
+                method,
+                "-o",
+                str(model),
+                *NO_COMMAND_METHODS[method],
+            ]
+        )
+        == 0
+    )
     assert f"fitted {method}" in capsys.readouterr().out
     out = folder / f"{method}.csv"
     assert main(["monitor", str(model), str(test), "-o", str(out)]) == 0
@@ -223,30 +353,62 @@ def test_every_detector_fits_monitors_and_streams_through_the_cli(
     frame.iloc[:250].to_csv(half, index=False)
     frame.to_csv(whole, index=False)
     db, stream = tmp_path / "alarms.sqlite", tmp_path / "stream.csv"
-    common = ["watch", str(model), "--alarms", str(db), "--out", str(stream),
-              "--batch-rows", "40"]
+    common = [
+        "watch",
+        str(model),
+        "--alarms",
+        str(db),
+        "--out",
+        str(stream),
+        "--batch-rows",
+        "40",
+    ]
     assert main([*common, "--input", str(half)]) == 0
     assert main([*common, "--input", str(whole)]) == 0
     streamed = pd.read_csv(stream)
     batch = load_model(model).monitor.evaluate(frame.drop(columns="time"))
     np.testing.assert_array_equal(streamed["alarm"], batch.alarm.astype(int))
     first_statistic = next(iter(batch.statistics))
-    np.testing.assert_allclose(streamed[first_statistic], batch.statistics[first_statistic],
-                               rtol=1e-10)
+    np.testing.assert_allclose(
+        streamed[first_statistic], batch.statistics[first_statistic], rtol=1e-10
+    )
 
 
 def test_unknown_method_lists_the_registered_ones(files, capsys):
     folder, train, _ = files
-    err = _run_error(["fit", str(train), "--method", "nope", "-o",
-                      str(folder / "m.json")], capsys)
+    err = _run_error(
+        ["fit", str(train), "--method", "nope", "-o", str(folder / "m.json")], capsys
+    )
     assert "calibrated-cva" in err and "dpca" in err
 
 
 def test_options_of_other_detectors_are_refused(files, capsys):
     folder, train, _ = files
-    err = _run_error(["fit", str(train), "--method", "cva", "--components", "2", "-o",
-                      str(folder / "m.json")], capsys)
+    err = _run_error(
+        [
+            "fit",
+            str(train),
+            "--method",
+            "cva",
+            "--components",
+            "2",
+            "-o",
+            str(folder / "m.json"),
+        ],
+        capsys,
+    )
     assert "--components does not apply to --method cva" in err
-    err = _run_error(["fit", str(train), "--method", "cva", "--param", "nope=1", "-o",
-                      str(folder / "m.json")], capsys)
+    err = _run_error(
+        [
+            "fit",
+            str(train),
+            "--method",
+            "cva",
+            "--param",
+            "nope=1",
+            "-o",
+            str(folder / "m.json"),
+        ],
+        capsys,
+    )
     assert "not a parameter" in err

@@ -11,6 +11,7 @@ check off.
 from __future__ import annotations
 
 import json
+from itertools import pairwise
 
 import numpy as np
 import pandas as pd
@@ -63,7 +64,9 @@ def _commanded(n: int, seed: int) -> pd.DataFrame:
     u = np.repeat(steps, 200)[:n]
     pole = np.exp(-1 / 20)
     y = lfilter([2 * (1 - pole)], [1, -pole], u, zi=[2 * u[0] * pole])[0]
-    z = lfilter([1 - np.exp(-1 / 5)], [1, -np.exp(-1 / 5)], y, zi=[y[0] * np.exp(-1 / 5)])[0]
+    z = lfilter(
+        [1 - np.exp(-1 / 5)], [1, -np.exp(-1 / 5)], y, zi=[y[0] * np.exp(-1 / 5)]
+    )[0]
     return pd.DataFrame(
         {
             "u": u,
@@ -102,14 +105,16 @@ def _faulty(test: pd.DataFrame, column: str) -> pd.DataFrame:
 def _assert_same_result(a: Result, b: Result, *, rtol: float = 0.0) -> None:
     assert list(a.statistics) == list(b.statistics)
     for name in a.statistics:
-        np.testing.assert_allclose(a.statistics[name], b.statistics[name], rtol=rtol,
-                                   atol=0, err_msg=name)
+        np.testing.assert_allclose(
+            a.statistics[name], b.statistics[name], rtol=rtol, atol=0, err_msg=name
+        )
         np.testing.assert_allclose(a.limits[name], b.limits[name], rtol=rtol, atol=0)
         np.testing.assert_array_equal(a.exceed[name], b.exceed[name])
     np.testing.assert_array_equal(a.alarm, b.alarm)
     if a.blame is not None:
-        np.testing.assert_allclose(a.blame.to_numpy(), b.blame.to_numpy(), rtol=max(rtol, 1e-12),
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            a.blame.to_numpy(), b.blame.to_numpy(), rtol=max(rtol, 1e-12), atol=1e-12
+        )
 
 
 def _concat(results: list[Result]) -> dict[str, np.ndarray]:
@@ -172,10 +177,15 @@ def test_fit_is_deterministic_and_returns_self(method):
 def test_fit_accepts_a_list_of_runs(method):
     cls, params, train, _, _ = _case(method)
     half = len(train) // 2
-    runs = [train.iloc[:half].reset_index(drop=True), train.iloc[half:].reset_index(drop=True)]
+    runs = [
+        train.iloc[:half].reset_index(drop=True),
+        train.iloc[half:].reset_index(drop=True),
+    ]
     detector = cls(**params).fit(runs)
     assert detector.is_fitted()
-    assert detector.variables_ == [str(c) for c in train.columns if c in detector.variables_]
+    assert detector.variables_ == [
+        str(c) for c in train.columns if c in detector.variables_
+    ]
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -233,15 +243,19 @@ def test_chunked_evaluation_equals_batch(method, cuts):
     batch = detector.evaluate(data)
     bounds = [0, *sorted(cuts), len(data)]
     parts, state = [], None
-    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+    for lo, hi in pairwise(bounds):
         part = detector.evaluate(data.iloc[lo:hi], state=state)
         parts.append(part)
         state = part.state
     joined = _concat(parts)
     np.testing.assert_array_equal(joined["alarm"], batch.alarm)
     for name in batch.statistics:
-        np.testing.assert_allclose(joined[name], batch.statistics[name], rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(joined[name + "_limit"], batch.limits[name], rtol=1e-10)
+        np.testing.assert_allclose(
+            joined[name], batch.statistics[name], rtol=1e-10, atol=1e-12
+        )
+        np.testing.assert_allclose(
+            joined[name + "_limit"], batch.limits[name], rtol=1e-10
+        )
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -253,8 +267,9 @@ def test_json_model_file_gives_identical_results(method, tmp_path):
     loaded = load_model(path).monitor
     assert type(loaded) is type(detector)
     assert loaded.fingerprint() == detector.fingerprint()
-    _assert_same_result(loaded.evaluate(_faulty(test, column)),
-                        detector.evaluate(_faulty(test, column)))
+    _assert_same_result(
+        loaded.evaluate(_faulty(test, column)), detector.evaluate(_faulty(test, column))
+    )
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -271,7 +286,9 @@ def test_online_monitor_streams_it_with_checkpoint_and_resume(method):
     checkpoint = json.loads(json.dumps(first.state_dict()))
     second = OnlineMonitor.restore(detector, checkpoint)
     c = second.update(X[301:])
-    np.testing.assert_array_equal(np.concatenate([a.alarm, b.alarm, c.alarm]), full.alarm)
+    np.testing.assert_array_equal(
+        np.concatenate([a.alarm, b.alarm, c.alarm]), full.alarm
+    )
     events = [*a.closed_events, *b.closed_events, *c.closed_events]
     assert [e["start"] for e in events] == [e["start"] for e in full.closed_events]
     for event in full.closed_events:

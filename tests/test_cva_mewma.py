@@ -146,7 +146,11 @@ def test_result_fields(fitted, test_data):
     detector = fitted[1]
     result = detector.evaluate(test_data)
     assert list(result.statistics) == [
-        "combined", "t2_residual_smooth", "q_smooth", "mewma_residual", "mewma_error"
+        "combined",
+        "t2_residual_smooth",
+        "q_smooth",
+        "mewma_residual",
+        "mewma_error",
     ]
     assert result.rule == "combined"
     assert result.warming_up[: detector.n_warmup_].all()
@@ -156,8 +160,10 @@ def test_result_fields(fitted, test_data):
     assert result.alarm[:300].mean() < 0.05
     np.testing.assert_allclose(
         result.combined,
-        np.max([result.statistics[n] / result.limits[n] for n in detector.chart_names_],
-               axis=0),
+        np.max(
+            [result.statistics[n] / result.limits[n] for n in detector.chart_names_],
+            axis=0,
+        ),
     )
     # the blame is the CVA bias blame of the inner CVA model
     expected = detector.cva_.evaluate(test_data).blame
@@ -194,17 +200,29 @@ def test_one_run_in_a_list_fits_as_the_run(train):
 
 
 @pytest.mark.parametrize(
-    "params", [{"lam": 0.0}, {"lam": 1.5}, {"quantile": 1.2}, {"window": 0},
-               {"n_folds": 1}, {"history": -1}]
+    "params",
+    [
+        {"lam": 0.0},
+        {"lam": 1.5},
+        {"quantile": 1.2},
+        {"window": 0},
+        {"n_folds": 1},
+        {"history": -1},
+    ],
 )
 def test_bad_parameters_are_refused(train, params):
     with pytest.raises(DataError):
         CVAMEWMAMonitor(lags=2, **params).fit(train)
 
 
-@pytest.mark.parametrize(("quantile", "params", "seed"), [
-    (0.9, {}, 0), (0.95, {}, 1), (0.95, {"window": 5, "lam": 0.2}, 2),
-])
+@pytest.mark.parametrize(
+    ("quantile", "params", "seed"),
+    [
+        (0.9, {}, 0),
+        (0.95, {}, 1),
+        (0.95, {"window": 5, "lam": 0.2}, 2),
+    ],
+)
 def test_limit_calibration_false_alarm_share(quantile, params, seed):
     """Held-out false-alarm share is about 1 - quantile, on the calibration values
     (by construction) and on a long independent normal record."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -26,7 +27,14 @@ def test_lag_matrix_follows_eq_3_1_column_order():
     np.testing.assert_array_equal(
         lagged, [[3, 2, 1, 30, 20, 10], [4, 3, 2, 40, 30, 20]]
     )
-    assert lag_names(["a", "b"], 2) == ["a", "a_lag1", "a_lag2", "b", "b_lag1", "b_lag2"]
+    assert lag_names(["a", "b"], 2) == [
+        "a",
+        "a_lag1",
+        "a_lag2",
+        "b",
+        "b_lag1",
+        "b_lag2",
+    ]
     time_major = lag_matrix(X, 1, order="time")
     np.testing.assert_array_equal(time_major[0], [2, 20, 1, 10])
     assert lag_names(["a", "b"], 1, order="time") == ["a", "b", "a_lag1", "b_lag1"]
@@ -61,7 +69,7 @@ def test_chunked_equals_batch(lags, cuts, order):
     bounds = [0, *sorted(cuts), 30]
     state = None
     values, flags = [], []
-    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+    for start, stop in pairwise(bounds):
         part = expander.transform(X[start:stop], state=state)
         # the state survives a JSON round trip
         state = LagState.from_dict(json.loads(json.dumps(part.state.to_dict())))
@@ -70,9 +78,7 @@ def test_chunked_equals_batch(lags, cuts, order):
     np.testing.assert_array_equal(np.vstack(values), batch.values)
     np.testing.assert_array_equal(np.concatenate(flags), batch.warming_up)
     # rows with full history equal the 'drop' matrix
-    np.testing.assert_array_equal(
-        batch.values[lags:], lag_matrix(X, lags, order=order)
-    )
+    np.testing.assert_array_equal(batch.values[lags:], lag_matrix(X, lags, order=order))
 
 
 def test_bad_input_is_a_clear_error():
@@ -97,8 +103,9 @@ def test_ku_rule_finds_a_one_lag_relation():
     # x2(t) follows x1(t-1) almost exactly: a relation that needs one lag.
     rng = np.random.default_rng(0)
     x1 = rng.normal(size=1001)
-    X = np.column_stack([x1[1:], x1[:-1] + 0.01 * rng.normal(size=1000),
-                         rng.normal(size=1000)])
+    X = np.column_stack(
+        [x1[1:], x1[:-1] + 0.01 * rng.normal(size=1000), rng.normal(size=1000)]
+    )
     selection = select_lags_ku(X, max_lags=4)
     assert selection.lags == 1
     assert selection.converged

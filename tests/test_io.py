@@ -27,12 +27,18 @@ def test_round_trip_and_time_detection(tmp_path, frame, suffix):
     table = read_table(_write(tmp_path, frame, "d" + suffix))
     assert table.time_name == "time"
     assert list(table.data.columns) == [c for c in frame.columns if c != "time"]
-    np.testing.assert_allclose(table.data.to_numpy(), frame.drop(columns="time").to_numpy())
+    np.testing.assert_allclose(
+        table.data.to_numpy(), frame.drop(columns="time").to_numpy()
+    )
 
 
 def test_timestamp_strings(tmp_path, frame):
     frame = frame.drop(columns="time")
-    frame.insert(0, "timestamp", pd.date_range("2026-01-01", periods=len(frame), freq="s").astype(str))
+    frame.insert(
+        0,
+        "timestamp",
+        pd.date_range("2026-01-01", periods=len(frame), freq="s").astype(str),
+    )
     table = read_table(_write(tmp_path, frame))
     assert table.time_name == "timestamp"
     assert pd.api.types.is_datetime64_any_dtype(table.time)

@@ -26,10 +26,19 @@ SHIMS = {
 
 #: Modules written for this layout; each docstring says what it may import.
 LAYOUT_MODULES = [
-    "cli/__init__.py", "cli/__main__.py", "cli/_common.py", "cli/model.py",
-    "cli/lab.py", "cli/watch.py", "cli/benchmark.py",
-    "studies/thesis.py", "studies/suite.py", "studies/tep.py",
-    *(f"{name}.py" for name in SHIMS), "__init__.py", "watch.py",
+    "cli/__init__.py",
+    "cli/__main__.py",
+    "cli/_common.py",
+    "cli/model.py",
+    "cli/lab.py",
+    "cli/watch.py",
+    "cli/benchmark.py",
+    "studies/thesis.py",
+    "studies/suite.py",
+    "studies/tep.py",
+    *(f"{name}.py" for name in SHIMS),
+    "__init__.py",
+    "watch.py",
 ]
 
 
@@ -50,10 +59,14 @@ def _imports(path: Path) -> list[tuple[str, str | None]]:
             elif isinstance(child, ast.ImportFrom):
                 base = child.module or ""
                 if child.level:
-                    parts = package.split(".")[: len(package.split(".")) - child.level + 1]
+                    parts = package.split(".")[
+                        : len(package.split(".")) - child.level + 1
+                    ]
                     base = ".".join([*parts, base] if base else parts)
                 found.append((base, function))
-                found.extend((f"{base}.{alias.name}", function) for alias in child.names)
+                found.extend(
+                    (f"{base}.{alias.name}", function) for alias in child.names
+                )
             visit(child, inner)
 
     visit(ast.parse(path.read_text(encoding="utf-8")), None)
@@ -63,8 +76,10 @@ def _imports(path: Path) -> list[tuple[str, str | None]]:
 def _library_modules() -> list[Path]:
     shims = {PACKAGE / f"{name}.py" for name in SHIMS}
     return [
-        path for path in sorted(PACKAGE.rglob("*.py"))
-        if path.relative_to(PACKAGE).parts[0] not in ("cli", "studies") and path not in shims
+        path
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if path.relative_to(PACKAGE).parts[0] not in ("cli", "studies")
+        and path not in shims
     ]
 
 
@@ -88,7 +103,10 @@ def test_the_cli_imports_nothing_heavy_at_module_level():
                 continue
             assert not module.startswith(heavy), (path.name, module)
             if module.startswith("faultwatch"):
-                assert module.startswith(allowed) or module == "faultwatch", (path.name, module)
+                assert module.startswith(allowed) or module == "faultwatch", (
+                    path.name,
+                    module,
+                )
 
 
 def test_help_and_version_do_not_load_the_numerical_stack():
@@ -105,8 +123,9 @@ def test_help_and_version_do_not_load_the_numerical_stack():
         "               if m in sys.modules)\n"
         "print(','.join(heavy))\n"
     )
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    )
     assert run.stdout.strip() == ""
 
 

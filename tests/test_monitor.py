@@ -32,7 +32,9 @@ def test_fit_returns_self_and_sets_trailing_underscore_attributes():
     assert monitor.fit(_data()) is monitor
     assert monitor.loadings_.shape == (5, 5)
     assert monitor.components_.shape == (2, 5)
-    np.testing.assert_allclose(monitor.loadings_.T @ monitor.loadings_, np.eye(5), atol=1e-12)
+    np.testing.assert_allclose(
+        monitor.loadings_.T @ monitor.loadings_, np.eye(5), atol=1e-12
+    )
     assert monitor.get_params()["n_components"] == 2
     assert monitor.set_params(confidence=0.95).confidence == 0.95
     with pytest.raises(TypeError, match="not a parameter"):
@@ -78,14 +80,23 @@ def test_dataframe_columns_matched_by_name():
     X = pd.DataFrame(_data(), columns=list("abcde"))
     monitor = PCAMonitor(n_components=2).fit(X)
     shuffled = X[list("ecabd")]
-    np.testing.assert_allclose(monitor.statistics(shuffled)[0], monitor.statistics(X)[0])
+    np.testing.assert_allclose(
+        monitor.statistics(shuffled)[0], monitor.statistics(X)[0]
+    )
     with pytest.raises(DataError, match=r"missing \['e'\]"):
         monitor.evaluate(X.drop(columns="e"))
     with pytest.raises(DataError, match=r"unexpected \['f'\]"):
         monitor.evaluate(X.assign(f=1.0))
     result = monitor.evaluate(X)
     assert list(result.to_frame().columns) == [
-        "t2", "t2_limit", "q", "q_limit", "alarm_t2", "alarm_q", "alarm"]
+        "t2",
+        "t2_limit",
+        "q",
+        "q_limit",
+        "alarm_t2",
+        "alarm_q",
+        "alarm",
+    ]
 
 
 def test_component_rules_on_known_spectrum():
@@ -107,7 +118,9 @@ def test_component_rules_on_known_spectrum():
 def test_every_rule_finds_two_latent_factors(rule):
     rng = np.random.default_rng(3)
     W = rng.normal(size=(2, 8))
-    W /= np.linalg.norm(W, axis=0)  # equal variances: isotropic noise after scaling (AIC)
+    W /= np.linalg.norm(
+        W, axis=0
+    )  # equal variances: isotropic noise after scaling (AIC)
     X = rng.normal(size=(2000, 2)) @ W * 3 + 0.3 * rng.normal(size=(2000, 8))
     assert PCAMonitor(n_components=rule).fit(X).n_components_ == 2
 
@@ -124,7 +137,9 @@ def test_aic_never_underfits_and_bic_is_consistent():
 def test_press_has_its_minimum_at_the_true_rank():
     # variable-wise prediction: PRESS rises again once components model noise
     rng = np.random.default_rng(4)
-    X = rng.normal(size=(1500, 2)) @ rng.normal(size=(2, 7)) + 0.2 * rng.normal(size=(1500, 7))
+    X = rng.normal(size=(1500, 2)) @ rng.normal(size=(2, 7)) + 0.2 * rng.normal(
+        size=(1500, 7)
+    )
     press = press_profile(X, n_groups=5)
     assert press.shape == (7,)
     assert int(np.argmin(press)) == 2
@@ -134,13 +149,13 @@ def test_bad_training_data():
     X = _data()
     with pytest.raises(DataError, match=r"constant"):
         PCAMonitor().fit(np.column_stack([X, np.full(len(X), 3.0)]))
+    bad = X.copy()
+    bad[5, 2] = np.nan
     with pytest.raises(DataError, match="NaN"):
-        bad = X.copy()
-        bad[5, 2] = np.nan
         PCAMonitor().fit(bad)
+    bad = X.copy()
+    bad[5, 2] = np.inf
     with pytest.raises(DataError, match="inf"):
-        bad = X.copy()
-        bad[5, 2] = np.inf
         PCAMonitor().fit(bad)
     with pytest.raises(DataError, match="at least 3"):
         PCAMonitor().fit(X[:2])
@@ -166,21 +181,28 @@ def test_chunked_evaluation_equals_batch():
         state = part.state
         frames.append(part.to_frame())
     pd.testing.assert_frame_equal(
-        pd.concat(frames, ignore_index=True), batch.to_frame().reset_index(drop=True),
-        check_exact=False, rtol=1e-12,
+        pd.concat(frames, ignore_index=True),
+        batch.to_frame().reset_index(drop=True),
+        check_exact=False,
+        rtol=1e-12,
     )
 
 
 def test_save_load_identical_statistics(tmp_path):
     X, X_new = _data(0), _data(1, 200)
-    monitor = PCAMonitor(n_components="aic", confidence=0.95).fit(pd.DataFrame(X, columns=list("abcde")))
+    monitor = PCAMonitor(n_components="aic", confidence=0.95).fit(
+        pd.DataFrame(X, columns=list("abcde"))
+    )
     path = tmp_path / "model.json"
     save_model(path, monitor, time_column="time")
     loaded = load_model(path)
     assert loaded.time_column == "time"
     frame = pd.DataFrame(X_new, columns=list("abcde"))
-    pd.testing.assert_frame_equal(loaded.monitor.evaluate(frame).to_frame(),
-                                  monitor.evaluate(frame).to_frame(), check_exact=True)
+    pd.testing.assert_frame_equal(
+        loaded.monitor.evaluate(frame).to_frame(),
+        monitor.evaluate(frame).to_frame(),
+        check_exact=True,
+    )
     text = path.read_text()
     assert "pickle" not in text
     document = json.loads(text)
@@ -219,7 +241,9 @@ def test_score_samples_and_predict():
     shifted = X[:50] + np.array([0, 0, 5.0, 0, 0])
     assert (monitor.predict(shifted) == -1).mean() > 0.9
     assert (monitor.predict(X) == 1).mean() > 0.95
-    np.testing.assert_array_equal(monitor.score_samples(X) < -1, monitor.predict(X) == -1)
+    np.testing.assert_array_equal(
+        monitor.score_samples(X) < -1, monitor.predict(X) == -1
+    )
 
 
 def test_non_numeric_cell_in_a_dataframe_is_named():
@@ -227,6 +251,8 @@ def test_non_numeric_cell_in_a_dataframe_is_named():
     frame.loc[17, "c"] = "I/O Timeout"
     with pytest.raises(DataError, match=r"'c'.*row 17: 'I/O Timeout'"):
         PCAMonitor().fit(frame)
-    monitor = PCAMonitor(n_components=2).fit(pd.DataFrame(_data(), columns=list("abcde")))
+    monitor = PCAMonitor(n_components=2).fit(
+        pd.DataFrame(_data(), columns=list("abcde"))
+    )
     with pytest.raises(DataError, match=r"'c'.*row 17"):
         monitor.evaluate(frame)

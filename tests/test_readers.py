@@ -61,8 +61,15 @@ def model(tmp_path):
 def _watch_rows(model: Path, data: Path, tmp_path: Path, *extra: str):
     """What the watcher's parser makes of a file, read in batches of BATCH lines."""
     args = build_parser().parse_args(
-        ["watch", str(model), "--input", str(data), "--alarms",
-         str(tmp_path / "alarms.sqlite"), *extra]
+        [
+            "watch",
+            str(model),
+            "--input",
+            str(data),
+            "--alarms",
+            str(tmp_path / "alarms.sqlite"),
+            *extra,
+        ]
     )
     watcher = Watcher(args)
     watcher.last_time, watcher.last_token = None, ""
@@ -102,15 +109,26 @@ def test_the_three_readers_give_the_same_values(tmp_path, model):
 #: bad cell -> (column, cell, what read_table and the out-of-core reader say,
 #: watch's reason)
 BAD_CELLS = {
-    "text": ("b", "I/O Timeout", "'b' holds non-numeric text",
-             "non-numeric value in 'b'"),
+    "text": (
+        "b",
+        "I/O Timeout",
+        "'b' holds non-numeric text",
+        "non-numeric value in 'b'",
+    ),
     "inf": ("c", "inf", "'c' holds inf at row 24", "missing or infinite value in 'c'"),
     "nan": ("a", "nan", "missing value(s)", "missing or infinite value in 'a'"),
-    "time backwards": ("time", "1.0", "time goes backwards at row 24 (11.5 then 1.0)",
-                       "time goes backwards (1.0 after 11.5)"),
-    "time not a time": ("time", "soon",
-                        "'time' has a value that is not a time at row 24",
-                        "time 'soon' is not a time"),
+    "time backwards": (
+        "time",
+        "1.0",
+        "time goes backwards at row 24 (11.5 then 1.0)",
+        "time goes backwards (1.0 after 11.5)",
+    ),
+    "time not a time": (
+        "time",
+        "soon",
+        "'time' has a value that is not a time at row 24",
+        "time 'soon' is not a time",
+    ),
 }
 
 
@@ -165,10 +183,13 @@ def test_check_block_reports_every_bad_cell_in_absolute_rows():
     frame = pd.DataFrame(
         {"t": ["1", "2", "x", "0.7", "4"], "u": ["1", "oops", "3", "4", "inf"]}
     )
-    check = check_block(frame, ["u"], time_name="t", source="s", first_row=100,
-                        last_time=0.5)
+    check = check_block(
+        frame, ["u"], time_name="t", source="s", first_row=100, last_time=0.5
+    )
     assert [(p.row, p.column, p.reason) for p in check.problems] == [
-        (101, "u", "non-numeric"), (102, "t", "not a time"), (103, "t", "backwards"),
+        (101, "u", "non-numeric"),
+        (102, "t", "not a time"),
+        (103, "t", "backwards"),
         (104, "u", "inf"),
     ]
     assert check.problems[2].previous == "1"  # row 101 is bad, so row 100 is the last
@@ -177,8 +198,14 @@ def test_check_block_reports_every_bad_cell_in_absolute_rows():
     assert np.isinf(check.values[4, 0])
     assert check.bad.tolist() == [False, True, True, True, True]
     # carried across blocks: the next block goes back from row 100's time
-    later = check_block(pd.DataFrame({"t": [0.9], "u": [1.0]}), ["u"], time_name="t",
-                        source="s", first_row=105, last_time=check.last_time)
+    later = check_block(
+        pd.DataFrame({"t": [0.9], "u": [1.0]}),
+        ["u"],
+        time_name="t",
+        source="s",
+        first_row=105,
+        last_time=check.last_time,
+    )
     assert later.problems[0][:3] == (105, "t", "backwards")
     assert "(1.0 then 0.9)" not in later.message(later.problems[0])  # label as read
     assert "('1' then 0.9)" in later.message(later.problems[0])
@@ -200,21 +227,26 @@ def test_columns_are_resolved_once():
         resolve_columns(["x", "x"])
 
 
-@pytest.mark.parametrize(("sep", "name"), [(",", "comma"), (";", "semicolon"),
-                                           ("\t", "tab")])
+@pytest.mark.parametrize(
+    ("sep", "name"), [(",", "comma"), (";", "semicolon"), ("\t", "tab")]
+)
 def test_separators_are_sniffed_or_given(tmp_path, sep, name):
     frame = _frame(12)
     path = tmp_path / "data.csv"
     path.write_text("\n".join(_lines(frame, sep=sep)) + "\n")
     assert sniff_separator(path.read_text().splitlines()[:2]) == sep
-    np.testing.assert_array_equal(read_table(path).data.to_numpy(),
-                                  frame[NAMES].to_numpy())
-    np.testing.assert_array_equal(read_table(path, sep=sep).data.to_numpy(),
-                                  frame[NAMES].to_numpy())
+    np.testing.assert_array_equal(
+        read_table(path).data.to_numpy(), frame[NAMES].to_numpy()
+    )
+    np.testing.assert_array_equal(
+        read_table(path, sep=sep).data.to_numpy(), frame[NAMES].to_numpy()
+    )
     np.testing.assert_array_equal(_batches(path), frame[NAMES].to_numpy())
     out = tmp_path / "model.json"
-    assert cli_main(["fit", str(path), "--method", "pca", "--sep", name, "-o",
-                     str(out)]) == 0
+    assert (
+        cli_main(["fit", str(path), "--method", "pca", "--sep", name, "-o", str(out)])
+        == 0
+    )
     if sep != ",":  # a wrong separator leaves one column of text
         with pytest.raises(DataError):
             read_table(path, sep=",")
@@ -233,14 +265,20 @@ def test_watch_sniffs_the_separator(tmp_path, model):
     assert values.shape == (40, 3)
 
 
-@pytest.mark.skipif(not (SKAB / "valve1" / "0.csv").is_file(),
-                    reason=f"SKAB data (GPL-3.0, not shipped) not found at {SKAB}")
+@pytest.mark.skipif(
+    not (SKAB / "valve1" / "0.csv").is_file(),
+    reason=f"SKAB data (GPL-3.0, not shipped) not found at {SKAB}",
+)
 def test_skab_file_fits_and_monitors_with_only_exclude(tmp_path, capsys):
     data = tmp_path / "skab.csv"
     shutil.copyfile(SKAB / "valve1" / "0.csv", data)
     model = tmp_path / "model.json"
-    assert cli_main(["fit", str(data), "--exclude", "anomaly,changepoint",
-                     "-o", str(model)]) == 0
+    assert (
+        cli_main(
+            ["fit", str(data), "--exclude", "anomaly,changepoint", "-o", str(model)]
+        )
+        == 0
+    )
     out = tmp_path / "out.csv"
     assert cli_main(["monitor", str(model), str(data), "-o", str(out)]) == 0
     results = pd.read_csv(out)
@@ -250,7 +288,19 @@ def test_skab_file_fits_and_monitors_with_only_exclude(tmp_path, capsys):
     assert "alarm" in results.columns
     capsys.readouterr()
     db = tmp_path / "alarms.sqlite"
-    assert cli_main(["watch", str(model), "--input", str(data), "--alarms", str(db),
-                     "--ignore-extra"]) == 0
+    assert (
+        cli_main(
+            [
+                "watch",
+                str(model),
+                "--input",
+                str(data),
+                "--alarms",
+                str(db),
+                "--ignore-extra",
+            ]
+        )
+        == 0
+    )
     with sqlite3.connect(db) as con:
         assert con.execute("SELECT COUNT(*) FROM bad_rows").fetchone()[0] == 0

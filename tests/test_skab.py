@@ -20,9 +20,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from faultwatch.cli import main as cli_main
 from faultwatch.drift import DriftAwareMonitor, DriftAwareState, hysteresis, moving_sums
 from faultwatch.exceptions import DataError
-from faultwatch.cli import main as cli_main
 from faultwatch.studies import skab
 from faultwatch.studies.skab import (
     TRAIN_ROWS,
@@ -240,8 +240,17 @@ def test_benchmark_runs_end_to_end_on_two_files(tmp_path):
     lines = (SKAB / "anomaly-free" / "anomaly-free.csv").read_text().splitlines()[:1001]
     (data / "anomaly-free" / "anomaly-free.csv").write_text("\n".join(lines) + "\n")
     out = tmp_path / "out"
-    argv = ["benchmark", "skab", "--data", str(data), "--out", str(out),
-            "--detectors", "drift,pca", "--quiet"]
+    argv = [
+        "benchmark",
+        "skab",
+        "--data",
+        str(data),
+        "--out",
+        str(out),
+        "--detectors",
+        "drift,pca",
+        "--quiet",
+    ]
     assert cli_main(argv) == 0
     result = json.loads((out / "skab.json").read_text())
     assert result["default"] == "drift"
@@ -423,5 +432,7 @@ def test_cli_with_no_options_reads_skab_files_as_they_are(tmp_path, capsys):
     assert cli_main(["monitor", str(model), str(source), "-o", str(out)]) == 0
     alarm = pd.read_csv(out)["alarm"].to_numpy()[TRAIN_ROWS:]
     sensors = read_skab(source)[list(skab.SENSORS)]
-    expected = DriftAwareMonitor().fit(sensors.iloc[:TRAIN_ROWS]).evaluate(sensors).alarm
+    expected = (
+        DriftAwareMonitor().fit(sensors.iloc[:TRAIN_ROWS]).evaluate(sensors).alarm
+    )
     np.testing.assert_array_equal(alarm, expected[TRAIN_ROWS:].astype(int))

@@ -45,7 +45,9 @@ def test_jackson_mudholkar_by_hand():
     t1, t2, t3 = lam.sum(), (lam**2).sum(), (lam**3).sum()
     h0 = 1 - 2 * t1 * t3 / (3 * t2**2)
     c = stats.norm.ppf(0.99)
-    by_hand = t1 * (h0 * c * np.sqrt(2 * t2) / t1 + 1 + t2 * h0 * (h0 - 1) / t1**2) ** (1 / h0)
+    by_hand = t1 * (h0 * c * np.sqrt(2 * t2) / t1 + 1 + t2 * h0 * (h0 - 1) / t1**2) ** (
+        1 / h0
+    )
     assert spe_limit_jackson_mudholkar(lam, 0.99) == pytest.approx(by_hand, rel=1e-14)
 
 
@@ -93,7 +95,9 @@ def test_in_control_false_alarm_rate_is_alpha():
     rng = np.random.default_rng(7)
     rates_t2, rates_q, n_fresh = [], [], 20_000
     for _ in range(5):
-        monitor = PCAMonitor(n_components=2, confidence=0.99).fit(_latent_data(rng, 2000))
+        monitor = PCAMonitor(n_components=2, confidence=0.99).fit(
+            _latent_data(rng, 2000)
+        )
         t2, q = monitor.statistics(_latent_data(rng, n_fresh))
         rates_t2.append(np.mean(t2 > monitor.t2_limit_))
         rates_q.append(np.mean(q > monitor.q_limit_))

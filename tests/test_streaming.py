@@ -109,7 +109,9 @@ def test_overrides_and_dataframe_columns_by_name():
     shuffled = pd.DataFrame(TEST, columns=list("abcde"))[list("edcba")]
     parts = [online.update(shuffled.iloc[:1]), online.update(shuffled.iloc[1:])]
     batch = model.evaluate(
-        pd.DataFrame(TEST, columns=list("abcde")), threshold="vsa", window=30,
+        pd.DataFrame(TEST, columns=list("abcde")),
+        threshold="vsa",
+        window=30,
         alarm_rule="q",
     )
     _check_equal(parts, batch)
@@ -252,8 +254,9 @@ def _assert_same_model(a: PCAMonitor, b: PCAMonitor) -> None:
     assert a.n_components_ == b.n_components_ and a.n_samples_ == b.n_samples_
     assert list(a.feature_names_in_) == list(b.feature_names_in_)
     for name in ("mean_", "scale_", "eigenvalues_", "loadings_"):
-        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-10,
-                                   atol=1e-10, err_msg=name)
+        np.testing.assert_allclose(
+            getattr(a, name), getattr(b, name), rtol=1e-10, atol=1e-10, err_msg=name
+        )
     assert a.t2_limit_ == pytest.approx(b.t2_limit_, rel=1e-10)
     assert a.q_limit_ == pytest.approx(b.q_limit_, rel=1e-10)
 
@@ -263,7 +266,9 @@ def test_out_of_core_fit_equals_in_memory_fit(tmp_path, suffix):
     from faultwatch.io import read_table, write_table
 
     rng = np.random.default_rng(4)
-    frame = pd.DataFrame(_series(5003, seed=5, m=7), columns=[f"s{i}" for i in range(7)])
+    frame = pd.DataFrame(
+        _series(5003, seed=5, m=7), columns=[f"s{i}" for i in range(7)]
+    )
     frame.insert(0, "time", np.arange(len(frame)) * 0.1)
     frame["s3"] += rng.normal(size=len(frame))
     path = tmp_path / f"train{suffix}"
@@ -307,9 +312,16 @@ def test_fit_from_batches_and_its_errors(tmp_path):
 
 def test_benchmark_quick_mode_writes_its_files(tmp_path):
     run = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "run.py"), "--quick",
-         "--out-dir", str(tmp_path)],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "run.py"),
+            "--quick",
+            "--out-dir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert run.returncode == 0, run.stderr
     results = json.loads((tmp_path / "results.json").read_text())

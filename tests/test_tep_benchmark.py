@@ -1,4 +1,5 @@
-"""Tests of the Tennessee Eastman benchmark (faultwatch.studies.tep, ``benchmark tep``)."""
+"""Tests of the Tennessee Eastman benchmark (faultwatch.studies.tep,
+``benchmark tep``)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,9 @@ from faultwatch import PCAMonitor
 from faultwatch.datasets import load_tep
 
 FIXTURE = json.loads(
-    (Path(__file__).parent / "reference" / "tep_pca_a9.json").read_text(encoding="utf-8")
+    (Path(__file__).parent / "reference" / "tep_pca_a9.json").read_text(
+        encoding="utf-8"
+    )
 )
 
 
@@ -52,8 +55,18 @@ def test_classic_pca_matches_the_independent_fixture_on_every_fault(train):
 def test_fast_benchmark_subset(tmp_path):
     result = tb.run_benchmark(faults=[1, 4, 11], tradeoff=False, progress=None)
     methods = result["methods"]
-    for name in ("pca_t2", "pca_q", "dpca_t2", "dpca_q", "cva_t2r", "recommended",
-                 "pca_comb_q", "pca_vsa_t2", "wavelet_pca_q", *tb.CVA_MEWMA_DESIGNS):
+    for name in (
+        "pca_t2",
+        "pca_q",
+        "dpca_t2",
+        "dpca_q",
+        "cva_t2r",
+        "recommended",
+        "pca_comb_q",
+        "pca_vsa_t2",
+        "wavelet_pca_q",
+        *tb.CVA_MEWMA_DESIGNS,
+    ):
         assert name in methods
     for name in tb.CVA_MEWMA_DESIGNS:
         assert methods[name]["config"]["fitted_on"] == "d00.dat only"
@@ -62,8 +75,12 @@ def test_fast_benchmark_subset(tmp_path):
     assert result["delay_bound"] is None  # needs all 18 faults
     for fault in ("1", "4", "11"):
         for key in ("t2", "q"):
-            expected = FIXTURE["files"][f"d{int(fault):02d}_te"][f"{key}_detection_rate"]
-            assert methods[f"pca_{key}"]["fdr"][fault] == pytest.approx(expected, abs=0.001)
+            expected = FIXTURE["files"][f"d{int(fault):02d}_te"][
+                f"{key}_detection_rate"
+            ]
+            assert methods[f"pca_{key}"]["fdr"][fault] == pytest.approx(
+                expected, abs=0.001
+            )
     assert methods["dpca_q"]["config"]["lag_selection"]["lags"] == 2
     assert methods["recommended"]["config"]["fitted_on"] == "d00.dat only"
     assert result["published"]["yin_2012"]["obtained"] is False
@@ -94,8 +111,9 @@ def test_recommended_is_learnt_from_d00_only(train, monkeypatch):
     monkeypatch.setattr(tb, "load_tep", guarded)
     scrambled = tb.run_benchmark(faults=[2], tradeoff=False, progress=None)
     reference = tb.fit_recommended(train).config()
-    assert scrambled["methods"]["recommended"]["config"]["combined_limit"] == (
-        reference["combined_limit"]
+    assert (
+        scrambled["methods"]["recommended"]["config"]["combined_limit"]
+        == (reference["combined_limit"])
     )
     assert scrambled["methods"]["recommended"]["config"]["cva"] == reference["cva"]
     for design in tb.CVA_MEWMA_DESIGNS:
@@ -147,18 +165,25 @@ def test_cva_mewma_designs_reproduce_their_figures(train, tests_data, design):
 
 def test_selection_rule_and_delay_bound_on_made_up_figures():
     def fig(fdr, far, delays):
-        return {"mean_fdr_18": fdr, "far_d00_te": far, "far_first160_mean": far,
-                "mean_delay_18": float(np.mean(delays)),
-                "delay_samples": {str(f): d for f, d in
-                                  zip(tb.DETECTABLE_FAULTS, delays, strict=True)}}
+        return {
+            "mean_fdr_18": fdr,
+            "far_d00_te": far,
+            "far_first160_mean": far,
+            "mean_delay_18": float(np.mean(delays)),
+            "delay_samples": {
+                str(f): d for f, d in zip(tb.DETECTABLE_FAULTS, delays, strict=True)
+            },
+        }
 
     slow = [0] * 18
     for i, fault in enumerate(tb.DETECTABLE_FAULTS):
         if fault in (13, 18, 20, 21):
             slow[i] = 100
-    methods = {"recommended": fig(0.94, 0.0, [30] * 18),
-               "cva_mewma": fig(0.95, 0.005, slow),
-               "noisy": fig(0.99, 0.2, [1] * 18)}
+    methods = {
+        "recommended": fig(0.94, 0.0, [30] * 18),
+        "cva_mewma": fig(0.95, 0.005, slow),
+        "noisy": fig(0.99, 0.2, [1] * 18),
+    }
     selection = tb._selection(methods)
     assert selection["replaced"] is True
     assert selection["delay_target_met_by"] == []
@@ -193,8 +218,16 @@ def test_cli_command(tmp_path, capsys):
 
     benchmark.add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(
-        ["benchmark", "tep", "--out", str(tmp_path), "--faults", "6",
-         "--no-tradeoff", "--no-html"]
+        [
+            "benchmark",
+            "tep",
+            "--out",
+            str(tmp_path),
+            "--faults",
+            "6",
+            "--no-tradeoff",
+            "--no-html",
+        ]
     )
     assert args.handler(args) == 0
     captured = capsys.readouterr()

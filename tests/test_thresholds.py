@@ -11,7 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from faultwatch import DataError
-from faultwatch.thresholds import WindowState, moving_window_stats, time_varying_threshold
+from faultwatch.thresholds import (
+    WindowState,
+    moving_window_stats,
+    time_varying_threshold,
+)
 
 
 def test_moving_window_matches_pandas_rolling():
@@ -20,7 +24,9 @@ def test_moving_window_matches_pandas_rolling():
     mean, std, count, _ = moving_window_stats(x, 50)
     rolling = pd.Series(x).rolling(50, min_periods=1)
     np.testing.assert_allclose(mean, rolling.mean(), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(std[1:], rolling.std().to_numpy()[1:], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        std[1:], rolling.std().to_numpy()[1:], rtol=1e-9, atol=1e-12
+    )
     assert std[0] == 0.0
     np.testing.assert_array_equal(count[:3], [1, 2, 3])
     assert count[-1] == 50
@@ -50,7 +56,9 @@ def test_adaptive_and_combined_by_hand():
     # warm-up: the window grows from the start; a single value gives the fixed limit
     assert adp[0] == 2.5
     np.testing.assert_allclose(adp[1:3], 1.0)
-    strict = time_varying_threshold(x, 2.5, kind="adaptive", window=4, z=z, min_periods=4)
+    strict = time_varying_threshold(
+        x, 2.5, kind="adaptive", window=4, z=z, min_periods=4
+    )
     np.testing.assert_array_equal(strict.threshold[:3], 2.5)
 
 
@@ -105,7 +113,9 @@ def test_chunked_equals_batch(n, window, kind, cuts, seed):
         # the state survives a JSON round trip
         state = WindowState.from_dict(json.loads(json.dumps(part.state.to_dict())))
         pieces.append(part.threshold)
-    np.testing.assert_allclose(np.concatenate(pieces), batch.threshold, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        np.concatenate(pieces), batch.threshold, rtol=1e-12, atol=1e-12
+    )
 
 
 def test_no_drift_over_long_series():
@@ -127,4 +137,6 @@ def test_bad_arguments():
     with pytest.raises(DataError, match="positive finite"):
         time_varying_threshold(np.ones(5), -1.0, kind="combined")
     with pytest.raises(DataError, match="Corrupt"):
-        WindowState.from_dict({"window": 4, "n_seen": 3, "block": [], "previous_block": []})
+        WindowState.from_dict(
+            {"window": 4, "n_seen": 3, "block": [], "previous_block": []}
+        )

@@ -16,14 +16,15 @@ import pandas as pd
 import pytest
 
 from faultwatch import PCAMonitor
+from faultwatch.cli import main as cli_main
 from faultwatch.io import save_model
 from faultwatch.streaming import OnlineMonitor
-from faultwatch.cli import main as cli_main
 
 
 def watch_main(argv: list[str]) -> int:
     """``faultwatch watch ARGV`` in this process."""
     return cli_main(["watch", *argv])
+
 
 N_VARS = 6
 NAMES = [f"v{i}" for i in range(N_VARS)]
@@ -75,10 +76,33 @@ def _state(db: Path) -> dict | None:
 
 def _cmd(model: Path, data: Path, db: Path, out: Path, *extra: str) -> list[str]:
     return [
-        sys.executable, "-m", "faultwatch.cli", "watch", str(model), "--input", str(data),
-        "--alarms", str(db), "--out", str(out), "--batch-rows", "50",
-        "--checkpoint-every", "300", "--checkpoint-seconds", "3600", "--poll", "0.02",
-        "--threshold", "fixed", "--statistic", "q", "--on-delay", "2", "--off-delay", "2",
+        sys.executable,
+        "-m",
+        "faultwatch.cli",
+        "watch",
+        str(model),
+        "--input",
+        str(data),
+        "--alarms",
+        str(db),
+        "--out",
+        str(out),
+        "--batch-rows",
+        "50",
+        "--checkpoint-every",
+        "300",
+        "--checkpoint-seconds",
+        "3600",
+        "--poll",
+        "0.02",
+        "--threshold",
+        "fixed",
+        "--statistic",
+        "q",
+        "--on-delay",
+        "2",
+        "--off-delay",
+        "2",
         *extra,
     ]
 
@@ -105,12 +129,34 @@ def test_watch_matches_batch_monitor(tmp_path, model_file):
     data = tmp_path / "data.csv"
     frame.to_csv(data, index=False)
     db, out = tmp_path / "alarms.sqlite", tmp_path / "out.csv"
-    assert watch_main([str(model_path), "--input", str(data), "--alarms", str(db),
-                       "--out", str(out), "--batch-rows", "64"]) == 0
+    assert (
+        watch_main(
+            [
+                str(model_path),
+                "--input",
+                str(data),
+                "--alarms",
+                str(db),
+                "--out",
+                str(out),
+                "--batch-rows",
+                "64",
+            ]
+        )
+        == 0
+    )
     batch = model.evaluate(frame[NAMES])
     results = pd.read_csv(out)
-    assert list(results.columns) == ["time", "t2", "t2_limit", "q", "q_limit",
-                                     "alarm_t2", "alarm_q", "alarm"]
+    assert list(results.columns) == [
+        "time",
+        "t2",
+        "t2_limit",
+        "q",
+        "q_limit",
+        "alarm_t2",
+        "alarm_q",
+        "alarm",
+    ]
     np.testing.assert_allclose(results["t2"], batch.t2, rtol=1e-12)
     np.testing.assert_allclose(results["q_limit"], batch.q_limit, rtol=1e-12)
     np.testing.assert_array_equal(results["alarm"], batch.alarm.astype(int))
@@ -160,8 +206,19 @@ def test_stdin_and_restart_without_rescoring(tmp_path, model_file):
     frame = _data(400, seed=4, faults=[(100, 150, 2)])
     text = frame.to_csv(index=False)
     db, out = tmp_path / "alarms.sqlite", tmp_path / "out.csv"
-    cmd = [sys.executable, "-m", "faultwatch.cli", "watch", str(model_path), "--input", "-",
-           "--alarms", str(db), "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "faultwatch.cli",
+        "watch",
+        str(model_path),
+        "--input",
+        "-",
+        "--alarms",
+        str(db),
+        "--out",
+        str(out),
+    ]
     first = "".join(text.splitlines(keepends=True)[:201])
     subprocess.run(cmd, input=first, text=True, check=True, capture_output=True)
     assert _state(db)["rows"] == 200
@@ -181,14 +238,16 @@ def test_kill9_then_resume_equals_uninterrupted_run(tmp_path, model_file):
     full = tmp_path / "full.csv"
     full.write_text("".join(lines))
     ref_db, ref_out = tmp_path / "ref.sqlite", tmp_path / "ref.csv"
-    subprocess.run(_cmd(model_path, full, ref_db, ref_out), check=True,
-                   capture_output=True)
+    subprocess.run(
+        _cmd(model_path, full, ref_db, ref_out), check=True, capture_output=True
+    )
 
     grow = tmp_path / "grow.csv"
     db, out = tmp_path / "alarms.sqlite", tmp_path / "out.csv"
-    grow.write_text("".join(lines[:1 + 450]))
-    proc = subprocess.Popen(_cmd(model_path, grow, db, out, "--follow"),
-                            stderr=subprocess.PIPE)
+    grow.write_text("".join(lines[: 1 + 450]))
+    proc = subprocess.Popen(
+        _cmd(model_path, grow, db, out, "--follow"), stderr=subprocess.PIPE
+    )
     try:
         _wait(lambda: _n_out_rows(out) == 450)
         # a partial line: the watcher must wait for its end
@@ -196,7 +255,7 @@ def test_kill9_then_resume_equals_uninterrupted_run(tmp_path, model_file):
             handle.write(lines[451][:10])
             handle.flush()
             time.sleep(0.2)
-            handle.write(lines[451][10:] + "".join(lines[452:1 + 500]))
+            handle.write(lines[451][10:] + "".join(lines[452 : 1 + 500]))
         _wait(lambda: _n_out_rows(out) == 500)
         state = _state(db)
         assert state["rows"] == 300  # rows 300..499 scored but not yet committed
@@ -208,11 +267,12 @@ def test_kill9_then_resume_equals_uninterrupted_run(tmp_path, model_file):
     assert proc.returncode == -signal.SIGKILL
 
     # restart with the same arguments; feed the rest while it follows
-    proc = subprocess.Popen(_cmd(model_path, grow, db, out, "--follow"),
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        _cmd(model_path, grow, db, out, "--follow"), stderr=subprocess.PIPE, text=True
+    )
     try:
         with open(grow, "a") as handle:
-            handle.write("".join(lines[1 + 500:]))
+            handle.write("".join(lines[1 + 500 :]))
         _wait(lambda: _n_out_rows(out) == 1200 and _state(db)["rows"] >= 900)
         time.sleep(0.2)
         proc.send_signal(signal.SIGTERM)
@@ -239,23 +299,37 @@ def test_checkpoint_json_restores_an_online_monitor(tmp_path, model_file):
     data = tmp_path / "data.csv"
     frame.to_csv(data, index=False)
     db, checkpoint = tmp_path / "a.sqlite", tmp_path / "state.json"
-    assert watch_main([str(model_path), "--input", str(data), "--alarms", str(db),
-                       "--checkpoint", str(checkpoint)]) == 0
+    assert (
+        watch_main(
+            [
+                str(model_path),
+                "--input",
+                str(data),
+                "--alarms",
+                str(db),
+                "--checkpoint",
+                str(checkpoint),
+            ]
+        )
+        == 0
+    )
     saved = json.loads(checkpoint.read_text())
     assert saved["rows_scored"] == 300
     online = OnlineMonitor.restore(model, saved["monitor"])
     more = _data(50, seed=7)[NAMES]
     whole = model.evaluate(pd.concat([frame[NAMES], more]))
-    np.testing.assert_allclose(online.update(more).t2_limit, whole.t2_limit[300:],
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        online.update(more).t2_limit, whole.t2_limit[300:], rtol=1e-12
+    )
 
 
 def test_watch_errors_are_one_line(tmp_path, model_file, capsys):
     model_path, _ = model_file
     data = tmp_path / "other.csv"
     data.write_text("time,a,b\n0,1,2\n")
-    code = watch_main([str(model_path), "--input", str(data),
-                       "--alarms", str(tmp_path / "x.sqlite")])
+    code = watch_main(
+        [str(model_path), "--input", str(data), "--alarms", str(tmp_path / "x.sqlite")]
+    )
     assert code == 1
     assert "missing from the header" in capsys.readouterr().err
 
@@ -276,10 +350,26 @@ def test_sigint_stops_cleanly(tmp_path, model_file):
     data.write_text("".join(_csv_lines(_data(100, seed=8))))
     db, out = tmp_path / "a.sqlite", tmp_path / "out.csv"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "faultwatch.cli", "watch", str(model_path), "--input",
-         str(data), "--alarms", str(db), "--out", str(out), "--follow", "--poll",
-         "0.02", "--checkpoint-seconds", "3600"],
-        stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "faultwatch.cli",
+            "watch",
+            str(model_path),
+            "--input",
+            str(data),
+            "--alarms",
+            str(db),
+            "--out",
+            str(out),
+            "--follow",
+            "--poll",
+            "0.02",
+            "--checkpoint-seconds",
+            "3600",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         _wait(lambda: _n_out_rows(out) == 100)

@@ -21,13 +21,11 @@ __version__ = "0.1.0"
 import importlib
 from typing import Any
 
-from .exceptions import (
-    DataError,
-    FaultwatchError,
-    FaultwatchWarning,
-    ModelFileError,
-    NotFittedError,
-)
+from .exceptions import DataError as DataError
+from .exceptions import FaultwatchError as FaultwatchError
+from .exceptions import FaultwatchWarning as FaultwatchWarning
+from .exceptions import ModelFileError as ModelFileError
+from .exceptions import NotFittedError as NotFittedError
 
 #: public name -> the submodule that defines it (imported on first use).
 _LAZY: dict[str, str] = {

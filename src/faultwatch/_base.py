@@ -249,8 +249,10 @@ def as_runs(X: object) -> list[Any]:
     list
         The runs, in order.
     """
-    if isinstance(X, list | tuple) and X and all(
-        isinstance(x, pd.DataFrame | np.ndarray) for x in X
+    if (
+        isinstance(X, list | tuple)
+        and X
+        and all(isinstance(x, pd.DataFrame | np.ndarray) for x in X)
     ):
         return list(X)
     if isinstance(X, list | tuple) and not X:
@@ -328,7 +330,9 @@ class Detector(ParamsMixin, ABC):
     def fingerprint(self) -> str:
         """SHA-256 of the kind and :meth:`to_dict`: identifies a fitted model."""
         text = json.dumps(
-            {"kind": self.kind, "model": self.to_dict()}, sort_keys=True, allow_nan=False
+            {"kind": self.kind, "model": self.to_dict()},
+            sort_keys=True,
+            allow_nan=False,
         )
         return hashlib.sha256(text.encode()).hexdigest()
 

@@ -67,8 +67,7 @@ def check_array(
         )
     if n_features is not None and array.shape[1] != n_features:
         raise DataError(
-            f"{name} has {array.shape[1]} features, but the model expects "
-            f"{n_features}."
+            f"{name} has {array.shape[1]} features, but the model expects {n_features}."
         )
     if array.shape[0] < min_samples:
         raise DataError(
@@ -142,7 +141,9 @@ def frame_to_array(frame: object, *, name: str = "X") -> np.ndarray:
     import pandas as pd
 
     if not isinstance(frame, pd.DataFrame):
-        raise TypeError(f"{name} must be a pandas DataFrame; got {type(frame).__name__}.")
+        raise TypeError(
+            f"{name} must be a pandas DataFrame; got {type(frame).__name__}."
+        )
     for column in frame.columns:
         series = frame[column]
         if pd.api.types.is_bool_dtype(series) or pd.api.types.is_numeric_dtype(series):
@@ -202,7 +203,9 @@ def as_named_array(
             check_columns(columns, expected, source=name)
             X = X[expected]
             columns = expected
-        array = check_array(frame_to_array(X, name=name), name=name, feature_names=columns)
+        array = check_array(
+            frame_to_array(X, name=name), name=name, feature_names=columns
+        )
         return array, X.index, columns
     array = check_array(
         X,

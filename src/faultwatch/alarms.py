@@ -571,6 +571,7 @@ class _ChunkFilter:
             raise DataError(f"{self._kind} state is malformed ({exc!r}).") from None
         mine = tuple(getattr(self, name) for name in self._config_names)
         if config != mine:
+
             def show(items: tuple[Any, ...]) -> str:
                 pairs = zip(self._config_names, items, strict=True)
                 return ", ".join(f"{name}={value}" for name, value in pairs)

@@ -26,7 +26,13 @@ __all__ = [
 ]
 
 COMPONENT_RULES = (
-    "cpv", "broken-stick", "variance-0.7", "variance-1.0", "press", "aic", "bic"
+    "cpv",
+    "broken-stick",
+    "variance-0.7",
+    "variance-1.0",
+    "press",
+    "aic",
+    "bic",
 )
 
 
@@ -77,7 +83,8 @@ def broken_stick(eigenvalues: np.ndarray) -> np.ndarray:
 
 
 def n_components_broken_stick(eigenvalues: np.ndarray) -> int:
-    """Components kept by the broken stick rule (3.30): the leading run that beats it."""
+    """Components kept by the broken stick rule (3.30): the leading run that
+    beats it."""
     keep = broken_stick(eigenvalues)
     a = int(np.argmin(keep)) if not keep.all() else keep.size
     return _clip(a, keep.size)
@@ -134,8 +141,15 @@ def aic_profile(
     out = np.empty(m - 1)
     for a in range(1, m):
         sigma2 = lam[a:].mean()
-        log_likelihood = -0.5 * n * (
-            np.log(lam[:a]).sum() + (m - a) * np.log(sigma2) + m * np.log(2 * np.pi) + m
+        log_likelihood = (
+            -0.5
+            * n
+            * (
+                np.log(lam[:a]).sum()
+                + (m - a) * np.log(sigma2)
+                + m * np.log(2 * np.pi)
+                + m
+            )
         )
         k = m * a - a * (a - 1) / 2 + 1
         out[a - 1] = -2.0 * log_likelihood + penalty * k
@@ -230,7 +244,9 @@ def n_components_press(X: np.ndarray, n_groups: int = 7) -> int:
         d_r = p * (n - 1) - sum(n + p - 2 * i for i in range(1, candidate + 1))
         if press[candidate] <= 0 or d_r <= 0:
             break
-        theta = (press[candidate - 1] - press[candidate]) * d_r / (d_m * press[candidate])
+        theta = (
+            (press[candidate - 1] - press[candidate]) * d_r / (d_m * press[candidate])
+        )
         if theta <= 1.0:
             break
         a = candidate

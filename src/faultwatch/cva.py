@@ -198,7 +198,6 @@ class CVAMonitor(Detector):
     True
     """
 
-
     def __init__(
         self,
         lags: int | str = "ku",
@@ -248,7 +247,8 @@ class CVAMonitor(Detector):
         """Fit on one or more contiguous segments (no past/future pair spans two)."""
         if self.alarm_rule not in _CVA_RULES:
             raise DataError(
-                f"Unknown alarm rule {self.alarm_rule!r}; expected one of {CVA_ALARM_RULES}."
+                f"Unknown alarm rule {self.alarm_rule!r}; expected one of "
+                f"{CVA_ALARM_RULES}."
             )
         joined = np.vstack(segments)
         m = joined.shape[1]
@@ -265,12 +265,16 @@ class CVAMonitor(Detector):
         if self.lags == "ku":
             self.lag_selection_ = select_lags_ku(joined)
             past = max(1, self.lag_selection_.lags)
-        elif isinstance(self.lags, int | np.integer) and not isinstance(self.lags, bool):
+        elif isinstance(self.lags, int | np.integer) and not isinstance(
+            self.lags, bool
+        ):
             past = int(self.lags)
             if past < 1:
                 raise DataError(f"lags must be at least 1 for CVA; got {past}.")
         else:
-            raise DataError(f"lags must be a positive integer or 'ku'; got {self.lags!r}.")
+            raise DataError(
+                f"lags must be a positive integer or 'ku'; got {self.lags!r}."
+            )
         future = past if self.future_lags is None else int(self.future_lags)
         if future < 1:
             raise DataError(f"future_lags must be at least 1; got {future}.")
@@ -330,7 +334,9 @@ class CVAMonitor(Detector):
             k = int(np.sum(correlations >= threshold))
             return int(min(max(k, 1), dim - 1))
         if isinstance(rule, bool) or not isinstance(rule, int | np.integer):
-            raise DataError(f"n_states must be a positive integer or 'auto'; got {rule!r}.")
+            raise DataError(
+                f"n_states must be a positive integer or 'auto'; got {rule!r}."
+            )
         if not 1 <= rule <= dim - 1:
             raise DataError(
                 f"n_states={rule} must lie in [1, {dim - 1}] (the past vector has "
@@ -380,8 +386,11 @@ class CVAMonitor(Detector):
         total = np.zeros((errors.shape[0], m))
         parts = (
             (residual, self.residual_matrix_ @ stacked, self.t2_residual_limit_),
-            (errors, np.eye(m) - self.output_matrix_.T @ (self.state_matrix_ @ stacked),
-             self.q_limit_),
+            (
+                errors,
+                np.eye(m) - self.output_matrix_.T @ (self.state_matrix_ @ stacked),
+                self.q_limit_,
+            ),
         )
         for values, directions, limit in parts:
             norms = np.einsum("ij,ij->j", directions, directions)
@@ -391,7 +400,9 @@ class CVAMonitor(Detector):
 
     def statistics(
         self, X: object, *, state: CVAState | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, CVAState, pd.Index | None]:
+    ) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, CVAState, pd.Index | None
+    ]:
         """``T²_s``, ``T²_r``, ``Q``, warm-up flags, new state and index of ``X``."""
         s = self._score(X, state)
         return s.t2_states, s.t2_residual, s.q, s.warming_up, s.state, s.index
@@ -494,7 +505,9 @@ class CVAMonitor(Detector):
             setattr(monitor, name, np.asarray(data[name.rstrip("_")], dtype=np.float64))
         for name in cls._SCALARS:
             value = data[name.rstrip("_")]
-            setattr(monitor, name, float(value) if name.endswith("limit_") else int(value))
+            setattr(
+                monitor, name, float(value) if name.endswith("limit_") else int(value)
+            )
         m, k = monitor.n_features_in_, monitor.n_states_
         dim = monitor.lags_ * m
         if monitor.state_matrix_.shape != (k, dim) or monitor.output_matrix_.shape != (
@@ -638,7 +651,6 @@ class CalibratedCVAMonitor(Detector):
     >>> bool(detector.evaluate(biased).alarm.mean() > 0.9)
     True
     """
-
 
     def __init__(
         self,
@@ -794,7 +806,9 @@ class CalibratedCVAMonitor(Detector):
         alarm = (combined > self.limit_) & ~warm
         keep = min(window - 1, joined.shape[0])
         new_recent = joined[joined.shape[0] - keep :] if keep else np.empty((0, 2))
-        new_state = CalibratedCVAState(scores.state, state.n_seen + n, new_recent.copy())
+        new_state = CalibratedCVAState(
+            scores.state, state.n_seen + n, new_recent.copy()
+        )
         return Result(
             statistics={"combined": combined},
             limits={"combined": self.limit_},
@@ -817,7 +831,8 @@ class CalibratedCVAMonitor(Detector):
         """One line describing the fitted model."""
         self.check_fitted()
         return (
-            f"calibrated CVA on {self.n_features_in_} variables: {self.cva_.summary()}; "
+            f"calibrated CVA on {self.n_features_in_} variables: "
+            f"{self.cva_.summary()}; "
             f"{self.window}-sample moving average, limits from {self.n_folds}-fold "
             "block cross-validation"
         )

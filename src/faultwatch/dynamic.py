@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
 import pandas as pd
 
 from ._base import Detector, Result, as_runs, register_detector
@@ -37,11 +36,11 @@ __all__ = [
     "LAG_ORDERS",
     "DynamicPCAMonitor",
     "DynamicPCAState",
-    "LaggedState",
     "LagExpander",
     "LagResult",
     "LagSelection",
     "LagState",
+    "LaggedState",
     "lag_matrix",
     "lag_names",
     "select_lags_ku",
@@ -178,7 +177,11 @@ class LagState:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form (floats round-trip exactly through ``json``)."""
-        return {"lags": self.lags, "n_seen": self.n_seen, "history": self.history.tolist()}
+        return {
+            "lags": self.lags,
+            "n_seen": self.n_seen,
+            "history": self.history.tolist(),
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LagState:
@@ -303,7 +306,9 @@ class LagExpander:
         values = _arrange(blocks, order)
         positions = state.n_seen + np.arange(n)
         warming_up = positions < lags
-        new_history = joined[joined.shape[0] - lags :].copy() if lags else np.empty((0, m))
+        new_history = (
+            joined[joined.shape[0] - lags :].copy() if lags else np.empty((0, m))
+        )
         new_state = LagState(lags=lags, n_seen=state.n_seen + n, history=new_history)
         return LagResult(values, warming_up, new_state)
 
@@ -359,7 +364,8 @@ class LagSelection:
 def select_lags_ku(
     X: object, *, max_lags: int = 10, relation_tol: float = 0.01
 ) -> LagSelection:
-    """Number of lags by Ku, Storer and Georgakis (1995): add lags until no new relations.
+    """Number of lags by Ku, Storer and Georgakis (1995): add lags until no new
+    relations.
 
     For ``l = 0, 1, 2, ...`` the lag-``l`` matrix (eq. 3.1, rows with full
     history) is autoscaled and the eigenvalues of its correlation matrix are
@@ -411,7 +417,7 @@ def select_lags_ku(
     relation_tol = float(relation_tol)
     if not relation_tol > 0:
         raise DataError(f"relation_tol must be positive; got {relation_tol}.")
-    n, m = array.shape
+    n = array.shape[0]
     std = array.std(axis=0, ddof=1)
     if np.any(std <= 1e-12 * np.maximum(1.0, np.abs(array.mean(axis=0)))):
         bad = np.flatnonzero(std <= 1e-12 * np.maximum(1.0, np.abs(array.mean(axis=0))))
@@ -598,7 +604,10 @@ class DynamicPCAMonitor(Detector):
         lagged = LagExpander(self.lags_).transform(array, state=lag_state)
         t2, q = self.pca_._raw_statistics(lagged.values)
         live = ~lagged.warming_up
-        exceed = {"t2": (t2 > self.pca_.t2_limit_) & live, "q": (q > self.pca_.q_limit_) & live}
+        exceed = {
+            "t2": (t2 > self.pca_.t2_limit_) & live,
+            "q": (q > self.pca_.q_limit_) & live,
+        }
         return Result(
             statistics={"t2": t2, "q": q},
             limits={"t2": self.pca_.t2_limit_, "q": self.pca_.q_limit_},

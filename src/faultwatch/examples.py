@@ -56,7 +56,10 @@ def example_process(
             "feed_flow": 10.0 + 1.0 * feed + noise[:, 0],
             "pump_power": 3.0 + 0.3 * feed + noise[:, 1] * 0.3,
             "inlet_temperature": 60.0 + 2.0 * temperature + noise[:, 2] * 2,
-            "outlet_temperature": 75.0 + 2.0 * temperature - 1.0 * feed + noise[:, 3] * 2,
+            "outlet_temperature": 75.0
+            + 2.0 * temperature
+            - 1.0 * feed
+            + noise[:, 3] * 2,
         }
     )
     if fault_start is not None:

@@ -34,6 +34,7 @@ import pandas as pd
 from .exceptions import DataError, ModelFileError
 
 __all__ = [
+    "LABEL_COLUMN_CANDIDATES",
     "MODEL_FORMAT",
     "MODEL_FORMAT_VERSION",
     "NAN_POLICIES",
@@ -41,7 +42,6 @@ __all__ = [
     "REASONS",
     "SEPARATORS",
     "TIME_COLUMN_CANDIDATES",
-    "LABEL_COLUMN_CANDIDATES",
     "BlockCheck",
     "Problem",
     "SavedModel",
@@ -641,8 +641,10 @@ def check_block(
     previous = np.full(n, None, dtype=object)
     mark = None
     if last_time is not None:
-        mark = last_time if isinstance(last_time, TimeMark) else TimeMark(
-            float(last_time), float(last_time)
+        mark = (
+            last_time
+            if isinstance(last_time, TimeMark)
+            else TimeMark(float(last_time), float(last_time))
         )
     if time_name is not None:
         raw = frame[time_name]
@@ -670,8 +672,9 @@ def check_block(
         if accepted.size:
             last = int(accepted[-1])
             mark = TimeMark(float(stamps[last]), raw.iloc[last])
-    problems = _problems(frame, variables, codes, time_name, time_codes, previous,
-                         first_row)
+    problems = _problems(
+        frame, variables, codes, time_name, time_codes, previous, first_row
+    )
     return BlockCheck(
         values=values,
         time=time,
@@ -780,7 +783,9 @@ def write_table(frame: pd.DataFrame, path: str | Path) -> None:
     elif suffix == ".csv":
         frame.to_csv(path, index=False)
     else:
-        raise DataError(f"{path}: unknown output type {suffix!r}; use .csv or .parquet.")
+        raise DataError(
+            f"{path}: unknown output type {suffix!r}; use .csv or .parquet."
+        )
 
 
 def _check_finite_json(value: Any, where: str = "model") -> None:
@@ -914,7 +919,9 @@ def load_model(path: str | Path) -> SavedModel:
         if document.get("denoiser") is not None:
             from .wavelets import CausalWaveletDenoiser, WaveletDenoiser
 
-            kinds = {cls.__name__: cls for cls in (WaveletDenoiser, CausalWaveletDenoiser)}
+            kinds = {
+                cls.__name__: cls for cls in (WaveletDenoiser, CausalWaveletDenoiser)
+            }
             stored = document["denoiser"]
             kind = stored.get("class", "WaveletDenoiser")
             if kind not in kinds:

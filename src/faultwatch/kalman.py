@@ -202,10 +202,20 @@ class _OutputModel:
                    theta=np.asarray(data["theta"], dtype=np.float64).reshape(3),
                    floor=float(data["floor"]), rho_tau=float(data["rho_tau"]),
                    eq=np.asarray(data["eq"], dtype=np.float64).reshape(-1),
-                   fir=np.asarray(data["fir"], dtype=np.float64).reshape(
-                       -1, int(data["fir_inputs"])),
+                   fir=(np.asarray(data["fir"], dtype=np.float64).reshape(
+                       -1, int(data["fir_inputs"])) if int(data["fir_inputs"])
+                       else np.zeros((0, 0))),
                    rho_scale=(np.inf if data["rho_scale"] is None
                               else float(data["rho_scale"])))
+
+
+def _rowdot(X: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``X @ w`` for each row, summed over columns in a fixed order, so a row's value
+    does not depend on how many rows are computed together (chunked == batch)."""
+    out = np.zeros(X.shape[0])
+    for i in np.flatnonzero(w):
+        out += X[:, i] * w[i]
+    return out
 
 
 def _lowpass_regressor(phi: np.ndarray, pole: float, start: np.ndarray) -> np.ndarray:
@@ -643,6 +653,22 @@ class KalmanMonitor(Detector):
             out[:, (lag - 2) * m: (lag - 1) * m] = full[L - lag: L - lag + n]
         return out
 
+    def _fir_term(self, z: np.ndarray, history: np.ndarray, fir: np.ndarray) -> np.ndarray:
+        """``sum_l fir[l - 2] . z(k - l)`` without forming the lag matrix (one
+        vector operation per lag, in a fixed order: exact under chunking)."""
+        n = z.shape[0]
+        out = np.zeros(n)
+        if fir.size == 0:
+            return out
+        L = self._FIR_MAX
+        full = np.vstack([history, z])
+        for lag in range(2, L + 1):
+            w = fir[lag - 2]
+            if not np.any(w):
+                continue
+            out += _rowdot(full[L - lag: L - lag + n], w)
+        return out
+
     def _basis_sets(self) -> list[np.ndarray]:
         """Candidate column masks: no hinges, every other knot pair (3 of 7), all."""
         m = len(self.plant_index_)
@@ -699,9 +725,13 @@ class KalmanMonitor(Detector):
         return out
 
     def _tau_grid(self, longest: int) -> np.ndarray:
+        """Candidate time constants [samples]: steps of sqrt(2) from 0.5 to 64, then
+        of 2 up to a quarter of the longest run (at most 2**17)."""
         top = max(min(longest / 4.0, 2.0**17), 2.0)
-        n = int(np.floor(2 * np.log2(top / 0.5))) + 1
-        return 0.5 * 2.0 ** (np.arange(n) / 2.0)
+        fine = 0.5 * 2.0 ** (np.arange(15) / 2.0)
+        coarse = 2.0 ** np.arange(7, 18)
+        grid = np.concatenate([fine, coarse])
+        return grid[grid <= top]
 
     def fit(self, X: object, y: object = None) -> KalmanMonitor:
         """Identify the models and learn the limits from fault-free runs.
@@ -790,7 +820,7 @@ class KalmanMonitor(Detector):
         n_folds = max(f for rf in folds for _, _, f in rf) + 1
         taus = self._tau_grid(max(lengths))
         total_rows = sum(lengths)
-        step = max(1, int(np.ceil(total_rows / 60_000)))
+        step = max(1, int(np.ceil(total_rows / 40_000)))
         M = self._phi(runs[0][0][:1]).shape[1]
         starts = [u[0][None, :][0] for u, _ in runs]
         sets = self._basis_sets()
@@ -1023,8 +1053,7 @@ class KalmanMonitor(Detector):
         phi = self._phi(u)
         phi0 = self._phi(start[None, :])[0]
         lagged = np.vstack([phi0[None, :], phi[:-1]])
-        firx = self._fir_regressors(self._z(u), np.repeat(self._z(start[None, :]),
-                                                          self._FIR_MAX, 0))
+        z, z0 = self._z(u), np.repeat(self._z(start[None, :]), self._FIR_MAX, 0)
         out = np.empty((u.shape[0], len(self.models_)))
         steady = None
         for j in self._order():
@@ -1037,7 +1066,7 @@ class KalmanMonitor(Detector):
                                               float(self.output_range_[0, j]) - span,
                                               float(self.output_range_[1, j]) + span)
                 continue
-            pred = m.c + lagged @ m.d + firx @ m.fir.ravel()
+            pred = m.c + _rowdot(lagged, m.d) + self._fir_term(z, z0, m.fir)
             for i, p in enumerate(m.poles):
                 pred = pred + _lowpass_regressor(phi @ m.b[i][:, None], float(p),
                                                  np.array([phi0 @ m.b[i]]))[:, 0]
@@ -1068,7 +1097,6 @@ class KalmanMonitor(Detector):
         lagged = np.vstack([np.asarray(state.phi_last)[None, :], phi[:-1]])
         z = self._z(u)
         history = np.asarray(state.z_hist, dtype=np.float64).reshape(self._FIR_MAX, -1)
-        firx = self._fir_regressors(z, history)
         z_hist = np.vstack([history, z])[-self._FIR_MAX:].tolist()
         eps = np.empty_like(y)
         innov = np.empty_like(y)
@@ -1113,8 +1141,10 @@ class KalmanMonitor(Detector):
                 Ps[j] = [[P1]]
                 continue
             poles = m.poles
-            base = m.c + lagged @ m.d + firx @ m.fir.ravel()
-            drive = (phi @ m.b.T) * (1.0 - poles)[None, :]
+            base = m.c + _rowdot(lagged, m.d) + self._fir_term(z, history, m.fir)
+            drive = np.column_stack([_rowdot(phi, m.b[i]) for i in range(poles.size)]
+                                    ) * (1.0 - poles)[None, :] if poles.size else \
+                np.zeros((phi.shape[0], 0))
             e, r, x, P = _kalman_loop(y[:, j], base, drive, poles.tolist(), m.q.tolist(),
                                       m.noise**2, float(self.protect), state.x[j],
                                       state.P[j])

@@ -233,8 +233,8 @@ def iter_table_batches(
         Rows per batch.
     time_column : str or None
         As :func:`faultwatch.io.read_table`: ``"auto"`` skips a column named
-        ``time``/``timestamp``/``datetime``; the time column is checked not to go backwards
-        (also across batches).
+        ``time``/``timestamp``/``datetime``; the time column is checked not to go
+        backwards (also across batches).
     exclude : sequence of str
         Columns to leave out.
     nan_policy : {"error", "drop"}
@@ -395,7 +395,7 @@ def fit_table_out_of_core(
     """
     names: list[str] | None = None
     total = Moments(0, np.zeros(0), np.zeros((0, 0)))
-    for names, values in iter_table_batches(
+    for batch_names, values in iter_table_batches(
         path,
         batch_rows=batch_rows,
         time_column=time_column,
@@ -403,6 +403,7 @@ def fit_table_out_of_core(
         nan_policy=nan_policy,
         sep=sep,
     ):
+        names = batch_names
         total = merge_moments(total, batch_moments(values))
     monitor = PCAMonitor() if monitor is None else monitor
     return monitor.fit_moments(total.mean, total.scatter, total.n, feature_names=names)

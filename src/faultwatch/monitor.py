@@ -239,11 +239,14 @@ class PCAMonitor(Detector):
         m = mean.size
         if scatter.shape != (m, m) or not np.isfinite(scatter).all():
             raise DataError(
-                f"scatter must be a finite ({m}, {m}) matrix; got shape {scatter.shape}."
+                f"scatter must be a finite ({m}, {m}) matrix; got shape "
+                f"{scatter.shape}."
             )
-        names = list(feature_names) if feature_names is not None else [
-            f"x{i}" for i in range(m)
-        ]
+        names = (
+            list(feature_names)
+            if feature_names is not None
+            else [f"x{i}" for i in range(m)]
+        )
         if len(names) != m:
             raise DataError(f"{len(names)} feature names for {m} variables.")
         self.feature_names_in_ = np.asarray([str(v) for v in names], dtype=object)
@@ -299,7 +302,9 @@ class PCAMonitor(Detector):
     ) -> int:
         rule = self.n_components
         if isinstance(rule, bool):
-            raise DataError(f"n_components must be an int or a rule name; got {rule!r}.")
+            raise DataError(
+                f"n_components must be an int or a rule name; got {rule!r}."
+            )
         if isinstance(rule, int | np.integer):
             a = int(rule)
             max_a = min(m - 1, n - 2)
@@ -396,7 +401,8 @@ class PCAMonitor(Detector):
         return -np.maximum(t2 / self.t2_limit_, q / self.q_limit_)
 
     def predict(self, X: object) -> np.ndarray:
-        """+1 for samples inside both fixed limits, -1 otherwise (outlier convention)."""
+        """+1 for samples inside both fixed limits, -1 otherwise (outlier
+        convention)."""
         return np.where(self.score_samples(X) < -1.0, -1, 1)
 
     def evaluate(
@@ -460,7 +466,9 @@ class PCAMonitor(Detector):
             )
         state = MonitorState() if state is None else state
         z = adaptive_z(
-            self.adaptive_confidence if adaptive_confidence is None else adaptive_confidence
+            self.adaptive_confidence
+            if adaptive_confidence is None
+            else adaptive_confidence
         )
         w = self.window if window is None else window
         t2_thr = time_varying_threshold(
@@ -581,7 +589,9 @@ class PCAMonitor(Detector):
         monitor.n_components_ = int(data["n_components"])
         monitor.mean_ = np.asarray(data["mean"], dtype=np.float64).reshape(m)
         monitor.scale_ = np.asarray(data["scale"], dtype=np.float64).reshape(m)
-        monitor.eigenvalues_ = np.asarray(data["eigenvalues"], dtype=np.float64).reshape(m)
+        monitor.eigenvalues_ = np.asarray(
+            data["eigenvalues"], dtype=np.float64
+        ).reshape(m)
         monitor.loadings_ = np.asarray(data["loadings"], dtype=np.float64).reshape(m, m)
         monitor.cpv_ = _components.cumulative_percent_variance(monitor.eigenvalues_)
         monitor.t2_limit_ = float(data["t2_limit"])
@@ -591,7 +601,8 @@ class PCAMonitor(Detector):
     def contribution_inputs(
         self, X: object, rows: Sequence[int] | slice | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Autoscaled rows, retained loadings and eigenvalues for contribution kernels."""
+        """Autoscaled rows, retained loadings and eigenvalues for contribution
+        kernels."""
         Z = self.scale(X)
         if rows is not None:
             Z = Z[rows]
@@ -650,7 +661,9 @@ class PCARowScorer:
         """The detector state after the rows scored so far."""
         if self._windows is None:
             return MonitorState()
-        return MonitorState(t2=self._windows[0].to_state(), q=self._windows[1].to_state())
+        return MonitorState(
+            t2=self._windows[0].to_state(), q=self._windows[1].to_state()
+        )
 
     def statistics(self, x: np.ndarray) -> tuple[float, float]:
         """T² (3.10) and Q (3.12) of one raw row (1-D)."""
@@ -668,9 +681,13 @@ class PCARowScorer:
         else:
             z, periods = self.z, DEFAULT_MIN_PERIODS
             mean, std, count = self._windows[0].push(t2)
-            t2_thr = scalar_threshold(self.kind, self.t2_limit, z, mean, std, count, periods)
+            t2_thr = scalar_threshold(
+                self.kind, self.t2_limit, z, mean, std, count, periods
+            )
             mean, std, count = self._windows[1].push(q)
-            q_thr = scalar_threshold(self.kind, self.q_limit, z, mean, std, count, periods)
+            q_thr = scalar_threshold(
+                self.kind, self.q_limit, z, mean, std, count, periods
+            )
         exceed = {"t2": np.array([t2 > t2_thr]), "q": np.array([q > q_thr])}
         return Result(
             statistics={"t2": np.array([t2]), "q": np.array([q])},

@@ -38,7 +38,8 @@ result.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -56,11 +57,16 @@ __all__ = ["ResidualMonitor", "ResidualResult", "ResidualState"]
 def _as_frames(X: object) -> list[pd.DataFrame]:
     if isinstance(X, pd.DataFrame):
         return [X]
-    if isinstance(X, list | tuple) and X and all(isinstance(x, pd.DataFrame) for x in X):
+    if (
+        isinstance(X, list | tuple)
+        and X
+        and all(isinstance(x, pd.DataFrame) for x in X)
+    ):
         return list(X)
     raise DataError(
         "ResidualMonitor needs a DataFrame (or a list of DataFrames, one per "
-        "training run) with named columns, so that inputs and outputs can be told apart."
+        "training run) with named columns, so that inputs and outputs can be told "
+        "apart."
     )
 
 
@@ -131,7 +137,9 @@ def _low_pass_bank(
         for i, a in enumerate(poles):
             index = j * k + i
             previous = columns[0, j] if filters is None else filters[index]
-            filtered, _ = lfilter([1.0 - a], [1.0, -a], columns[:, j], zi=[a * previous])
+            filtered, _ = lfilter(
+                [1.0 - a], [1.0, -a], columns[:, j], zi=[a * previous]
+            )
             out[:, index] = filtered
             new_state[index] = filtered[-1] if n else previous
     return new_state
@@ -246,25 +254,33 @@ class ResidualMonitor(Detector):
     needs_commands = True
 
     # -- features ---------------------------------------------------------------
-    def _split(self, frame: pd.DataFrame, *, fitting: bool) -> tuple[np.ndarray, np.ndarray]:
+    def _split(
+        self, frame: pd.DataFrame, *, fitting: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
         columns = [str(c) for c in frame.columns]
         if fitting:
             missing = [c for c in self.inputs if c not in columns]
             if missing:
                 raise DataError(
-                    f"Command column(s) {missing} not in the data (columns: {columns}). "
+                    f"Command column(s) {missing} not in the data "
+                    f"(columns: {columns}). "
                     "Name the commanded inputs with --commands."
                 )
             inputs = [str(c) for c in self.inputs]
-            outputs = [c for c in columns if c not in inputs and c not in set(self.exclude)]
+            outputs = [
+                c for c in columns if c not in inputs and c not in set(self.exclude)
+            ]
             if not outputs:
-                raise DataError("No measured outputs left to monitor besides the commands.")
+                raise DataError(
+                    "No measured outputs left to monitor besides the commands."
+                )
             return frame[inputs], frame[outputs]  # type: ignore[return-value]
         expected = [*self.inputs_, *self.outputs_]
         missing = [c for c in expected if c not in columns]
         if missing:
             raise DataError(
-                f"The data lacks variable(s) {missing} of the model (expects {expected})."
+                f"The data lacks variable(s) {missing} of the model "
+                f"(expects {expected})."
             )
         extra = [c for c in columns if c not in expected and c not in set(self.exclude)]
         if extra:
@@ -276,10 +292,18 @@ class ResidualMonitor(Detector):
 
     def _arrays(self, frame: pd.DataFrame, *, fitting: bool, min_samples: int = 1):
         inputs, outputs = self._split(frame, fitting=fitting)
-        u = check_array(frame_to_array(inputs), name="commands",
-                        feature_names=list(inputs.columns), min_samples=min_samples)
-        y = check_array(frame_to_array(outputs), name="outputs",
-                        feature_names=list(outputs.columns), min_samples=min_samples)
+        u = check_array(
+            frame_to_array(inputs),
+            name="commands",
+            feature_names=list(inputs.columns),
+            min_samples=min_samples,
+        )
+        y = check_array(
+            frame_to_array(outputs),
+            name="outputs",
+            feature_names=list(outputs.columns),
+            min_samples=min_samples,
+        )
         return u, y
 
     def _phi(self, u: np.ndarray) -> np.ndarray:
@@ -325,7 +349,9 @@ class ResidualMonitor(Detector):
         # Wiener terms: z is column j = 0 .. m-1 of phi (inputs first)
         base = 1 + p + p * k
         for j in range(m):
-            out[:, base + j * k : base + (j + 1) * k] = out[:, 1 + p + j * k : 1 + p + (j + 1) * k] ** 2
+            out[:, base + j * k : base + (j + 1) * k] = (
+                out[:, 1 + p + j * k : 1 + p + (j + 1) * k] ** 2
+            )
         return out, new_state
 
     def _cross_features(
@@ -349,8 +375,9 @@ class ResidualMonitor(Detector):
         owner = np.tile(np.repeat(np.arange(m), k), 2)  # value block, then squares
         return owner[:, None] != np.arange(m)[None, :]
 
-    def _predict(self, u: np.ndarray, y: np.ndarray, filters: np.ndarray | None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def _predict(
+        self, u: np.ndarray, y: np.ndarray, filters: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Model outputs and the new filter state (commands, then outputs)."""
         n_cmd = self.design_.poles.size * (1 + self.knots_.shape[0]) * len(self.inputs_)
         cmd_state = None if filters is None else filters[:n_cmd]
@@ -358,7 +385,9 @@ class ResidualMonitor(Detector):
         prediction = F @ self.weights_
         if not self.cross_outputs:
             return prediction, cmd_new
-        out_state = None if filters is None or filters.size == n_cmd else filters[n_cmd:]
+        out_state = (
+            None if filters is None or filters.size == n_cmd else filters[n_cmd:]
+        )
         X, out_new = self._cross_features(y, out_state)
         return prediction + X @ self.cross_weights_, np.concatenate([cmd_new, out_new])
 
@@ -392,14 +421,18 @@ class ResidualMonitor(Detector):
             for j in range(m):
                 S = mask[:, j]
                 G = np.block([[A, B[:, S]], [B[:, S].T, C[np.ix_(S, S)]]])
-                G[np.diag_indices_from(G)] += float(self.ridge) * np.trace(G) / G.shape[0]
+                G[np.diag_indices_from(G)] += (
+                    float(self.ridge) * np.trace(G) / G.shape[0]
+                )
                 w = np.linalg.solve(G, np.concatenate([rc[:, j], rx[S, j]]))
                 Wc[:, j] = w[: A.shape[0]]
-                Wx[S, j] = w[A.shape[0]:]
+                Wx[S, j] = w[A.shape[0] :]
             return Wc, Wx
 
-        fold_weights = [solve([t - f for t, f in zip(total, blocks[k], strict=True)])
-                        for k in range(folds)]
+        fold_weights = [
+            solve([t - f for t, f in zip(total, blocks[k], strict=True)])
+            for k in range(folds)
+        ]
         self.weights_, self.cross_weights_ = solve(total)
         oof = []
         for (u, y), s0, edges in zip(arrays, starts, per_run, strict=True):
@@ -413,7 +446,9 @@ class ResidualMonitor(Detector):
             oof.append(r)
         return oof
 
-    def _activity(self, u: np.ndarray, state: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    def _activity(
+        self, u: np.ndarray, state: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``|LP_fast(u) - LP_slow(u)| / s``: how far the input is from its recent past.
 
         The slow low-pass has the model's settling time, the fast one 1/16 of it
@@ -431,13 +466,19 @@ class ResidualMonitor(Detector):
             a = np.exp(-1.0 / tau)
             low, _ = lfilter([1.0 - a], [1.0, -a], u, axis=0, zi=(a * start)[None, :])
             outputs.append(low)
-        activity = np.max(np.abs(outputs[0] - outputs[1]) / self.activity_scale_, axis=1)
+        activity = np.max(
+            np.abs(outputs[0] - outputs[1]) / self.activity_scale_, axis=1
+        )
         return activity, np.concatenate([outputs[0][-1], outputs[1][-1]])
 
-    def _ewma(self, r: np.ndarray, state: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    def _ewma(
+        self, r: np.ndarray, state: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
         lam = float(self.ewma)
         start = np.zeros(r.shape[1]) if state is None else state
-        e, _ = lfilter([lam], [1.0, lam - 1.0], r, axis=0, zi=((1.0 - lam) * start)[None, :])
+        e, _ = lfilter(
+            [lam], [1.0, lam - 1.0], r, axis=0, zi=((1.0 - lam) * start)[None, :]
+        )
         return e, e[-1].copy()
 
     # -- fitting ----------------------------------------------------------------
@@ -466,7 +507,7 @@ class ResidualMonitor(Detector):
         self.inputs_ = [str(c) for c in first_in.columns]
         self.outputs_ = [str(c) for c in first_out.columns]
         for frame in frames[1:]:
-            cols_in, cols_out = self._split(frame, fitting=True)
+            _, cols_out = self._split(frame, fitting=True)
             if list(cols_out.columns) != self.outputs_:
                 raise DataError("All training runs must have the same columns.")
         u_all = np.vstack([a[0] for a in arrays])
@@ -508,7 +549,9 @@ class ResidualMonitor(Detector):
             total_b = sum(b for _, b in grams)
             for k, (u, y) in enumerate(arrays):
                 if len(arrays) > 1:
-                    weights = self._solve_gram(total_G - grams[k][0], total_b - grams[k][1])
+                    weights = self._solve_gram(
+                        total_G - grams[k][0], total_b - grams[k][1]
+                    )
                 else:
                     weights = self._solve_gram(total_G, total_b)
                 best, best_error = starts[k], np.inf
@@ -519,15 +562,20 @@ class ResidualMonitor(Detector):
                     continue
                 for candidate in (np.zeros_like(u[0]), u[0], u[:window].mean(axis=0)):
                     F, _ = self._features(u[:window], self._steady_filters(candidate))
-                    error = float((((y[:window] - F @ weights)
-                                    / self.residual_scale_) ** 2).mean())
+                    error = float(
+                        (
+                            ((y[:window] - F @ weights) / self.residual_scale_) ** 2
+                        ).mean()
+                    )
                     if error < best_error:
                         best, best_error = candidate, error
                 starts[k] = best
             del grams
         self.weights_ = self._solve_gram(total_G, total_b)
-        features = [self._features(u, self._steady_filters(s0))[0]
-                    for (u, _), s0 in zip(arrays, starts, strict=True)]
+        features = [
+            self._features(u, self._steady_filters(s0))[0]
+            for (u, _), s0 in zip(arrays, starts, strict=True)
+        ]
         self._training_starts = starts
         self.settling_samples_ = self._settling_samples()  # of the command-only model
         if self.cross_outputs:
@@ -538,8 +586,11 @@ class ResidualMonitor(Detector):
         residuals = np.vstack(oof)
         median = np.median(residuals, axis=0)
         self.residual_scale_ = 1.4826 * np.median(np.abs(residuals - median), axis=0)
-        self.residual_scale_ = np.where(self.residual_scale_ > 0, self.residual_scale_,
-                                        residuals.std(axis=0) + 1e-12)
+        self.residual_scale_ = np.where(
+            self.residual_scale_ > 0,
+            self.residual_scale_,
+            residuals.std(axis=0) + 1e-12,
+        )
         self.activity_scale_ = self.input_scale_.copy()
         smoothed, activity = [], []
         for (u, _), r, s0 in zip(arrays, oof, starts, strict=True):
@@ -552,8 +603,11 @@ class ResidualMonitor(Detector):
         t2 = np.einsum("ij,jk,ik->i", E, self.precision_, E)
         q = np.einsum("ij,ij->i", E, E)
         self._learn_curves(A, t2, q)
-        self.off_delay_ = (int(round(2.0 / float(self.ewma))) if self.off_delay is None
-                           else int(self.off_delay))
+        self.off_delay_ = (
+            round(2.0 / float(self.ewma))
+            if self.off_delay is None
+            else int(self.off_delay)
+        )
         lengths = np.cumsum([0] + [len(e) for e in smoothed])
         base_t2, base_q = self.t2_curve_.copy(), self.q_curve_.copy()
         if self.margin is not None:
@@ -572,7 +626,9 @@ class ResidualMonitor(Detector):
         self.training_alarm_rate_ = float(np.mean(np.concatenate(alarms)))
         return self
 
-    def _fit_robust(self, features: list[np.ndarray], ys: list[np.ndarray]) -> list[np.ndarray]:
+    def _fit_robust(
+        self, features: list[np.ndarray], ys: list[np.ndarray]
+    ) -> list[np.ndarray]:
         """Huber-weighted least squares (IRLS), then out-of-fold residuals.
 
         A stretch of training data that the model cannot represent (a start-up
@@ -591,7 +647,11 @@ class ResidualMonitor(Detector):
             b = np.zeros((folds, m, features[0].shape[1]))
             for F, y, w, e in zip(features, ys, weights, edges, strict=True):
                 for fold in range(folds):
-                    Fs, ys_, ws = F[e[fold]:e[fold + 1]], y[e[fold]:e[fold + 1]], w[e[fold]:e[fold + 1]]
+                    Fs, ys_, ws = (
+                        F[e[fold] : e[fold + 1]],
+                        y[e[fold] : e[fold + 1]],
+                        w[e[fold] : e[fold + 1]],
+                    )
                     for j in range(m):
                         weighted = Fs * ws[:, j : j + 1]
                         G[fold, j] += Fs.T @ weighted
@@ -602,7 +662,9 @@ class ResidualMonitor(Detector):
             W = np.empty((G.shape[-1], m))
             for j in range(m):
                 A = G[j].copy()
-                A[np.diag_indices_from(A)] += float(self.ridge) * np.trace(A) / A.shape[0]
+                A[np.diag_indices_from(A)] += (
+                    float(self.ridge) * np.trace(A) / A.shape[0]
+                )
                 W[:, j] = np.linalg.solve(A, b[j])
             return W
 
@@ -611,14 +673,20 @@ class ResidualMonitor(Detector):
             W = solve(G.sum(axis=0), b.sum(axis=0))
             residuals = [y - F @ W for F, y in zip(features, ys, strict=True)]
             stacked = np.vstack(residuals)
-            scale = 1.4826 * np.median(np.abs(stacked - np.median(stacked, axis=0)), axis=0)
+            scale = 1.4826 * np.median(
+                np.abs(stacked - np.median(stacked, axis=0)), axis=0
+            )
             scale = np.where(scale > 0, scale, stacked.std(axis=0) + 1e-12)
-            weights = [np.minimum(1.0, 2.0 * scale / np.maximum(np.abs(r), 1e-300))
-                       for r in residuals]
+            weights = [
+                np.minimum(1.0, 2.0 * scale / np.maximum(np.abs(r), 1e-300))
+                for r in residuals
+            ]
         G, b = grams(weights)
         self.weights_ = solve(G.sum(axis=0), b.sum(axis=0))
         oof = []
-        fold_weights = [solve(G.sum(axis=0) - G[k], b.sum(axis=0) - b[k]) for k in range(folds)]
+        fold_weights = [
+            solve(G.sum(axis=0) - G[k], b.sum(axis=0) - b[k]) for k in range(folds)
+        ]
         for F, y, e in zip(features, ys, edges, strict=True):
             r = np.empty_like(y)
             for fold in range(folds):
@@ -634,7 +702,9 @@ class ResidualMonitor(Detector):
 
     def _solve(self, F: np.ndarray, Y: np.ndarray) -> np.ndarray:
         gram = F.T @ F
-        gram[np.diag_indices_from(gram)] += float(self.ridge) * np.trace(gram) / gram.shape[0]
+        gram[np.diag_indices_from(gram)] += (
+            float(self.ridge) * np.trace(gram) / gram.shape[0]
+        )
         return np.linalg.solve(gram, F.T @ Y)
 
     def _settling_samples(self) -> int:
@@ -657,7 +727,9 @@ class ResidualMonitor(Detector):
                         worst = max(worst, int(idx[-1]) + 1)
         return worst
 
-    def _learn_curves(self, activity: np.ndarray, t2: np.ndarray, q: np.ndarray) -> None:
+    def _learn_curves(
+        self, activity: np.ndarray, t2: np.ndarray, q: np.ndarray
+    ) -> None:
         quiet = activity <= np.quantile(activity, 0.5)
         edges = np.unique(np.quantile(activity[~quiet], np.linspace(0, 1, self.n_bins)))
         edges = np.concatenate([[0.0], edges])
@@ -665,12 +737,22 @@ class ResidualMonitor(Detector):
         for k in range(edges.size):
             low = edges[k]
             high = edges[k + 1] if k + 1 < edges.size else np.inf
-            in_bin = (activity >= low) & (activity < high) if k else activity <= edges[1]
+            in_bin = (
+                (activity >= low) & (activity < high) if k else activity <= edges[1]
+            )
             if in_bin.sum() < 20:
-                t2_curve.append(t2_curve[-1] if t2_curve else np.quantile(t2, self.quantile))
-                q_curve.append(q_curve[-1] if q_curve else np.quantile(q, self.quantile))
-                t2_rel.append(t2_rel[-1] if t2_rel else np.quantile(t2, self.release_quantile))
-                q_rel.append(q_rel[-1] if q_rel else np.quantile(q, self.release_quantile))
+                t2_curve.append(
+                    t2_curve[-1] if t2_curve else np.quantile(t2, self.quantile)
+                )
+                q_curve.append(
+                    q_curve[-1] if q_curve else np.quantile(q, self.quantile)
+                )
+                t2_rel.append(
+                    t2_rel[-1] if t2_rel else np.quantile(t2, self.release_quantile)
+                )
+                q_rel.append(
+                    q_rel[-1] if q_rel else np.quantile(q, self.release_quantile)
+                )
                 continue
             t2_curve.append(np.quantile(t2[in_bin], self.quantile))
             q_curve.append(np.quantile(q[in_bin], self.quantile))
@@ -689,28 +771,39 @@ class ResidualMonitor(Detector):
         t2_release, q_release = self._release_levels(activity, t2_limit, q_limit)
         release = (t2 < t2_release) & (q < q_release)
         alarms = 0
-        for a, b in zip(lengths[:-1], lengths[1:], strict=True):
-            alarm, _ = _alarm_logic(exceed[a:b], release[a:b], self.on_delay,
-                                    self.off_delay_, False, 0, 0)
+        for a, b in pairwise(lengths):
+            alarm, _ = _alarm_logic(
+                exceed[a:b], release[a:b], self.on_delay, self.off_delay_, False, 0, 0
+            )
             alarms += int(alarm.sum())
         return alarms / max(int(lengths[-1]), 1)
 
     def _release_levels(self, activity, t2_limit, q_limit):
-        index = np.clip(np.searchsorted(self.bin_edges_, activity, side="right") - 1,
-                        0, self.bin_edges_.size - 1)
-        return (np.minimum(self.t2_release_curve_[index], t2_limit),
-                np.minimum(self.q_release_curve_[index], q_limit))
+        index = np.clip(
+            np.searchsorted(self.bin_edges_, activity, side="right") - 1,
+            0,
+            self.bin_edges_.size - 1,
+        )
+        return (
+            np.minimum(self.t2_release_curve_[index], t2_limit),
+            np.minimum(self.q_release_curve_[index], q_limit),
+        )
 
     def _limits(self, activity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        index = np.clip(np.searchsorted(self.bin_edges_, activity, side="right") - 1,
-                        0, self.bin_edges_.size - 1)
+        index = np.clip(
+            np.searchsorted(self.bin_edges_, activity, side="right") - 1,
+            0,
+            self.bin_edges_.size - 1,
+        )
         return self.t2_curve_[index], self.q_curve_[index]
 
     # -- scoring ----------------------------------------------------------------
     def _steady_filters(self, u0: np.ndarray) -> np.ndarray:
         """Filter states of a plant resting at the constant input ``u0``."""
         phi = self._phi(np.atleast_2d(u0))[0]
-        return np.repeat(phi, self.design_.poles.size)  # layout: term j, pole i -> j*k+i
+        return np.repeat(
+            phi, self.design_.poles.size
+        )  # layout: term j, pole i -> j*k+i
 
     def _initial_filters(
         self, u: np.ndarray, y: np.ndarray
@@ -744,8 +837,12 @@ class ResidualMonitor(Detector):
                 candidate[i] = value
                 candidates.append(candidate)
         states = np.array([self._steady_filters(c) for c in candidates])
-        features = np.vstack([self._features(np.atleast_2d(c), st)[0]
-                              for c, st in zip(candidates, states, strict=True)])
+        features = np.vstack(
+            [
+                self._features(np.atleast_2d(c), st)[0]
+                for c, st in zip(candidates, states, strict=True)
+            ]
+        )
         prediction = features @ self.weights_
         cross_state = None
         if self.cross_outputs:
@@ -782,8 +879,10 @@ class ResidualMonitor(Detector):
             names = list(self.feature_names_in_)
             array = np.atleast_2d(X)
             if array.ndim != 2 or array.shape[1] != len(names):
-                raise DataError(f"X has shape {np.shape(X)}; expected (n, {len(names)}) "
-                                f"columns {names}.")
+                raise DataError(
+                    f"X has shape {np.shape(X)}; expected (n, {len(names)}) "
+                    f"columns {names}."
+                )
             X = pd.DataFrame(array, columns=names)
         frame = _as_frames(X)[0]
         u, y = self._arrays(frame, fitting=False)
@@ -792,8 +891,17 @@ class ResidualMonitor(Detector):
             ewma_state = None
             in_alarm, above, below, n_seen = False, 0, 0, 0
         else:
-            filters, activity_state, ewma_state = state.filters, state.activity, state.ewma
-            in_alarm, above, below, n_seen = state.in_alarm, state.above, state.below, state.n_seen
+            filters, activity_state, ewma_state = (
+                state.filters,
+                state.activity,
+                state.ewma,
+            )
+            in_alarm, above, below, n_seen = (
+                state.in_alarm,
+                state.above,
+                state.below,
+                state.n_seen,
+            )
         prediction, filters = self._predict(u, y, filters)
         r = (y - prediction) / self.residual_scale_
         e, ewma_state = self._ewma(r, ewma_state)
@@ -807,10 +915,17 @@ class ResidualMonitor(Detector):
         t2_release, q_release = self._release_levels(activity, t2_limit, q_limit)
         release = (t2 < t2_release) & (q < q_release)
         alarm, (in_alarm, above, below) = _alarm_logic(
-            exceed, release, self.on_delay, self.off_delay_, in_alarm, above, below)
-        new_state = ResidualState(filters=filters, activity=activity_state, ewma=ewma_state,
-                                  in_alarm=in_alarm, above=above, below=below,
-                                  n_seen=n_seen + u.shape[0])
+            exceed, release, self.on_delay, self.off_delay_, in_alarm, above, below
+        )
+        new_state = ResidualState(
+            filters=filters,
+            activity=activity_state,
+            ewma=ewma_state,
+            in_alarm=in_alarm,
+            above=above,
+            below=below,
+            n_seen=n_seen + u.shape[0],
+        )
         return Result(
             statistics={"t2": t2, "q": q},
             limits={"t2": t2_limit, "q": q_limit},
@@ -866,7 +981,9 @@ class ResidualMonitor(Detector):
             "input_scale": self.input_scale_.tolist(),
             "knots": self.knots_.tolist(),
             "weights": self.weights_.tolist(),
-            "cross_weights": (self.cross_weights_.tolist() if self.cross_outputs else None),
+            "cross_weights": (
+                self.cross_weights_.tolist() if self.cross_outputs else None
+            ),
             "output_mean": self.output_mean_.tolist(),
             "output_scale": self.output_scale_.tolist(),
             "output_range": self.output_range_.tolist(),
@@ -893,9 +1010,17 @@ class ResidualMonitor(Detector):
         monitor.outputs_ = list(data["outputs"])
         taus = np.asarray(data["taus"], dtype=np.float64)
         monitor.design_ = _Design(taus=taus, poles=np.exp(-1.0 / taus))
-        for name in ("input_mean", "input_scale", "residual_scale", "activity_scale",
-                     "bin_edges", "t2_curve", "q_curve", "t2_release_curve",
-                     "q_release_curve"):
+        for name in (
+            "input_mean",
+            "input_scale",
+            "residual_scale",
+            "activity_scale",
+            "bin_edges",
+            "t2_curve",
+            "q_curve",
+            "t2_release_curve",
+            "q_release_curve",
+        ):
             setattr(monitor, name + "_", np.asarray(data[name], dtype=np.float64))
         monitor.weights_ = np.asarray(data["weights"], dtype=np.float64)
         monitor.output_mean_ = np.asarray(data["output_mean"], dtype=np.float64)

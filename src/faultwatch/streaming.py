@@ -45,6 +45,7 @@ __all__ = [
 CHECKPOINT_FORMAT = "faultwatch-online-state"
 _CHECKPOINT_VERSION = 2
 
+
 def __getattr__(name: str) -> Any:
     """The names of :mod:`faultwatch.moments` (``moments.__all__``), which moved
     there, re-exported for one release."""
@@ -92,8 +93,6 @@ class OnlineResult:
         frame["alarm"] = self.alarm.astype(np.int8)
         frame.index = pd.RangeIndex(self.first_row, self.first_row + len(frame))
         return frame
-
-
 
 
 def model_fingerprint(model: Detector) -> str:
@@ -334,7 +333,9 @@ class OnlineMonitor:
         return self
 
     @classmethod
-    def restore(cls, model: Detector, state: dict[str, Any], **kwargs: Any) -> OnlineMonitor:
+    def restore(
+        cls, model: Detector, state: dict[str, Any], **kwargs: Any
+    ) -> OnlineMonitor:
         """Build a monitor for ``model`` and load a checkpoint into it.
 
         Parameters
@@ -369,7 +370,9 @@ class OnlineMonitor:
             if names != self._names:
                 check_columns(names, self._names, source="rows")
                 rows = rows[self._names]
-            return check_array(frame_to_array(rows), name="rows", feature_names=self._names)
+            return check_array(
+                frame_to_array(rows), name="rows", feature_names=self._names
+            )
         array = np.asarray(rows, dtype=np.float64)
         if array.ndim == 1:
             array = array.reshape(1, -1)
@@ -379,7 +382,9 @@ class OnlineMonitor:
 
     # -- scoring --------------------------------------------------------------------
 
-    def update(self, rows: object, *, time: Sequence[Any] | None = None) -> OnlineResult:
+    def update(
+        self, rows: object, *, time: Sequence[Any] | None = None
+    ) -> OnlineResult:
         """Score the next rows of the stream.
 
         Parameters
@@ -429,7 +434,9 @@ class OnlineMonitor:
 
     # -- events -----------------------------------------------------------------------
 
-    def _blame_sum(self, result: Result, X: np.ndarray, start: int, stop: int) -> np.ndarray:
+    def _blame_sum(
+        self, result: Result, X: np.ndarray, start: int, stop: int
+    ) -> np.ndarray:
         """Summed |blame| of rows ``start:stop`` of this chunk, per variable."""
         if result.blame is not None:
             values = result.blame.to_numpy()[start:stop]

@@ -8,11 +8,14 @@ May import: :mod:`faultwatch.studies.tep`; :mod:`faultwatch.cli.benchmark` lazil
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .studies import tep as _new
 from .studies.tep import *  # noqa: F403
 from .studies.tep import __all__ as _study_all
+
+if TYPE_CHECKING:  # at run time ``add_parser`` is imported on first use
+    from .cli.benchmark import add_parser
 
 __all__ = [*_study_all, "add_parser"]
 

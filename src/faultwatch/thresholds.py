@@ -240,7 +240,8 @@ def time_varying_threshold(
         - ``adaptive``: ``T_adp = μ(t) + z σ(t)``, eq. (3.21).
         - ``combined``: ``T_comb = max(T_α, T_adp)``, eq. (3.22).
         - ``vsa``: variance-sensitive adaptive threshold, eq. (3.24):
-          ``T_α`` if ``T_α >= μ + zσ``; else ``μ + zσ`` if ``σ < μ``; else ``μ (1 + z)``.
+          ``T_α`` if ``T_α >= μ + zσ``; else ``μ + zσ`` if ``σ < μ``; else
+          ``μ (1 + z)``.
     window : int
         Moving-window length in samples (default 200, i.e. 1 s at Ts = 5 ms).
     z : float

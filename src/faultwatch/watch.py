@@ -98,7 +98,6 @@ CREATE TABLE IF NOT EXISTS watch_state (
 """
 
 
-
 def _log(message: str) -> None:
     print(f"faultwatch watch: {message}", file=sys.stderr, flush=True)
 
@@ -126,7 +125,9 @@ class _LineSource:
             if self.closed:
                 break
             if not self.regular:
-                ready, _, _ = select.select([self.fd], [], [], 0 if lines else self.poll)
+                ready, _, _ = select.select(
+                    [self.fd], [], [], 0 if lines else self.poll
+                )
                 if not ready:
                     break
             chunk = os.read(self.fd, 1 << 16)
@@ -162,19 +163,24 @@ class Watcher:
         from .wavelets import CausalWaveletDenoiser
 
         denoiser = None
-        if isinstance(saved.denoiser, CausalWaveletDenoiser) and not args.ignore_denoiser:
+        if (
+            isinstance(saved.denoiser, CausalWaveletDenoiser)
+            and not args.ignore_denoiser
+        ):
             denoiser = saved.denoiser  # the model's own causal de-noiser
         elif saved.denoiser is not None and not args.ignore_denoiser:
             raise DataError(
-                f"{args.model} de-noises with the offline WaveletDenoiser, which is not "
-                "causal and cannot run on a stream. Fit with --denoise (causal), or "
-                "pass --ignore-denoiser to monitor the raw rows."
+                f"{args.model} de-noises with the offline WaveletDenoiser, which is "
+                "not causal and cannot run on a stream. Fit with --denoise (causal), "
+                "or pass --ignore-denoiser to monitor the raw rows."
             )
         if args.causal_denoiser:
             try:
                 document = json.loads(Path(args.causal_denoiser).read_text())
             except (OSError, json.JSONDecodeError) as exc:
-                raise DataError(f"{args.causal_denoiser}: cannot be read ({exc}).") from None
+                raise DataError(
+                    f"{args.causal_denoiser}: cannot be read ({exc})."
+                ) from None
             denoiser = CausalWaveletDenoiser.from_dict(document)
         self.model = saved.monitor
         self.names = [str(v) for v in self.model.feature_names_in_]
@@ -211,8 +217,14 @@ class Watcher:
         ).fetchone()
         if row is None:
             return None
-        keys = ("rows_scored", "lines_consumed", "input_offset", "out_offset",
-                "last_time", "monitor_state")
+        keys = (
+            "rows_scored",
+            "lines_consumed",
+            "input_offset",
+            "out_offset",
+            "last_time",
+            "monitor_state",
+        )
         return dict(zip(keys, row, strict=True))
 
     def _commit(self) -> None:
@@ -230,15 +242,21 @@ class Watcher:
         try:
             for event in self.pending_events:
                 db.execute(
-                    'INSERT INTO events (start, "end", start_time, end_time, statistic, '
-                    "peak, peak_row, n_rows, blame, top_variables) "
+                    'INSERT INTO events (start, "end", start_time, end_time, '
+                    "statistic, peak, peak_row, n_rows, blame, top_variables) "
                     "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
-                        event["start"], event["end"],
-                        None if event["start_time"] is None else str(event["start_time"]),
+                        event["start"],
+                        event["end"],
+                        None
+                        if event["start_time"] is None
+                        else str(event["start_time"]),
                         None if event["end_time"] is None else str(event["end_time"]),
-                        event["statistic"], event["peak"], event["peak_row"],
-                        event["n_rows"], event.get("blame"),
+                        event["statistic"],
+                        event["peak"],
+                        event["peak_row"],
+                        event["n_rows"],
+                        event.get("blame"),
                         json.dumps(event.get("top")),
                     ),
                 )
@@ -251,8 +269,12 @@ class Watcher:
                 "input_offset, out_offset, last_time, monitor_state, updated_at) "
                 "VALUES (1, ?, ?, ?, ?, ?, ?, ?)",
                 (
-                    self.monitor.n_rows, self.lines_consumed, self.input_offset,
-                    out_offset, self.last_time, state_text,
+                    self.monitor.n_rows,
+                    self.lines_consumed,
+                    self.input_offset,
+                    out_offset,
+                    self.last_time,
+                    state_text,
                     datetime.now().isoformat(timespec="seconds"),
                 ),
             )
@@ -323,7 +345,8 @@ class Watcher:
                         if source.closed:
                             raise DataError(
                                 "standard input ended before the checkpointed position "
-                                f"({resume['lines_consumed']} lines); feed the same data."
+                                f"({resume['lines_consumed']} lines); feed the "
+                                "same data."
                             )
                         continue
                     skip -= len(lines)
@@ -346,7 +369,9 @@ class Watcher:
         """Resolve the header's columns (:func:`faultwatch.io.resolve_columns`)."""
         header = header.strip("\r\n").lstrip("\ufeff")
         self.sep = getattr(self.args, "sep", None) or sniff_separator([header])
-        self.columns = [c.strip() for c in next(csv.reader([header], delimiter=self.sep))]
+        self.columns = [
+            c.strip() for c in next(csv.reader([header], delimiter=self.sep))
+        ]
         resolved = resolve_columns(
             self.columns,
             time_column=self.args.time_column,
@@ -361,11 +386,13 @@ class Watcher:
             )
         self.n_fields = len(self.columns)
         self.time_name = resolved.time_name
-        self.time_index = None if self.time_name is None else self.columns.index(
-            self.time_name
+        self.time_index = (
+            None if self.time_name is None else self.columns.index(self.time_name)
         )
 
-    def _parse(self, lines: list[bytes], first_line: int) -> tuple[np.ndarray, list[str]]:
+    def _parse(
+        self, lines: list[bytes], first_line: int
+    ) -> tuple[np.ndarray, list[str]]:
         """Good rows as an array, plus their time tokens; bad ones are recorded.
 
         A row with the wrong number of fields is bad here; the cells of the others
@@ -391,15 +418,25 @@ class Watcher:
             sep=self.sep,
             header=None,
             names=self.columns,
-            usecols=[*self.names, *([] if self.time_name is None else [self.time_name])],
+            usecols=[
+                *self.names,
+                *([] if self.time_name is None else [self.time_name]),
+            ],
             dtype=None if self.time_name is None else {self.time_name: str},
             skip_blank_lines=False,
         )
         if self.time_name is not None:
             frame[self.time_name] = frame[self.time_name].str.strip()
-        last = None if self.last_time is None else TimeMark(self.last_time, self.last_token)
+        last = (
+            None
+            if self.last_time is None
+            else TimeMark(self.last_time, self.last_token)
+        )
         check = check_block(
-            frame, self.names, time_name=self.time_name, source=self.input_name,
+            frame,
+            self.names,
+            time_name=self.time_name,
+            source=self.input_name,
             last_time=last,
         )
         for row, problem in check.row_problems().items():
@@ -469,8 +506,7 @@ class Watcher:
                 self.out.flush()
             if (
                 self.rows_since_commit >= args.checkpoint_every
-                or self.pending_bad
-                and len(self.pending_bad) >= args.checkpoint_every
+                or (self.pending_bad and len(self.pending_bad) >= args.checkpoint_every)
                 or _time.monotonic() - self.last_commit >= args.checkpoint_seconds
             ):
                 self._commit()
@@ -480,7 +516,11 @@ class Watcher:
             f"{'stopped' if self.stop_requested else 'end of input'} after "
             f"{self.monitor.n_rows} scored row(s); {self.n_events} event(s) and "
             f"{self.n_bad} bad row(s) recorded this run"
-            + (f"; an event is open since row {still_open['start']}" if still_open else "")
+            + (
+                f"; an event is open since row {still_open['start']}"
+                if still_open
+                else ""
+            )
         )
         self.db.close()
         if self.out is not None:
@@ -493,7 +533,7 @@ class Watcher:
         path = Path(self.args.out)
         path.parent.mkdir(parents=True, exist_ok=True)
         if resume is None or resume["out_offset"] == 0:
-            self.out = open(path, "w", newline="")  # noqa: SIM115
+            self.out = open(path, "w", newline="")
             self.out_header_pending = True  # written with the first rows
             return
         if not path.exists() or path.stat().st_size < resume["out_offset"]:
@@ -501,7 +541,7 @@ class Watcher:
                 f"{path} is shorter than the checkpoint says ({resume['out_offset']} "
                 "bytes); it was changed outside the watcher. Start over with --reset."
             )
-        self.out = open(path, "r+", newline="")  # noqa: SIM115
+        self.out = open(path, "r+", newline="")
         self.out.truncate(resume["out_offset"])
         self.out.seek(resume["out_offset"])
 
@@ -515,12 +555,16 @@ class Watcher:
             columns[f"alarm_{name}"] = flags.astype(np.int8).tolist()
         columns["alarm"] = np.asarray(result.alarm).astype(np.int8).tolist()
         if self.out_header_pending:
-            header = ([self.time_name] if self.time_index is not None else []) + list(columns)
+            header = ([self.time_name] if self.time_index is not None else []) + list(
+                columns
+            )
             self.out.write(",".join(header) + "\n")
             self.out_header_pending = False
         rows = zip(*columns.values(), strict=True)
         if self.time_index is not None:
-            lines = (",".join([times[i], *map(repr, row)]) for i, row in enumerate(rows))
+            lines = (
+                ",".join([times[i], *map(repr, row)]) for i, row in enumerate(rows)
+            )
         else:
             lines = (",".join(map(repr, row)) for row in rows)
         self.out.write("".join(line + "\n" for line in lines))
@@ -531,15 +575,18 @@ _MOVED_TO_CLI = {"add_parser", "run_watch", "main"}
 
 
 def __getattr__(name: str) -> Any:
-    """``add_parser``, ``run_watch`` and ``main`` moved to :mod:`faultwatch.cli.watch`."""
+    """``add_parser``, ``run_watch`` and ``main`` moved to
+    :mod:`faultwatch.cli.watch`."""
     if name not in _MOVED_TO_CLI:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     from .cli import main as cli_main
     from .cli import watch as cli_watch
 
     if name == "main":
+
         def main(argv: Sequence[str] | None = None) -> int:
-            """``faultwatch watch ARGS`` (deprecated: use :func:`faultwatch.cli.main`)."""
+            """``faultwatch watch ARGS`` (deprecated: use
+            :func:`faultwatch.cli.main`)."""
             return cli_main(["watch", *(sys.argv[1:] if argv is None else argv)])
 
         return main

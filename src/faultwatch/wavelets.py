@@ -297,7 +297,9 @@ class _ParamsMixin(ParamsMixin):
         try:
             obj = cls(**checked["params"])
         except TypeError as exc:
-            raise ModelFileError(f"{cls.__name__} params are invalid ({exc}).") from None
+            raise ModelFileError(
+                f"{cls.__name__} params are invalid ({exc})."
+            ) from None
         obj._validated()
         _restore_fitted(obj, checked["fitted"])
         return obj, checked

@@ -42,12 +42,14 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fault detection for electromechanical and process-control "
         "systems: learn normal operation, watch new data, find the variable to blame.",
     )
-    parser.add_argument("--version", action="version", version=f"faultwatch {__version__}")
+    parser.add_argument(
+        "--version", action="version", version=f"faultwatch {__version__}"
+    )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on error")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
-    model.add_parser(commands)      # fit, monitor, contributions
-    watch.add_parser(commands)      # watch
-    lab.add_parser(commands)        # simulate, experiment, demo
+    model.add_parser(commands)  # fit, monitor, contributions
+    watch.add_parser(commands)  # watch
+    lab.add_parser(commands)  # simulate, experiment, demo
     benchmark.add_parser(commands)  # benchmark tep (skab)
     return parser
 

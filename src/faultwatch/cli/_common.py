@@ -57,7 +57,11 @@ def _split_names(text: str | None) -> list[str]:
 
 #: ``--sep`` names for separators that are awkward to type.
 _SEPARATOR_NAMES = {
-    "auto": None, "comma": ",", "semicolon": ";", "tab": "\t", "\\t": "\t"
+    "auto": None,
+    "comma": ",",
+    "semicolon": ";",
+    "tab": "\t",
+    "\\t": "\t",
 }
 
 

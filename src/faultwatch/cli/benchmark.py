@@ -57,7 +57,9 @@ def _cmd_skab(args: argparse.Namespace) -> int:
         known = {d[0]: d for d in DEFAULT_DETECTORS}
         unknown = [k for k in wanted if k not in known]
         if unknown:
-            raise DataError(f"unknown detector(s) {unknown}; expected some of {list(known)}.")
+            raise DataError(
+                f"unknown detector(s) {unknown}; expected some of {list(known)}."
+            )
         specs = [known[k] for k in wanted]
     result = run_skab_benchmark(
         args.data,
@@ -100,7 +102,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="run a published benchmark",
         description="Run a benchmark and write its tables and charts.",
     )
-    which = benchmark.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
+    which = benchmark.add_subparsers(
+        dest="benchmark", metavar="BENCHMARK", required=True
+    )
     tep = which.add_parser(
         "tep",
         help="Tennessee Eastman (Braatz data): PCA, DPCA, CVA, thesis thresholds, "
@@ -108,10 +112,17 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         description="Fit every method on d00.dat and score d00_te..d21_te.",
     )
     tep.add_argument("--out", required=True, help="output folder")
-    tep.add_argument("--faults", type=_parse_faults, default=None,
-                     help="comma-separated fault files to score (default 1..21)")
-    tep.add_argument("--no-tradeoff", action="store_true",
-                     help="skip the detection vs false-alarm sweep")
+    tep.add_argument(
+        "--faults",
+        type=_parse_faults,
+        default=None,
+        help="comma-separated fault files to score (default 1..21)",
+    )
+    tep.add_argument(
+        "--no-tradeoff",
+        action="store_true",
+        help="skip the detection vs false-alarm sweep",
+    )
     tep.add_argument("--no-html", action="store_true", help="skip the HTML report")
     tep.set_defaults(handler=_cmd_tep)
     skab = which.add_parser(
@@ -124,16 +135,28 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
             "skab.json, charts and skab.html."
         ),
     )
-    skab.add_argument("--data", required=True, metavar="DIR",
-                      help="a SKAB data folder (valve1/, valve2/, other/, anomaly-free/)")
+    skab.add_argument(
+        "--data",
+        required=True,
+        metavar="DIR",
+        help="a SKAB data folder (valve1/, valve2/, other/, anomaly-free/)",
+    )
     skab.add_argument("--out", required=True, metavar="OUT", help="output folder")
-    skab.add_argument("--published", default=None, metavar="DIR",
-                      help="SKAB's published prediction files to rescore "
-                      "(default DATA/published if present)")
-    skab.add_argument("--detectors", default=None, metavar="KEYS",
-                      help="comma-separated subset of the benchmark's detectors "
-                      "(default: all; the first is the one whose predictions are "
-                      "written; an unknown key lists them)")
+    skab.add_argument(
+        "--published",
+        default=None,
+        metavar="DIR",
+        help="SKAB's published prediction files to rescore "
+        "(default DATA/published if present)",
+    )
+    skab.add_argument(
+        "--detectors",
+        default=None,
+        metavar="KEYS",
+        help="comma-separated subset of the benchmark's detectors "
+        "(default: all; the first is the one whose predictions are "
+        "written; an unknown key lists them)",
+    )
     skab.add_argument("--no-html", action="store_true", help="skip skab.html")
     skab.add_argument("--quiet", action="store_true", help="no progress lines")
     skab.set_defaults(handler=_cmd_skab)

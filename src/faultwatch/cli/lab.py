@@ -1,4 +1,5 @@
-"""The plant lab: ``faultwatch simulate``, ``faultwatch experiment`` and ``faultwatch demo``.
+"""The plant lab: ``faultwatch simulate``, ``faultwatch experiment`` and
+``faultwatch demo``.
 
 Holds the parsers and handlers of the lab commands, :func:`parse_fault` (the
 ``--fault TYPE[:SIGNAL]@START+DURATION[=VALUE]`` syntax) and :func:`run_demo`
@@ -32,7 +33,8 @@ _FAULT_TYPES = {
 
 
 def parse_fault(text: str):
-    """Parse ``TYPE[:SIGNAL]@START+DURATION[=VALUE]``, e.g. ``sensor-bias:speed@3+2=50``.
+    """Parse ``TYPE[:SIGNAL]@START+DURATION[=VALUE]``, e.g.
+    ``sensor-bias:speed@3+2=50``.
 
     Parameters
     ----------
@@ -60,7 +62,9 @@ def parse_fault(text: str):
             "e.g. sensor-bias:speed@3+2=50."
         ) from None
     if kind not in _FAULT_TYPES:
-        raise DataError(f"Unknown fault type {kind!r}; expected one of {sorted(_FAULT_TYPES)}.")
+        raise DataError(
+            f"Unknown fault type {kind!r}; expected one of {sorted(_FAULT_TYPES)}."
+        )
     class_name, value_name = _FAULT_TYPES[kind]
     kwargs: dict[str, object] = {"start": start}
     if duration_text and duration_text != "end":
@@ -81,21 +85,32 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     plant = plants.DCMotor() if args.plant == "motor" else plants.TankProcess()
     if (args.setpoint is None) == (args.input is None):
-        raise DataError("Give exactly one of --setpoint (closed loop) and --input (open loop).")
+        raise DataError(
+            "Give exactly one of --setpoint (closed loop) and --input (open loop)."
+        )
 
     def profile(text: str):
         if ":" in text:  # breakpoints t:v,t:v
-            points = [tuple(float(x) for x in item.split(":")) for item in text.split(",")]
+            points = [
+                tuple(float(x) for x in item.split(":")) for item in text.split(",")
+            ]
             return plants.breakpoints(points)
         return plants.constant(float(text))
 
     faults = [parse_fault(item) for item in args.fault or []]
-    loop = {"setpoint": profile(args.setpoint)} if args.setpoint else {"u": profile(args.input)}
-    result = plants.simulate(plant, args.duration, faults=faults, rng=args.seed,
-                             initial=args.initial, **loop)
+    loop = (
+        {"setpoint": profile(args.setpoint)}
+        if args.setpoint
+        else {"u": profile(args.input)}
+    )
+    result = plants.simulate(
+        plant, args.duration, faults=faults, rng=args.seed, initial=args.initial, **loop
+    )
     csv_path, labels_path = result.write(args.output, args.labels)
-    print(f"simulated {args.plant} for {args.duration:g} s ({len(result.data)} samples, "
-          f"{len(faults)} fault(s)); data {csv_path}, labels {labels_path}")
+    print(
+        f"simulated {args.plant} for {args.duration:g} s ({len(result.data)} samples, "
+        f"{len(faults)} fault(s)); data {csv_path}, labels {labels_path}"
+    )
     return 0
 
 
@@ -103,15 +118,26 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     if args.which == "thesis":
         from ..studies.thesis import run_thesis
 
-        paths = run_thesis(args.out, scale=args.scale, seed=args.seed,
-                           progress=lambda line: print(line, flush=True))
+        paths = run_thesis(
+            args.out,
+            scale=args.scale,
+            seed=args.seed,
+            progress=lambda line: print(line, flush=True),
+        )
         print(f"report: {paths['report']}")
-        print(f"tables: {paths['table_5_1']}, {paths['table_5_2']}; metrics: {paths['metrics']}")
+        print(
+            f"tables: {paths['table_5_1']}, {paths['table_5_2']}; "
+            f"metrics: {paths['metrics']}"
+        )
         return 0
     from ..studies.suite import run_suite
 
-    paths = run_suite(args.out, quick=args.scale < 1, seed=args.seed,
-                      progress=lambda line: print(line, flush=True))
+    paths = run_suite(
+        args.out,
+        quick=args.scale < 1,
+        seed=args.seed,
+        progress=lambda line: print(line, flush=True),
+    )
     print(f"report: {paths['report']}")
     print(f"scores: {paths['scores']}")
     return 0
@@ -135,8 +161,9 @@ def run_demo(out: Path, *, quick: bool = False) -> int:
     from ..studies.thesis import run_thesis
 
     print(f"faultwatch demo: re-running the thesis' experiments into {out}/")
-    paths = run_thesis(out, scale=0.25 if quick else 1.0,
-                       progress=lambda line: print(line, flush=True))
+    paths = run_thesis(
+        out, scale=0.25 if quick else 1.0, progress=lambda line: print(line, flush=True)
+    )
     print(f"report:  {paths['report']}")
     print(f"tables:  {paths['table_5_1']}, {paths['table_5_2']}")
     print(f"metrics: {paths['metrics']}")
@@ -150,36 +177,55 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def add_parser(commands: argparse._SubParsersAction) -> None:
     """Add ``simulate``, ``experiment`` and ``demo`` to the ``faultwatch`` command."""
     simulate = commands.add_parser(
-        "simulate", help="simulate the DC motor or the pump/tank (CSV + labels JSON)",
+        "simulate",
+        help="simulate the DC motor or the pump/tank (CSV + labels JSON)",
         description="Simulate a plant of the thesis with optional faults. Faults: "
         "TYPE[:SIGNAL]@START+DURATION[=VALUE], e.g. sensor-bias:speed@3+2=50, "
-        "actuator-disconnection@21.75+2, sensor-drift:level@30+end=0.05.")
+        "actuator-disconnection@21.75+2, sensor-drift:level@30+end=0.05.",
+    )
     simulate.add_argument("plant", choices=("motor", "tank"))
     simulate.add_argument("-o", "--output", required=True, help="CSV file to write")
-    simulate.add_argument("--labels", help="labels JSON (default: <output>.labels.json)")
-    simulate.add_argument("--duration", type=float, default=10.0, help="seconds (default 10)")
-    simulate.add_argument("--setpoint", help="closed loop: set-point (rpm or cm), a number "
-                          "or breakpoints t:v,t:v,...")
-    simulate.add_argument("--input", help="open loop: input voltage, a number or t:v,...")
+    simulate.add_argument(
+        "--labels", help="labels JSON (default: <output>.labels.json)"
+    )
+    simulate.add_argument(
+        "--duration", type=float, default=10.0, help="seconds (default 10)"
+    )
+    simulate.add_argument(
+        "--setpoint",
+        help="closed loop: set-point (rpm or cm), a number or breakpoints t:v,t:v,...",
+    )
+    simulate.add_argument(
+        "--input", help="open loop: input voltage, a number or t:v,..."
+    )
     simulate.add_argument("--fault", action="append", help="a fault (repeatable)")
     simulate.add_argument("--initial", choices=("rest", "steady"), default="steady")
     simulate.add_argument("--seed", type=int, default=0)
     simulate.set_defaults(handler=_cmd_simulate)
 
     experiment = commands.add_parser(
-        "experiment", help="re-run the thesis' experiments or the scenario suite",
+        "experiment",
+        help="re-run the thesis' experiments or the scenario suite",
         description="'thesis' re-runs chapter 5 on the simulators; 'suite' runs the "
-        "scenario suite comparing the thesis' detectors with faultwatch's default.")
+        "scenario suite comparing the thesis' detectors with faultwatch's default.",
+    )
     experiment.add_argument("which", choices=("thesis", "suite"))
     experiment.add_argument("--out", required=True, help="output folder")
-    experiment.add_argument("--scale", type=float, default=1.0,
-                            help="time scale of the runs (shorter < 1, for quick checks)")
+    experiment.add_argument(
+        "--scale",
+        type=float,
+        default=1.0,
+        help="time scale of the runs (shorter < 1, for quick checks)",
+    )
     experiment.add_argument("--seed", type=int, default=0)
     experiment.set_defaults(handler=_cmd_experiment)
 
-    demo = commands.add_parser("demo", help="run the main job on built-in data",
-                               description="Run the built-in demonstration: the "
-                               "thesis' experiments on the simulators (make demo).")
+    demo = commands.add_parser(
+        "demo",
+        help="run the main job on built-in data",
+        description="Run the built-in demonstration: the "
+        "thesis' experiments on the simulators (make demo).",
+    )
     demo.add_argument("--out", default="out/demo", help="output folder")
     demo.add_argument("--quick", action="store_true", help="shortened runs")
     demo.set_defaults(handler=_cmd_demo)

@@ -103,7 +103,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from ..io import save_model
 
     commands = _split_names(args.commands)
-    default = DEFAULT_METHOD_WITH_COMMANDS if commands else DEFAULT_METHOD_WITHOUT_COMMANDS
+    default = (
+        DEFAULT_METHOD_WITH_COMMANDS if commands else DEFAULT_METHOD_WITHOUT_COMMANDS
+    )
     method = args.method or default
     cls = detector_for_method(method)
     excluded = _split_names(args.exclude)
@@ -144,7 +146,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             "dropped_nan_rows": sum(t.dropped_rows for t in tables),
         },
     )
-    print(f"fitted {method} on {len(runs)} run(s), {n_rows} samples: {detector.summary()}")
+    print(
+        f"fitted {method} on {len(runs)} run(s), {n_rows} samples: {detector.summary()}"
+    )
     if not commands and args.method is None:
         print(
             f"note: no --commands given, so the detector for data without commanded "
@@ -152,8 +156,10 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             f"--exclude setpoint) to get the {DEFAULT_METHOD_WITH_COMMANDS} detector"
         )
     if labels:
-        print(f"left out label column(s) {', '.join(labels)} (not measurements; "
-              "--keep-labels keeps them)")
+        print(
+            f"left out label column(s) {', '.join(labels)} (not measurements; "
+            "--keep-labels keeps them)"
+        )
     if dropped:
         print(f"dropped constant column(s): {', '.join(dropped)}")
     dropped_rows = sum(t.dropped_rows for t in tables)
@@ -172,7 +178,9 @@ def _pooled(runs: list) -> pd.DataFrame:
 def _constant_columns(runs: list) -> list[str]:
     data = _pooled(runs)
     std = data.std(ddof=1)
-    return [c for c in data.columns if not std[c] > 1e-12 * max(1.0, abs(data[c].mean()))]
+    return [
+        c for c in data.columns if not std[c] > 1e-12 * max(1.0, abs(data[c].mean()))
+    ]
 
 
 def _label_columns(args: argparse.Namespace, taken: list[str]) -> list[str]:
@@ -183,8 +191,13 @@ def _label_columns(args: argparse.Namespace, taken: list[str]) -> list[str]:
     found: list[str] = []
     for path in args.train:
         _, variables = table_columns(path, time_column=args.time_column, sep=args.sep)
-        found += [c for c in variables if c.lower() in LABEL_COLUMN_CANDIDATES
-                  and c not in taken and c not in found]
+        found += [
+            c
+            for c in variables
+            if c.lower() in LABEL_COLUMN_CANDIDATES
+            and c not in taken
+            and c not in found
+        ]
     return found
 
 
@@ -197,45 +210,72 @@ def _read_runs(args: argparse.Namespace, excluded: list[str]) -> list:
     tables = []
     seen: set[str] = set()
     for path in args.train:
-        probe = read_table(path, time_column=args.time_column, sep=args.sep,
-                           non_numeric="missing",
-                           nan_policy="drop")
+        probe = read_table(
+            path,
+            time_column=args.time_column,
+            sep=args.sep,
+            non_numeric="missing",
+            nan_policy="drop",
+        )
         present = [c for c in excluded if c in probe.data.columns]
         seen.update(present)
         tables.append(_read(path, args, exclude=present))
     unknown = [c for c in excluded if c not in seen]
     if unknown:
-        raise DataError(f"cannot exclude {unknown}: no such column in any training file.")
+        raise DataError(
+            f"cannot exclude {unknown}: no such column in any training file."
+        )
     return tables
 
 
-def _fit_out_of_core(args: argparse.Namespace, excluded: list[str], params: dict) -> int:
+def _fit_out_of_core(
+    args: argparse.Namespace, excluded: list[str], params: dict
+) -> int:
     from ..io import save_model
-    from ..monitor import PCAMonitor
     from ..moments import fit_table_out_of_core, table_columns
+    from ..monitor import PCAMonitor
 
     if len(args.train) != 1:
         raise DataError("--out-of-core reads one training file.")
     if args.denoise or args.drop_constant or params.get("n_components") == "press":
-        raise DataError("--out-of-core cannot be combined with --denoise, "
-                        "--drop-constant or --components press.")
+        raise DataError(
+            "--out-of-core cannot be combined with --denoise, "
+            "--drop-constant or --components press."
+        )
     if args.nan_policy == "ffill" or args.non_numeric == "missing":
-        raise DataError("--out-of-core supports --nan-policy error|drop and "
-                        "--non-numeric error only.")
+        raise DataError(
+            "--out-of-core supports --nan-policy error|drop and "
+            "--non-numeric error only."
+        )
     path = args.train[0]
-    time_name, _ = table_columns(path, time_column=args.time_column, exclude=excluded,
-                                 sep=args.sep)
+    time_name, _ = table_columns(
+        path, time_column=args.time_column, exclude=excluded, sep=args.sep
+    )
     monitor = fit_table_out_of_core(
         path,
         monitor=PCAMonitor(**params),
-        batch_rows=args.batch_rows, time_column=args.time_column, exclude=excluded,
-        nan_policy=args.nan_policy, sep=args.sep)
-    save_model(args.output, monitor, time_column=time_name,
-               metadata={"method": "pca", "train_files": [str(path)], "out_of_core": True,
-                         "train_rows": int(monitor.n_samples_),
-                         "excluded_columns": excluded})
-    print(f"fitted PCA out of core on {monitor.n_samples_} samples: "
-          f"{monitor.n_components_} component(s); model written to {args.output}")
+        batch_rows=args.batch_rows,
+        time_column=args.time_column,
+        exclude=excluded,
+        nan_policy=args.nan_policy,
+        sep=args.sep,
+    )
+    save_model(
+        args.output,
+        monitor,
+        time_column=time_name,
+        metadata={
+            "method": "pca",
+            "train_files": [str(path)],
+            "out_of_core": True,
+            "train_rows": int(monitor.n_samples_),
+            "excluded_columns": excluded,
+        },
+    )
+    print(
+        f"fitted PCA out of core on {monitor.n_samples_} samples: "
+        f"{monitor.n_components_} component(s); model written to {args.output}"
+    )
     return 0
 
 
@@ -305,11 +345,16 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         fig = monitoring_grid(
             time,
             [
-                {"name": name, "statistic": values, "threshold": result.limits[name],
-                 "alarm": result.exceed[name]}
+                {
+                    "name": name,
+                    "statistic": values,
+                    "threshold": result.limits[name],
+                    "alarm": result.exceed[name],
+                }
                 for name, values in result.statistics.items()
             ],
-            title=f"{Path(args.data).name}: {detector.kind}, threshold {result.threshold}",
+            title=f"{Path(args.data).name}: {detector.kind}, "
+            f"threshold {result.threshold}",
         )
         save_figure(fig, args.chart)
         print(f"chart written to {args.chart}")
@@ -330,19 +375,26 @@ def _cmd_contributions(args: argparse.Namespace) -> int:
     rows = args.rows
     selected = range(n)[rows]
     if len(selected) == 0:
-        raise DataError(f"--rows {args.rows_text} selects no rows of the {n} in the data.")
+        raise DataError(
+            f"--rows {args.rows_text} selects no rows of the {n} in the data."
+        )
     monitor = saved.monitor
     method = args.method
     if method is not None and method not in monitor.blame_methods:
         raise DataError(
             f"--method {method} does not apply to a {monitor.kind} model"
-            + (f"; it offers {list(monitor.blame_methods)}." if monitor.blame_methods
-               else "; leave --method out for its own blame.")
+            + (
+                f"; it offers {list(monitor.blame_methods)}."
+                if monitor.blame_methods
+                else "; leave --method out for its own blame."
+            )
         )
     reference = None
     if method == "ratio":
         if not args.train:
-            raise DataError("--method ratio needs the training data: pass --train FILE.")
+            raise DataError(
+                "--method ratio needs the training data: pass --train FILE."
+            )
         train = _read(args.train, args, exclude=_split_names(args.exclude))
         reference = _prepare_monitor_data(saved, train, True)
     # blame of every row (dynamic detectors need the history), then the range
@@ -364,13 +416,14 @@ def _cmd_contributions(args: argparse.Namespace) -> int:
         from ..plotting import contribution_bars
 
         fig = contribution_bars(
-            summary, names, top=args.top,
+            summary,
+            names,
+            top=args.top,
             title=f"{method} contributions, rows {selected.start}-{selected.stop - 1}",
         )
         save_figure(fig, args.chart)
         print(f"chart written to {args.chart}")
     return 0
-
 
 
 def add_parser(commands: Any) -> None:
@@ -381,99 +434,190 @@ def add_parser(commands: Any) -> None:
     commands : argparse._SubParsersAction
         From ``parser.add_subparsers()``.
     """
-    fit = commands.add_parser("fit", help="learn a model of normal operation",
-                              description="Fit a monitoring model on fault-free data: the "
-                              "recommended residual detector when --commands names the "
-                              "commanded inputs, else PCA with T2 and Q.")
-    fit.add_argument("train", nargs="+",
-                     help="fault-free training data (.csv or .parquet); several files "
-                     "are several runs")
-    fit.add_argument("-o", "--output", required=True, help="model file to write (.json)")
-    fit.add_argument("--components", type=_parse_components, default=None,
-                     help="PCA-type detectors: number of components or rule: cpv "
-                     "(default), broken-stick, variance-0.7, variance-1.0, press, aic, bic")
-    fit.add_argument("--cpv", type=float, default=None, help="CPV target (default 0.90)")
-    fit.add_argument("--confidence", type=float, default=None,
-                     help="confidence of the fixed limits (default 0.99)")
-    fit.add_argument("--q-limit", choices=("jackson-mudholkar", "box"),
-                     default=None, help="Q limit method (default jackson-mudholkar)")
-    fit.add_argument("--param", action="append", type=_parse_param, metavar="NAME=VALUE",
-                     help="any other parameter of the chosen detector (repeatable; the "
-                     "value is read as JSON, e.g. --param lags=2 --param window=10)")
-    fit.add_argument("--denoise", nargs="?", const="causal", choices=("causal", "offline"),
-                     default=None,
-                     help="wavelet de-noising before the detector (db4, 4 levels, soft): "
-                     "'causal' (the default of --denoise: each output sample uses past "
-                     "samples only, so monitor and watch never look ahead) or "
-                     "'offline' (the thesis' 5.2.2 whole-record de-noising, which uses "
-                     "later samples: for studies, not for live monitoring)")
-    fit.add_argument("--wavelet", default="db4", help="wavelet for --denoise (default db4)")
-    fit.add_argument("--wavelet-level", type=int, default=4,
-                     help="decomposition level for --denoise (default 4)")
-    fit.add_argument("--commands",
-                     help="comma-separated commanded inputs (controller output / "
-                     "open-loop input as sent, e.g. u_cmd): fits the recommended "
-                     "residual detector; leave set-points out with --exclude")
-    fit.add_argument("--method",
-                     help="detector by its registered name (pca, dpca, cva, "
-                     "calibrated-cva, residual, ...; an unknown name lists them all); "
-                     f"default '{DEFAULT_METHOD_WITH_COMMANDS}' with --commands, else "
-                     f"'{DEFAULT_METHOD_WITHOUT_COMMANDS}' (docs/detector.md)")
-    fit.add_argument("--out-of-core", action="store_true",
-                     help="PCA: fit in one pass over a file larger than memory")
-    fit.add_argument("--batch-rows", type=int, default=32768,
-                     help="rows per batch for --out-of-core (default 32768)")
-    fit.add_argument("--exclude", help="comma-separated columns to leave out "
-                     "(remembered by the model and left out when monitoring)")
-    fit.add_argument("--keep-labels", action="store_true",
-                     help="use columns named anomaly, changepoint, label(s) or is_anomaly "
-                     "as variables (by default they are labels and left out)")
-    fit.add_argument("--drop-constant", action="store_true",
-                     help="drop constant columns instead of stopping")
+    fit = commands.add_parser(
+        "fit",
+        help="learn a model of normal operation",
+        description="Fit a monitoring model on fault-free data: the "
+        "recommended residual detector when --commands names the "
+        "commanded inputs, else PCA with T2 and Q.",
+    )
+    fit.add_argument(
+        "train",
+        nargs="+",
+        help="fault-free training data (.csv or .parquet); several files "
+        "are several runs",
+    )
+    fit.add_argument(
+        "-o", "--output", required=True, help="model file to write (.json)"
+    )
+    fit.add_argument(
+        "--components",
+        type=_parse_components,
+        default=None,
+        help="PCA-type detectors: number of components or rule: cpv "
+        "(default), broken-stick, variance-0.7, variance-1.0, press, aic, bic",
+    )
+    fit.add_argument(
+        "--cpv", type=float, default=None, help="CPV target (default 0.90)"
+    )
+    fit.add_argument(
+        "--confidence",
+        type=float,
+        default=None,
+        help="confidence of the fixed limits (default 0.99)",
+    )
+    fit.add_argument(
+        "--q-limit",
+        choices=("jackson-mudholkar", "box"),
+        default=None,
+        help="Q limit method (default jackson-mudholkar)",
+    )
+    fit.add_argument(
+        "--param",
+        action="append",
+        type=_parse_param,
+        metavar="NAME=VALUE",
+        help="any other parameter of the chosen detector (repeatable; the "
+        "value is read as JSON, e.g. --param lags=2 --param window=10)",
+    )
+    fit.add_argument(
+        "--denoise",
+        nargs="?",
+        const="causal",
+        choices=("causal", "offline"),
+        default=None,
+        help="wavelet de-noising before the detector (db4, 4 levels, soft): "
+        "'causal' (the default of --denoise: each output sample uses past "
+        "samples only, so monitor and watch never look ahead) or "
+        "'offline' (the thesis' 5.2.2 whole-record de-noising, which uses "
+        "later samples: for studies, not for live monitoring)",
+    )
+    fit.add_argument(
+        "--wavelet", default="db4", help="wavelet for --denoise (default db4)"
+    )
+    fit.add_argument(
+        "--wavelet-level",
+        type=int,
+        default=4,
+        help="decomposition level for --denoise (default 4)",
+    )
+    fit.add_argument(
+        "--commands",
+        help="comma-separated commanded inputs (controller output / "
+        "open-loop input as sent, e.g. u_cmd): fits the recommended "
+        "residual detector; leave set-points out with --exclude",
+    )
+    fit.add_argument(
+        "--method",
+        help="detector by its registered name (pca, dpca, cva, "
+        "calibrated-cva, residual, ...; an unknown name lists them all); "
+        f"default '{DEFAULT_METHOD_WITH_COMMANDS}' with --commands, else "
+        f"'{DEFAULT_METHOD_WITHOUT_COMMANDS}' (docs/detector.md)",
+    )
+    fit.add_argument(
+        "--out-of-core",
+        action="store_true",
+        help="PCA: fit in one pass over a file larger than memory",
+    )
+    fit.add_argument(
+        "--batch-rows",
+        type=int,
+        default=32768,
+        help="rows per batch for --out-of-core (default 32768)",
+    )
+    fit.add_argument(
+        "--exclude",
+        help="comma-separated columns to leave out "
+        "(remembered by the model and left out when monitoring)",
+    )
+    fit.add_argument(
+        "--keep-labels",
+        action="store_true",
+        help="use columns named anomaly, changepoint, label(s) or is_anomaly "
+        "as variables (by default they are labels and left out)",
+    )
+    fit.add_argument(
+        "--drop-constant",
+        action="store_true",
+        help="drop constant columns instead of stopping",
+    )
     _add_table_options(fit)
     fit.set_defaults(handler=_cmd_fit)
 
-    monitor = commands.add_parser("monitor", help="score data against a model",
-                                  description="Compute T2, Q, thresholds and alarms.")
+    monitor = commands.add_parser(
+        "monitor",
+        help="score data against a model",
+        description="Compute T2, Q, thresholds and alarms.",
+    )
     monitor.add_argument("model", help="model file from 'faultwatch fit'")
     monitor.add_argument("data", help="data to monitor (.csv or .parquet)")
-    monitor.add_argument("-o", "--output", required=True,
-                         help="results file (.csv or .parquet)")
-    monitor.add_argument("--threshold", choices=("fixed", "adaptive", "combined", "vsa"),
-                         default=None, help="PCA: threshold (default: the model's, fixed)")
-    monitor.add_argument("--window", type=int, default=None,
-                         help="PCA: moving-window length in samples (default 200)")
-    monitor.add_argument("--adaptive-confidence", type=float, default=None,
-                         help="PCA: confidence of the adaptive part; 0.97 gives z=2.17")
-    monitor.add_argument("--statistic", default=None,
-                         help="which statistic raises 'alarm' (PCA: t2, q, either, both; "
-                         "default: the model's rule)")
+    monitor.add_argument(
+        "-o", "--output", required=True, help="results file (.csv or .parquet)"
+    )
+    monitor.add_argument(
+        "--threshold",
+        choices=("fixed", "adaptive", "combined", "vsa"),
+        default=None,
+        help="PCA: threshold (default: the model's, fixed)",
+    )
+    monitor.add_argument(
+        "--window",
+        type=int,
+        default=None,
+        help="PCA: moving-window length in samples (default 200)",
+    )
+    monitor.add_argument(
+        "--adaptive-confidence",
+        type=float,
+        default=None,
+        help="PCA: confidence of the adaptive part; 0.97 gives z=2.17",
+    )
+    monitor.add_argument(
+        "--statistic",
+        default=None,
+        help="which statistic raises 'alarm' (PCA: t2, q, either, both; "
+        "default: the model's rule)",
+    )
     monitor.add_argument("--exclude", help="comma-separated columns to leave out")
-    monitor.add_argument("--ignore-extra", action="store_true",
-                         help="ignore columns that are not in the model")
+    monitor.add_argument(
+        "--ignore-extra",
+        action="store_true",
+        help="ignore columns that are not in the model",
+    )
     monitor.add_argument("--chart", help="also write a monitoring chart (.png)")
     _add_table_options(monitor)
     monitor.set_defaults(handler=_cmd_monitor)
 
     contributions = commands.add_parser(
-        "contributions", help="rank the variables to blame",
-        description="Rank variables by their contribution over a range of rows.")
+        "contributions",
+        help="rank the variables to blame",
+        description="Rank variables by their contribution over a range of rows.",
+    )
     contributions.add_argument("model", help="model file")
     contributions.add_argument("data", help="data (.csv or .parquet)")
-    contributions.add_argument("--rows", required=True, type=_parse_rows,
-                               help="rows START:END (0-based, END excluded)")
     contributions.add_argument(
-        "--method", choices=("rbc-q", "rbc-t2", "q", "t2", "t2-thesis", "ratio"),
+        "--rows",
+        required=True,
+        type=_parse_rows,
+        help="rows START:END (0-based, END excluded)",
+    )
+    contributions.add_argument(
+        "--method",
+        choices=("rbc-q", "rbc-t2", "q", "t2", "t2-thesis", "ratio"),
         default=None,
         help="PCA models: reconstruction-based (rbc-q, the default; Alcala & Qin "
         "2009), squared residual (q), complete T2 decomposition (t2), thesis "
         "3.2.5.1 (t2-thesis), or the residual-variance ratio (ratio, needs --train); "
-        "other detectors rank by their own blame")
+        "other detectors rank by their own blame",
+    )
     contributions.add_argument("--train", help="training data, for --method ratio")
     contributions.add_argument("--top", type=int, default=None, help="show the top N")
     contributions.add_argument("--chart", help="write a bar chart (.png)")
     contributions.add_argument("--exclude", help="comma-separated columns to leave out")
-    contributions.add_argument("--ignore-extra", action="store_true",
-                               help="ignore columns that are not in the model")
+    contributions.add_argument(
+        "--ignore-extra",
+        action="store_true",
+        help="ignore columns that are not in the model",
+    )
     _add_table_options(contributions)
     contributions.set_defaults(handler=_cmd_contributions)

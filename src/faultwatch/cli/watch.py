@@ -47,49 +47,117 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("model", help="model file from 'faultwatch fit'")
-    parser.add_argument("--input", required=True,
-                        help="CSV file with a header line, or - for standard input")
-    parser.add_argument("--alarms", required=True,
-                        help="SQLite database for events, bad rows and the checkpoint")
-    parser.add_argument("--follow", action="store_true",
-                        help="keep reading as the file grows (like tail -f); stop with "
-                        "Ctrl-C or SIGTERM")
+    parser.add_argument(
+        "--input",
+        required=True,
+        help="CSV file with a header line, or - for standard input",
+    )
+    parser.add_argument(
+        "--alarms",
+        required=True,
+        help="SQLite database for events, bad rows and the checkpoint",
+    )
+    parser.add_argument(
+        "--follow",
+        action="store_true",
+        help="keep reading as the file grows (like tail -f); stop with "
+        "Ctrl-C or SIGTERM",
+    )
     parser.add_argument("--checkpoint", help="also write the checkpoint as JSON here")
-    parser.add_argument("--out", help="per-row results (.csv), the columns of 'monitor'")
-    parser.add_argument("--threshold", choices=("fixed", "adaptive", "combined", "vsa"),
-                        default=None, help="threshold (default: the model's)")
-    parser.add_argument("--window", type=int, default=None,
-                        help="moving-window length in samples (default: the model's)")
-    parser.add_argument("--adaptive-confidence", type=float, default=None,
-                        help="confidence of the adaptive part (default: the model's)")
-    parser.add_argument("--statistic", choices=("t2", "q", "either", "both"),
-                        default=None, help="which statistic raises 'alarm'")
-    parser.add_argument("--on-delay", type=int, default=0,
-                        help="alarm only after N+1 consecutive exceedances")
-    parser.add_argument("--off-delay", type=int, default=0,
-                        help="clear only after N+1 consecutive normal samples")
-    parser.add_argument("--top", type=int, default=3,
-                        help="top variables (by RBC) stored with each event")
-    parser.add_argument("--time-column", default="auto",
-                        help="time column; 'auto' takes 'time', 'timestamp' or "
-                        "'datetime'; 'none'")
+    parser.add_argument(
+        "--out", help="per-row results (.csv), the columns of 'monitor'"
+    )
+    parser.add_argument(
+        "--threshold",
+        choices=("fixed", "adaptive", "combined", "vsa"),
+        default=None,
+        help="threshold (default: the model's)",
+    )
+    parser.add_argument(
+        "--window",
+        type=int,
+        default=None,
+        help="moving-window length in samples (default: the model's)",
+    )
+    parser.add_argument(
+        "--adaptive-confidence",
+        type=float,
+        default=None,
+        help="confidence of the adaptive part (default: the model's)",
+    )
+    parser.add_argument(
+        "--statistic",
+        choices=("t2", "q", "either", "both"),
+        default=None,
+        help="which statistic raises 'alarm'",
+    )
+    parser.add_argument(
+        "--on-delay",
+        type=int,
+        default=0,
+        help="alarm only after N+1 consecutive exceedances",
+    )
+    parser.add_argument(
+        "--off-delay",
+        type=int,
+        default=0,
+        help="clear only after N+1 consecutive normal samples",
+    )
+    parser.add_argument(
+        "--top",
+        type=int,
+        default=3,
+        help="top variables (by RBC) stored with each event",
+    )
+    parser.add_argument(
+        "--time-column",
+        default="auto",
+        help="time column; 'auto' takes 'time', 'timestamp' or 'datetime'; 'none'",
+    )
     _add_sep_option(parser)
-    parser.add_argument("--ignore-extra", action="store_true",
-                        help="ignore columns that are not in the model")
-    parser.add_argument("--ignore-denoiser", action="store_true",
-                        help="monitor raw rows with a model fitted with --denoise")
-    parser.add_argument("--causal-denoiser",
-                        help="JSON of a fitted CausalWaveletDenoiser (to_dict) to apply")
-    parser.add_argument("--batch-rows", type=int, default=1000,
-                        help="rows scored per batch (default 1000)")
-    parser.add_argument("--checkpoint-every", type=int, default=10000,
-                        help="commit a checkpoint every N rows (default 10000)")
-    parser.add_argument("--checkpoint-seconds", type=float, default=5.0,
-                        help="... or every S seconds (default 5)")
-    parser.add_argument("--poll", type=float, default=0.2,
-                        help="seconds between looks at a file that has not grown")
-    parser.add_argument("--reset", action="store_true",
-                        help="forget the checkpoint, events and bad rows; start over")
+    parser.add_argument(
+        "--ignore-extra",
+        action="store_true",
+        help="ignore columns that are not in the model",
+    )
+    parser.add_argument(
+        "--ignore-denoiser",
+        action="store_true",
+        help="monitor raw rows with a model fitted with --denoise",
+    )
+    parser.add_argument(
+        "--causal-denoiser",
+        help="JSON of a fitted CausalWaveletDenoiser (to_dict) to apply",
+    )
+    parser.add_argument(
+        "--batch-rows",
+        type=int,
+        default=1000,
+        help="rows scored per batch (default 1000)",
+    )
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=10000,
+        help="commit a checkpoint every N rows (default 10000)",
+    )
+    parser.add_argument(
+        "--checkpoint-seconds",
+        type=float,
+        default=5.0,
+        help="... or every S seconds (default 5)",
+    )
+    parser.add_argument(
+        "--poll",
+        type=float,
+        default=0.2,
+        help="seconds between looks at a file that has not grown",
+    )
+    parser.add_argument(
+        "--reset",
+        action="store_true",
+        help="forget the checkpoint, events and bad rows; start over",
+    )
     parser.set_defaults(handler=run_watch)
 
 

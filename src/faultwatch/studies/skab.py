@@ -45,11 +45,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import DataError
-
-
 import numpy as np
 import pandas as pd
+
+from ..exceptions import DataError
 
 __all__ = [
     "DEFAULT_DETECTORS",

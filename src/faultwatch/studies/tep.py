@@ -395,7 +395,10 @@ def _method_specs(train: pd.DataFrame) -> list[tuple[str, Callable[[], tuple]]]:
         ("pca15", lambda: _pca_method(train, 15)),
         ("pca_cpv90", lambda: _pca_method(train, "cpv")),
         ("dpca", lambda: _dpca_method(train)),
-        ("pca_comb", lambda: _pca_method(train, 9, threshold="combined", window=window)),
+        (
+            "pca_comb",
+            lambda: _pca_method(train, 9, threshold="combined", window=window),
+        ),
         ("pca_vsa", lambda: _pca_method(train, 9, threshold="vsa", window=window)),
         ("wavelet_pca", lambda: _wavelet_method(train)),
         ("cva", lambda: _cva_method(train)),
@@ -481,8 +484,10 @@ def _selection(methods: dict[str, Any]) -> dict[str, Any]:
     return {
         "rule": SELECTION_RULE,
         "cv_rule_choice": "cva_mewma",
-        "figures": {name: {k: methods[name][k] for k in keys}
-                    for name in ("recommended", "cva_mewma")},
+        "figures": {
+            name: {k: methods[name][k] for k in keys}
+            for name in ("recommended", "cva_mewma")
+        },
         "checks": checks,
         "replaced": replace,
         "recommended": "cva_mewma (CVAMEWMAMonitor)"
@@ -518,15 +523,19 @@ def _delay_bound(
             if _meets_far(point):
                 setting = point.get("quantile", point.get("confidence"))
                 candidates[f"{family}@{setting}"] = point
-    faults = [f for f in DETECTABLE_FAULTS if all(
-        str(f) in m["delay_samples"] for m in candidates.values())]
+    faults = [
+        f
+        for f in DETECTABLE_FAULTS
+        if all(str(f) in m["delay_samples"] for m in candidates.values())
+    ]
     if len(faults) != len(DETECTABLE_FAULTS) or not candidates:
         return None
     best: dict[str, int] = {}
     by: dict[str, str] = {}
     for fault in faults:
         values = {
-            name: MISSED_DELAY if m["delay_samples"][str(fault)] is None
+            name: MISSED_DELAY
+            if m["delay_samples"][str(fault)] is None
             else m["delay_samples"][str(fault)]
             for name, m in candidates.items()
         }
@@ -616,7 +625,9 @@ def run_benchmark(
             )
     curves = None
     if tradeoff:
-        _echo("[+] trade-off curves (calibration quantile / confidence sweep)", progress)
+        _echo(
+            "[+] trade-off curves (calibration quantile / confidence sweep)", progress
+        )
         curves = _tradeoff(train, tests)
     selection = _selection(methods)
     bound = _delay_bound(methods, curves)
@@ -624,8 +635,11 @@ def run_benchmark(
         f"      recommended: {selection['recommended']}; mean delay (18) "
         f"{_delay(methods['recommended']['mean_delay_18'])} samples, cva_mewma "
         f"{_delay(methods['cva_mewma']['mean_delay_18'])}"
-        + ("" if bound is None else
-           f"; per-fault best at <= 1 % FAR: {bound['mean_delay_18']:.1f}"),
+        + (
+            ""
+            if bound is None
+            else f"; per-fault best at <= 1 % FAR: {bound['mean_delay_18']:.1f}"
+        ),
         progress,
     )
     _echo(f"done in {time.perf_counter() - started:.1f} s", progress)
@@ -639,7 +653,8 @@ def run_benchmark(
             "fault files scored",
             "delay_samples": f"samples from the onset (sample 161) to the first of "
             f"{CONSECUTIVE_FOR_DELAY} consecutive alarms; null if none",
-            "mean_fdr_18": "mean fdr over faults " + ", ".join(map(str, DETECTABLE_FAULTS)),
+            "mean_fdr_18": "mean fdr over faults "
+            + ", ".join(map(str, DETECTABLE_FAULTS)),
             "mean_delay_18": "mean delay_samples over the same faults, a fault "
             f"without detection counted as {MISSED_DELAY}",
             "mean_delay_detected": "mean delay_samples over every fault file "
@@ -794,7 +809,8 @@ def _markdown(result: dict[str, Any]) -> str:
             "",
             "| fault | " + " | ".join(best) + " | mean |",
             "| --- |" + " ---: |" * (len(best) + 1),
-            "| best delay | " + " | ".join(str(v) for v in best.values())
+            "| best delay | "
+            + " | ".join(str(v) for v in best.values())
             + f" | {bound['mean_delay_18']:.1f} |",
             "",
             "Faults " + ", ".join(map(str, bound["slow_faults"])) + " alone add "
@@ -803,7 +819,9 @@ def _markdown(result: dict[str, Any]) -> str:
     lines += ["", "## Published figures", ""]
     for source, entry in result["published"].items():
         if entry["obtained"]:
-            lines.append(f"- {source}: {entry['citation']} (read at {entry['found_at']}).")
+            lines.append(
+                f"- {source}: {entry['citation']} (read at {entry['found_at']})."
+            )
         else:
             lines.append(
                 f"- {source}: **not obtained**; no published number is shown "
@@ -821,7 +839,11 @@ def _fdr_chart(result: dict[str, Any]):
     import matplotlib.pyplot as plt
 
     methods = result["methods"]
-    shown = [m for m in ("pca_t2", "pca_q", "dpca_q", "cva_t2r", "recommended") if m in methods]
+    shown = [
+        m
+        for m in ("pca_t2", "pca_q", "dpca_q", "cva_t2r", "recommended")
+        if m in methods
+    ]
     faults = sorted({int(f) for m in methods.values() for f in m["fdr"]})
     fig, ax = plt.subplots(figsize=(11, 4))
     width = 0.8 / max(len(shown), 1)
@@ -847,8 +869,13 @@ def _tradeoff_chart(result: dict[str, Any]):
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
     curves = result["tradeoff"]
-    markers = {"recommended": "o", "pca_q": "s", "cva_mewma": "^",
-               "cva_ma_mewma": "v", "cva_mewma_states": "D"}
+    markers = {
+        "recommended": "o",
+        "pca_q": "s",
+        "cva_mewma": "^",
+        "cva_ma_mewma": "v",
+        "cva_mewma_states": "D",
+    }
     for number, (name, points) in enumerate(curves.items()):
         style = {"marker": markers.get(name, "x"), "color": f"C{number}", "label": name}
         left.plot(
@@ -878,7 +905,9 @@ def _tradeoff_chart(result: dict[str, Any]):
     return fig
 
 
-def write_outputs(result: dict[str, Any], out: str | Path, *, html: bool = True) -> list[Path]:
+def write_outputs(
+    result: dict[str, Any], out: str | Path, *, html: bool = True
+) -> list[Path]:
     """Write ``tep.json``, ``tep.md``, two PNG charts and (optionally) ``tep.html``.
 
     Parameters
@@ -923,19 +952,30 @@ def write_outputs(result: dict[str, Any], out: str | Path, *, html: bool = True)
         report = HtmlReport("Tennessee Eastman benchmark", subtitle="fitted on d00.dat")
         methods = result["methods"]
         table = pd.DataFrame(
-            {name: {**{f"fault {k}": v for k, v in m["fdr"].items()},
-                    "mean of 18": m["mean_fdr_18"], "FAR d00_te": m["far_d00_te"],
-                    "FAR 1-160": m["far_first160_mean"]}
-             for name, m in methods.items()}
+            {
+                name: {
+                    **{f"fault {k}": v for k, v in m["fdr"].items()},
+                    "mean of 18": m["mean_fdr_18"],
+                    "FAR d00_te": m["far_d00_te"],
+                    "FAR 1-160": m["far_first160_mean"],
+                }
+                for name, m in methods.items()
+            }
         )
         report.add_heading("Detection and false-alarm rates")
         report.add_table(table, caption="Rates as fractions.", float_format=".3f")
         delays = pd.DataFrame(
-            {name: {**{f"fault {k}": np.nan if v is None else v
-                       for k, v in m["delay_samples"].items()},
+            {
+                name: {
+                    **{
+                        f"fault {k}": np.nan if v is None else v
+                        for k, v in m["delay_samples"].items()
+                    },
                     "mean of 18": m["mean_delay_18"],
-                    "mean, detected": m["mean_delay_detected"]}
-             for name, m in methods.items()}
+                    "mean, detected": m["mean_delay_detected"],
+                }
+                for name, m in methods.items()
+            }
         )
         report.add_heading("Detection delay")
         report.add_table(
@@ -955,15 +995,17 @@ def write_outputs(result: dict[str, Any], out: str | Path, *, html: bool = True)
             rows = []
             for name, points in result["tradeoff"].items():
                 for p in points:
-                    rows.append({
-                        "design": name,
-                        "setting": p.get("quantile", p.get("confidence")),
-                        "mean FDR (18)": p["mean_fdr_18"],
-                        "FAR d00_te": p["far_d00_te"],
-                        "FAR 1-160": p["far_first160_mean"],
-                        "mean delay (18)": p["mean_delay_18"],
-                        "mean delay (detected)": p["mean_delay_detected"],
-                    })
+                    rows.append(
+                        {
+                            "design": name,
+                            "setting": p.get("quantile", p.get("confidence")),
+                            "mean FDR (18)": p["mean_fdr_18"],
+                            "FAR d00_te": p["far_d00_te"],
+                            "FAR 1-160": p["far_first160_mean"],
+                            "mean delay (18)": p["mean_delay_18"],
+                            "mean delay (detected)": p["mean_delay_detected"],
+                        }
+                    )
             report.add_heading("Trade-off")
             report.add_table(
                 pd.DataFrame(rows),

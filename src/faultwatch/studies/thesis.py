@@ -33,8 +33,8 @@ from ..wavelets import WaveletDenoiser
 
 __all__ = [
     "MethodTrace",
-    "comparison_notes",
     "ThesisSettings",
+    "comparison_notes",
     "fault_time_intervals",
     "run_thesis",
     "score_trace",
@@ -44,20 +44,48 @@ __all__ = [
 #: Thesis Table 5.1 as printed: experiment -> method -> (false alarm, missing data).
 #: ``None`` where the table has no "missing data" row (no fault).
 THESIS_TABLE_5_1: dict[str, dict[str, tuple[bool, bool | None]]] = {
-    "5.2.1-exp1": {"Q_alpha": (True, False), "T_alpha": (True, False),
-                   "T_comb": (False, True), "T_vsa": (False, False)},
-    "5.2.1-exp2": {"Q_alpha": (True, False), "T_alpha": (True, False),
-                   "T_comb": (False, True), "T_vsa": (False, False)},
-    "5.2.1-exp3": {"Q_alpha": (True, None), "T_alpha": (True, None),
-                   "T_comb": (False, None), "T_vsa": (False, None)},
-    "5.2.1-exp4": {"Q_alpha": (False, False), "T_alpha": (False, False),
-                   "T_comb": (False, True), "T_vsa": (False, False)},
-    "5.2.1-exp5": {"Q_alpha": (False, False), "T_alpha": (False, False),
-                   "T_comb": (False, True), "T_vsa": (False, False)},
-    "5.2.1-exp6": {"Q_alpha": (True, False), "T_alpha": (True, False),
-                   "T_comb": (False, True), "T_vsa": (False, False)},
-    "5.2.1-exp7": {"Q_alpha": (True, False), "T_alpha": (True, False),
-                   "T_comb": (False, True), "T_vsa": (False, False)},
+    "5.2.1-exp1": {
+        "Q_alpha": (True, False),
+        "T_alpha": (True, False),
+        "T_comb": (False, True),
+        "T_vsa": (False, False),
+    },
+    "5.2.1-exp2": {
+        "Q_alpha": (True, False),
+        "T_alpha": (True, False),
+        "T_comb": (False, True),
+        "T_vsa": (False, False),
+    },
+    "5.2.1-exp3": {
+        "Q_alpha": (True, None),
+        "T_alpha": (True, None),
+        "T_comb": (False, None),
+        "T_vsa": (False, None),
+    },
+    "5.2.1-exp4": {
+        "Q_alpha": (False, False),
+        "T_alpha": (False, False),
+        "T_comb": (False, True),
+        "T_vsa": (False, False),
+    },
+    "5.2.1-exp5": {
+        "Q_alpha": (False, False),
+        "T_alpha": (False, False),
+        "T_comb": (False, True),
+        "T_vsa": (False, False),
+    },
+    "5.2.1-exp6": {
+        "Q_alpha": (True, False),
+        "T_alpha": (True, False),
+        "T_comb": (False, True),
+        "T_vsa": (False, False),
+    },
+    "5.2.1-exp7": {
+        "Q_alpha": (True, False),
+        "T_alpha": (True, False),
+        "T_comb": (False, True),
+        "T_vsa": (False, False),
+    },
 }
 
 #: Thesis Table 5.2 (ISAS, "regulated by 10^3"), columns EXP1..EXP6 as printed.
@@ -140,7 +168,9 @@ class MethodTrace:
         }
 
 
-def fault_time_intervals(labels: dict[str, Any], duration: float) -> list[tuple[float, float]]:
+def fault_time_intervals(
+    labels: dict[str, Any], duration: float
+) -> list[tuple[float, float]]:
     """Union of the fault intervals of a run's labels, in seconds."""
     intervals = []
     for fault in labels.get("faults", []):
@@ -150,7 +180,9 @@ def fault_time_intervals(labels: dict[str, Any], duration: float) -> list[tuple[
     return merge_intervals(intervals)
 
 
-def transient_mask(time: np.ndarray, changes: Sequence[float], seconds: float) -> np.ndarray:
+def transient_mask(
+    time: np.ndarray, changes: Sequence[float], seconds: float
+) -> np.ndarray:
     """True within ``seconds`` after each operating-condition change."""
     mask = np.zeros(time.size, dtype=bool)
     for change in changes:
@@ -158,7 +190,9 @@ def transient_mask(time: np.ndarray, changes: Sequence[float], seconds: float) -
     return mask
 
 
-def _sample_intervals(time: np.ndarray, spans: list[tuple[float, float]]) -> list[tuple[int, int]]:
+def _sample_intervals(
+    time: np.ndarray, spans: list[tuple[float, float]]
+) -> list[tuple[int, int]]:
     end_time = time[-1] + (time[1] - time[0])
     clipped = [(s, min(e, end_time)) for s, e in spans if s < end_time]
     return time_intervals_to_samples(time, clipped) if clipped else []
@@ -170,7 +204,8 @@ def score_trace(
     labels: dict[str, Any],
     transient_seconds: float,
 ) -> dict[str, Any]:
-    """Metrics of one method on one run (see :func:`faultwatch.metrics.evaluate_alarms`).
+    """Metrics of one method on one run (see
+    :func:`faultwatch.metrics.evaluate_alarms`).
 
     Returns
     -------
@@ -182,7 +217,9 @@ def score_trace(
     """
     duration = float(time[-1] + (time[1] - time[0]))
     faults = _sample_intervals(time, fault_time_intervals(labels, duration))
-    transient = transient_mask(time, labels.get("operating_changes", []), transient_seconds)
+    transient = transient_mask(
+        time, labels.get("operating_changes", []), transient_seconds
+    )
     score = evaluate_alarms(trace.alarm, faults, time=time, transient=transient)
     fragments = np.asarray(score.fragments, dtype=int)
     delays = np.asarray(score.detection_delays, dtype=float)
@@ -195,8 +232,10 @@ def score_trace(
         "faults_missed": int(score.faults_missed),
         "fragments": int(fragments.max()) if fragments.size else None,
         "isas": float(score.isas),
-        "false_alarm": bool(score.n_false_alarm_events > 0 or (
-            score.false_alarm_rate is not None and score.false_alarm_rate > 0)),
+        "false_alarm": bool(
+            score.n_false_alarm_events > 0
+            or (score.false_alarm_rate is not None and score.false_alarm_rate > 0)
+        ),
         "missing_data": bool(fragments.max() > 1) if fragments.size else None,
     }
 
@@ -206,7 +245,7 @@ def _pca_columns(plant: str) -> list[str]:
 
 
 def _window(seconds: float, ts: float) -> int:
-    return max(2, int(round(seconds / ts)))
+    return max(2, round(seconds / ts))
 
 
 def pca_traces(
@@ -218,23 +257,38 @@ def pca_traces(
 ) -> tuple[dict[str, MethodTrace], PCAMonitor]:
     """Fit the thesis' PCA on ``train`` and evaluate ``methods`` on ``run``."""
     monitor = PCAMonitor(
-        n_components="cpv", cpv_target=settings.cpv_target, confidence=settings.confidence
+        n_components="cpv",
+        cpv_target=settings.cpv_target,
+        confidence=settings.confidence,
     ).fit(train)
     window = _window(settings.window_seconds, ts)
     t2, q = monitor.statistics(run)
     traces: dict[str, MethodTrace] = {}
 
-    def add(name: str, statistic: str, kind: str, values_t2=t2, values_q=q, model=monitor):
-        result = model.evaluate_statistics(values_t2, values_q, threshold=kind, window=window,
-                                           adaptive_confidence=settings.adaptive_confidence)
+    def add(
+        name: str, statistic: str, kind: str, values_t2=t2, values_q=q, model=monitor
+    ):
+        result = model.evaluate_statistics(
+            values_t2,
+            values_q,
+            threshold=kind,
+            window=window,
+            adaptive_confidence=settings.adaptive_confidence,
+        )
         if statistic == "t2":
-            traces[name] = MethodTrace(name, result.t2, result.t2_limit, result.alarm_t2)
+            traces[name] = MethodTrace(
+                name, result.t2, result.t2_limit, result.alarm_t2
+            )
         else:
             traces[name] = MethodTrace(name, result.q, result.q_limit, result.alarm_q)
 
     spec = {
-        "Q_alpha": ("q", "fixed"), "T_alpha": ("t2", "fixed"), "T_comb": ("t2", "combined"),
-        "T_vsa": ("t2", "vsa"), "Q_comb": ("q", "combined"), "Q_vsa": ("q", "vsa"),
+        "Q_alpha": ("q", "fixed"),
+        "T_alpha": ("t2", "fixed"),
+        "T_comb": ("t2", "combined"),
+        "T_vsa": ("t2", "vsa"),
+        "Q_comb": ("q", "combined"),
+        "Q_vsa": ("q", "vsa"),
     }
     for name in methods:
         if name in spec:
@@ -245,7 +299,8 @@ def pca_traces(
         clean_train = denoiser.fit_transform(train)
         clean_run = denoiser.transform(run)
         wavelet_monitor = PCAMonitor(
-            n_components="cpv", cpv_target=settings.cpv_target,
+            n_components="cpv",
+            cpv_target=settings.cpv_target,
             confidence=settings.confidence,
         ).fit(clean_train)
         t2w, qw = wavelet_monitor.statistics(clean_run)
@@ -253,27 +308,48 @@ def pca_traces(
     return traces, monitor
 
 
-def observer_traces(experiment: Any, settings: ThesisSettings, ts: float) -> dict[str, MethodTrace]:
-    """The thesis' 5.1 observer: residual of the speed against fixed and adaptive bands."""
-    from ..observers import adaptive_band, dc_motor_observer, fixed_band, residual_alarms
+def observer_traces(
+    experiment: Any, settings: ThesisSettings, ts: float
+) -> dict[str, MethodTrace]:
+    """The thesis' 5.1 observer: residual of the speed against fixed and adaptive
+    bands."""
+    from ..observers import (
+        adaptive_band,
+        dc_motor_observer,
+        fixed_band,
+        residual_alarms,
+    )
 
     def residual(run: pd.DataFrame) -> np.ndarray:
         observer = dc_motor_observer(6.0, ts=ts, x0="steady")
-        return np.asarray(observer.residuals(run["u_cmd"].to_numpy(),
-                                             run["speed"].to_numpy())).ravel()
+        return np.asarray(
+            observer.residuals(run["u_cmd"].to_numpy(), run["speed"].to_numpy())
+        ).ravel()
 
-    band = fixed_band(residual(experiment.training.data), margin=settings.observer_margin)
+    band = fixed_band(
+        residual(experiment.training.data), margin=settings.observer_margin
+    )
     r = residual(experiment.run.data)
     fixed_alarm = residual_alarms(r, band)
-    adaptive = adaptive_band(r, window=_window(settings.observer_window_seconds, ts),
-                             z=settings.observer_z, fallback=band)
+    adaptive = adaptive_band(
+        r,
+        window=_window(settings.observer_window_seconds, ts),
+        z=settings.observer_z,
+        fallback=band,
+    )
     adaptive_alarm = residual_alarms(r, adaptive)
     n = r.size
     return {
-        "observer_fixed": MethodTrace("observer_fixed", r, np.full(n, band[1]), fixed_alarm,
-                                      lower=np.full(n, band[0])),
-        "observer_adaptive": MethodTrace("observer_adaptive", r, adaptive.upper, adaptive_alarm,
-                                         lower=adaptive.lower),
+        "observer_fixed": MethodTrace(
+            "observer_fixed",
+            r,
+            np.full(n, band[1]),
+            fixed_alarm,
+            lower=np.full(n, band[0]),
+        ),
+        "observer_adaptive": MethodTrace(
+            "observer_adaptive", r, adaptive.upper, adaptive_alarm, lower=adaptive.lower
+        ),
     }
 
 
@@ -290,15 +366,31 @@ def _observer_figure(time, run, traces, spans, title):
     axes[1].plot(time, r, lw=0.6, color="black", label="residual r = y - ŷ")
     for name, style in (("observer_fixed", "--"), ("observer_adaptive", ":")):
         trace = traces[name]
-        axes[1].plot(time, trace.threshold, style, color="tab:red", lw=0.9,
-                     label=METHOD_LABELS[name])
+        axes[1].plot(
+            time,
+            trace.threshold,
+            style,
+            color="tab:red",
+            lw=0.9,
+            label=METHOD_LABELS[name],
+        )
         axes[1].plot(time, trace.lower, style, color="tab:red", lw=0.9)
     axes[1].set_ylabel("residual [rpm]")
     axes[1].legend(loc="upper left", fontsize=7)
-    axes[2].step(time, traces["observer_fixed"].alarm.astype(int), where="post", lw=0.8,
-                 label="alarm, fixed band")
-    axes[2].step(time, traces["observer_adaptive"].alarm.astype(int) * 0.5, where="post",
-                 lw=0.8, label="alarm, adaptive band (×0.5)")
+    axes[2].step(
+        time,
+        traces["observer_fixed"].alarm.astype(int),
+        where="post",
+        lw=0.8,
+        label="alarm, fixed band",
+    )
+    axes[2].step(
+        time,
+        traces["observer_adaptive"].alarm.astype(int) * 0.5,
+        where="post",
+        lw=0.8,
+        label="alarm, adaptive band (×0.5)",
+    )
     axes[2].set_ylabel("alarm")
     axes[2].set_xlabel("time [s]")
     axes[2].legend(loc="upper left", fontsize=7)
@@ -318,16 +410,24 @@ def _table_5_1(scores: dict[str, dict[str, dict[str, Any]]]) -> pd.DataFrame:
             ours = scores[name][method]
             fa = ours["false_alarm"]
             md = ours["missing_data"]
-            rows.append({
-                "experiment": name,
-                "method": method,
-                "false_alarm": "False Alarm" if fa else "No False Alarm",
-                "missing_data": "" if md is None else ("Missing Data" if md else "No Missing Data"),
-                "thesis_false_alarm": "False Alarm" if t_false else "No False Alarm",
-                "thesis_missing_data": "" if t_missing is None else (
-                    "Missing Data" if t_missing else "No Missing Data"),
-                "agrees": (fa == t_false) and (t_missing is None or md == t_missing),
-            })
+            rows.append(
+                {
+                    "experiment": name,
+                    "method": method,
+                    "false_alarm": "False Alarm" if fa else "No False Alarm",
+                    "missing_data": ""
+                    if md is None
+                    else ("Missing Data" if md else "No Missing Data"),
+                    "thesis_false_alarm": "False Alarm"
+                    if t_false
+                    else "No False Alarm",
+                    "thesis_missing_data": ""
+                    if t_missing is None
+                    else ("Missing Data" if t_missing else "No Missing Data"),
+                    "agrees": (fa == t_false)
+                    and (t_missing is None or md == t_missing),
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -336,11 +436,17 @@ def _table_5_2(scores: dict[str, dict[str, dict[str, Any]]]) -> pd.DataFrame:
     for name in [n for n in scores if n.startswith("5.2.2-")]:
         for method in METHODS_522:
             isas = scores[name][method]["isas"]
-            row = {"experiment": name, "method": method, "isas_samples": isas,
-                   "isas_e3": isas / 1e3}
+            row = {
+                "experiment": name,
+                "method": method,
+                "isas_samples": isas,
+                "isas_e3": isas / 1e3,
+            }
             if name in TABLE_5_2_EXPERIMENTS:
                 row["thesis_column"] = f"EXP{TABLE_5_2_EXPERIMENTS.index(name) + 1}"
-                row["thesis_isas_e3"] = THESIS_TABLE_5_2[method][TABLE_5_2_EXPERIMENTS.index(name)]
+                row["thesis_isas_e3"] = THESIS_TABLE_5_2[method][
+                    TABLE_5_2_EXPERIMENTS.index(name)
+                ]
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -387,30 +493,51 @@ def run_thesis(
     chosen = list(EXPERIMENT_NAMES if names is None else names)
     report = HtmlReport(
         "faultwatch: the thesis' experiments re-run on simulated plants",
-        subtitle="Chapter 5: observer-based detection (5.1), variance-sensitive adaptive "
-        "threshold PCA (5.2.1), wavelet-based combined PCA (5.2.2)",
+        subtitle="Chapter 5: observer-based detection (5.1), variance-sensitive "
+        "adaptive threshold PCA (5.2.1), wavelet-based combined PCA (5.2.2)",
     )
     report.add_heading("Settings", 2)
     report.add_paragraph(
         "Every method is implemented as the thesis describes it and run with the "
         "settings below; nothing was tuned to make the thesis' claims come out. "
-        "The plants are simulated from the thesis' equations (docs/plants.md). Training "
-        "data: a fault-free steady-state run at each experiment's nominal operating "
-        "point. PCA variables: speed and current (motor) or level and flow (tank); one "
-        "component by CPV as in the thesis. Thresholds are causal: the adaptive ones "
-        "use a moving window ending at the current sample."
+        "The plants are simulated from the thesis' equations (docs/plants.md). "
+        "Training data: a fault-free steady-state run at each experiment's nominal "
+        "operating point. PCA variables: speed and current (motor) or level and flow "
+        "(tank); one component by CPV as in the thesis. Thresholds are causal: the "
+        "adaptive ones use a moving window ending at the current sample."
     )
-    report.add_table(pd.DataFrame(
-        {"setting": ["fixed-limit confidence", "adaptive confidence (z)", "window",
-                     "CPV target", "transient = within", "observer band margin",
-                     "observer adaptive band", "seed", "time scale"],
-         "value": [f"{settings.confidence:g}",
-                   f"{settings.adaptive_confidence:g} (z = {adaptive_z(settings.adaptive_confidence):.3f})",
-                   f"{settings.window_seconds:g} s", f"{settings.cpv_target:g}",
-                   "1 s (motor), 25 s (tank) after an operating change",
-                   f"{settings.observer_margin:g} × fault-free extremes",
-                   f"{settings.observer_window_seconds:g} s window, ± {settings.observer_z:g} σ",
-                   str(seed), f"{scale:g}"]}), caption="Settings", index=False)
+    report.add_table(
+        pd.DataFrame(
+            {
+                "setting": [
+                    "fixed-limit confidence",
+                    "adaptive confidence (z)",
+                    "window",
+                    "CPV target",
+                    "transient = within",
+                    "observer band margin",
+                    "observer adaptive band",
+                    "seed",
+                    "time scale",
+                ],
+                "value": [
+                    f"{settings.confidence:g}",
+                    f"{settings.adaptive_confidence:g} (z = "
+                    f"{adaptive_z(settings.adaptive_confidence):.3f})",
+                    f"{settings.window_seconds:g} s",
+                    f"{settings.cpv_target:g}",
+                    "1 s (motor), 25 s (tank) after an operating change",
+                    f"{settings.observer_margin:g} × fault-free extremes",
+                    f"{settings.observer_window_seconds:g} s window, ± "
+                    f"{settings.observer_z:g} σ",
+                    str(seed),
+                    f"{scale:g}",
+                ],
+            }
+        ),
+        caption="Settings",
+        index=False,
+    )
 
     scores: dict[str, dict[str, dict[str, Any]]] = {}
     metric_rows = []
@@ -432,52 +559,101 @@ def run_thesis(
         else:
             methods = METHODS_521 if name.startswith("5.2.1") else METHODS_522
             columns = _pca_columns(plant)
-            traces, monitor = pca_traces(train[columns], run[columns], methods, settings, ts)
+            traces, monitor = pca_traces(
+                train[columns], run[columns], methods, settings, ts
+            )
         scores[name] = {}
         for method in methods:
-            metrics = score_trace(traces[method], time, labels, settings.transient_seconds[plant])
+            metrics = score_trace(
+                traces[method], time, labels, settings.transient_seconds[plant]
+            )
             scores[name][method] = metrics
-            metric_rows.append({"experiment": name, "section": experiment.section,
-                                "title": experiment.title, "method": method, **metrics})
+            metric_rows.append(
+                {
+                    "experiment": name,
+                    "section": experiment.section,
+                    "title": experiment.title,
+                    "method": method,
+                    **metrics,
+                }
+            )
         # report section
         report.add_heading(f"{name}: {experiment.title}", 2)
         report.add_paragraph(experiment.description)
         signal_columns = [c for c in run.columns if c != "time"]
-        fig = signals_plot(time, {c: run[c].to_numpy() for c in signal_columns},
-                           fault_intervals=spans, title=f"{name}: measured signals and commands")
-        report.add_figure(fig, caption=f"{name}: signals (fault intervals shaded)",
-                          png_path=charts / f"{name}_signals.png")
+        fig = signals_plot(
+            time,
+            {c: run[c].to_numpy() for c in signal_columns},
+            fault_intervals=spans,
+            title=f"{name}: measured signals and commands",
+        )
+        report.add_figure(
+            fig,
+            caption=f"{name}: signals (fault intervals shaded)",
+            png_path=charts / f"{name}_signals.png",
+        )
         if name.startswith("5.1"):
-            fig = _observer_figure(time, run, traces, spans, f"{name}: observer residual")
+            fig = _observer_figure(
+                time, run, traces, spans, f"{name}: observer residual"
+            )
         else:
-            fig = monitoring_grid(time, [traces[m].panel() for m in methods],
-                                  fault_intervals=spans, log_scale=True,
-                                  title=f"{name}: statistic and threshold (left), alarm (right)")
-        report.add_figure(fig, caption=f"{name}: monitoring charts",
-                          png_path=charts / f"{name}_monitoring.png")
+            fig = monitoring_grid(
+                time,
+                [traces[m].panel() for m in methods],
+                fault_intervals=spans,
+                log_scale=True,
+                title=f"{name}: statistic and threshold (left), alarm (right)",
+            )
+        report.add_figure(
+            fig,
+            caption=f"{name}: monitoring charts",
+            png_path=charts / f"{name}_monitoring.png",
+        )
         table = pd.DataFrame(
-            [{"method": m, **{k: v for k, v in scores[name][m].items()}} for m in methods])
+            [
+                {"method": m, **{k: v for k, v in scores[name][m].items()}}
+                for m in methods
+            ]
+        )
         report.add_table(table, caption=f"{name}: measured metrics", index=False)
         if not name.startswith("5.1") and not scree_done:
-            fig = scree_plot(monitor.eigenvalues_, n_components=monitor.n_components_,
-                             cpv_target=100 * settings.cpv_target)
-            report.add_figure(fig, caption=f"Scree plot of the PCA model of {name}: "
-                              f"{monitor.n_components_} component(s), CPV "
-                              f"{100 * monitor.cpv_[monitor.n_components_ - 1]:.1f} %",
-                              png_path=charts / "scree.png")
+            fig = scree_plot(
+                monitor.eigenvalues_,
+                n_components=monitor.n_components_,
+                cpv_target=100 * settings.cpv_target,
+            )
+            report.add_figure(
+                fig,
+                caption=f"Scree plot of the PCA model of {name}: "
+                f"{monitor.n_components_} component(s), CPV "
+                f"{100 * monitor.cpv_[monitor.n_components_ - 1]:.1f} %",
+                png_path=charts / "scree.png",
+            )
             scree_done = True
-        if not contribution_done and labels.get("faults") and not name.startswith("5.1"):
+        if (
+            not contribution_done
+            and labels.get("faults")
+            and not name.startswith("5.1")
+        ):
             from ..contributions import mean_contributions, reconstruction_contributions
 
             start, end = spans[0]
             rows = (time >= start) & (time < end)
             Z, P, lam = monitor.contribution_inputs(run[columns], rows)
-            values = mean_contributions(reconstruction_contributions(Z, P, lam, index="spe"))
-            fig = contribution_bars(np.asarray(values), columns,
-                                    title=f"{name}: reconstruction-based Q contributions "
-                                    f"over the fault ({start:g}–{end:g} s)")
-            report.add_figure(fig, caption=f"{name}: which variable is to blame",
-                              png_path=charts / "contributions.png")
+            values = mean_contributions(
+                reconstruction_contributions(Z, P, lam, index="spe")
+            )
+            fig = contribution_bars(
+                np.asarray(values),
+                columns,
+                title=f"{name}: reconstruction-based Q contributions "
+                f"over the fault ({start:g}–{end:g} s)",
+            )
+            report.add_figure(
+                fig,
+                caption=f"{name}: which variable is to blame",
+                png_path=charts / "contributions.png",
+            )
             contribution_done = True
 
     metrics_frame = pd.DataFrame(metric_rows)
@@ -493,34 +669,49 @@ def run_thesis(
     metrics_frame.to_csv(paths["metrics"], index=False)
     table_5_1.to_csv(paths["table_5_1"], index=False)
     table_5_2.to_csv(paths["table_5_2"], index=False)
-    paths["settings"].write_text(json.dumps(
-        {"scale": scale, "seed": seed, "experiments": chosen,
-         **{k: v for k, v in vars(settings).items()}}, indent=2))
+    paths["settings"].write_text(
+        json.dumps(
+            {
+                "scale": scale,
+                "seed": seed,
+                "experiments": chosen,
+                **{k: v for k, v in vars(settings).items()},
+            },
+            indent=2,
+        )
+    )
     _add_comparison(report, table_5_1, table_5_2, metrics_frame)
     report.write(paths["report"])
     progress(f"done in {_time.perf_counter() - started:.1f} s")
     return paths
 
 
-def _add_comparison(report, table_5_1: pd.DataFrame, table_5_2: pd.DataFrame,
-                    metrics: pd.DataFrame) -> None:
+def _add_comparison(
+    report, table_5_1: pd.DataFrame, table_5_2: pd.DataFrame, metrics: pd.DataFrame
+) -> None:
     report.add_heading("Comparison with the thesis", 2)
     if len(table_5_1):
         agree = int(table_5_1["agrees"].sum())
         report.add_paragraph(
-            f"Table 5.1 rebuilt from measured alarms: {agree} of {len(table_5_1)} cells "
-            "agree with the thesis. 'False alarm' = any alarm outside the fault "
-            "intervals; 'missing data' = more than one alarm fragment inside a fault.")
-        report.add_table(table_5_1, caption="Table 5.1, ours beside the thesis'", index=False)
+            f"Table 5.1 rebuilt from measured alarms: {agree} of {len(table_5_1)} "
+            "cells agree with the thesis. 'False alarm' = any alarm outside the fault "
+            "intervals; 'missing data' = more than one alarm fragment inside a fault."
+        )
+        report.add_table(
+            table_5_1, caption="Table 5.1, ours beside the thesis'", index=False
+        )
     if len(table_5_2):
         report.add_paragraph(
-            "Table 5.2: ISAS (5.1) = Σ z(n)² of the 0/1 alarm signal, i.e. the number of "
-            "alarmed samples; divided by 10³ to compare with the thesis' units. The "
-            "thesis' values cannot be counts of a 0/1 alarm (1.7423 × 10³ is not whole, "
-            "and a 0.25 s fault at 5 ms holds 50 samples), and it does not say which of "
-            "its experiments the six columns are: we read them as the closed-loop tests "
-            "4–9. Compare orders and rankings, not values.")
-        report.add_table(table_5_2, caption="Table 5.2, ours beside the thesis'", index=False)
+            "Table 5.2: ISAS (5.1) = Σ z(n)² of the 0/1 alarm signal, i.e. the number "
+            "of alarmed samples; divided by 10³ to compare with the thesis' units. The "
+            "thesis' values cannot be counts of a 0/1 alarm (1.7423 × 10³ is not "
+            "whole, and a 0.25 s fault at 5 ms holds 50 samples), and it does not say "
+            "which of its experiments the six columns are: we read them as the "
+            "closed-loop tests 4–9. Compare orders and rankings, not values."
+        )
+        report.add_table(
+            table_5_2, caption="Table 5.2, ours beside the thesis'", index=False
+        )
     for heading, text in comparison_notes(table_5_1, metrics):
         report.add_heading(heading, 3)
         report.add_paragraph(text)
@@ -538,9 +729,14 @@ def comparison_notes(
         else:
             parts = []
             for _, row in differing.iterrows():
-                ours = ", ".join(x for x in (row["false_alarm"], row["missing_data"]) if x)
+                ours = ", ".join(
+                    x for x in (row["false_alarm"], row["missing_data"]) if x
+                )
                 theirs = ", ".join(
-                    x for x in (row["thesis_false_alarm"], row["thesis_missing_data"]) if x)
+                    x
+                    for x in (row["thesis_false_alarm"], row["thesis_missing_data"])
+                    if x
+                )
                 parts.append(f"{row['method']}: ours {ours}; thesis {theirs}")
             text = "Differs from Table 5.1 — " + "; ".join(parts) + "."
         notes.append((f"{name}", text))
@@ -548,34 +744,47 @@ def comparison_notes(
     if len(faulty):
         rates = faulty.groupby("method")["detection_rate"].mean()
         summary = ", ".join(f"{m} {100 * r:.0f} %" for m, r in rates.items())
-        notes.append(("Detection rates over all faulty runs", f"Mean share of fault samples "
-                      f"alarmed: {summary}."))
-    notes.append((
-        "Why the fixed limits raise false alarms in transients",
-        "The model is trained on steady-state data, as in the thesis. A set-point or "
-        "input change moves speed and current (or level and flow) far outside the "
-        "training cloud, so T² and Q exceed T_α and Q_α for as long as the transient "
-        "lasts. This agrees with the thesis: fixed limits do not suit variable set-points.",
-    ))
-    notes.append((
-        "What a causal moving window does when a fault persists",
-        "T_adp = μ + zσ over the last window includes the faulty samples. When a fault "
-        "raises T² and stays, the window fills with faulty values within one window "
-        "length, μ rises to the faulty level and the threshold follows the statistic: "
-        "the alarm drops out while the fault goes on (the thesis' 'missing data', for "
-        "T_comb). T_comb = max(T_α, T_adp) cannot prevent it, since T_adp is then far "
-        "above T_α. The variance-sensitive rule only changes the branch σ ≥ μ, where it "
-        "uses μ(1+z) ≤ μ + zσ: right after an abrupt onset σ is large and the lower "
-        "threshold keeps the alarm a little longer, but once the window holds only "
-        "faulty samples σ < μ and T_vsa equals T_comb. Faults shorter than about one "
-        "window are therefore reported without gaps by both, longer ones are not — "
-        "see the detection rates above. The same holds for Q.",
-    ))
-    notes.append((
-        "Wavelet de-noising",
-        "Offline de-noising (the whole record, as in the thesis) lowers the noise in "
-        "T², which narrows the adaptive threshold; it cannot stop the window from "
-        "learning a persistent fault, and it is non-causal, so it cannot run online as "
-        "is (faultwatch.wavelets.CausalWaveletDenoiser is the online form).",
-    ))
+        notes.append(
+            (
+                "Detection rates over all faulty runs",
+                f"Mean share of fault samples alarmed: {summary}.",
+            )
+        )
+    notes.append(
+        (
+            "Why the fixed limits raise false alarms in transients",
+            "The model is trained on steady-state data, as in the thesis. A set-point "
+            "or input change moves speed and current (or level and flow) far outside "
+            "the training cloud, so T² and Q exceed T_α and Q_α for as long as the "
+            "transient lasts. This agrees with the thesis: fixed limits do not suit "
+            "variable set-points.",
+        )
+    )
+    notes.append(
+        (
+            "What a causal moving window does when a fault persists",
+            "T_adp = μ + zσ over the last window includes the faulty samples. When a "
+            "fault raises T² and stays, the window fills with faulty values within "
+            "one window length, μ rises to the faulty level and the threshold follows "
+            "the statistic: the alarm drops out while the fault goes on (the thesis' "
+            "'missing data', for T_comb). T_comb = max(T_α, T_adp) cannot prevent it, "
+            "since T_adp is then far above T_α. The variance-sensitive rule only "
+            "changes the branch σ ≥ μ, where it uses μ(1+z) ≤ μ + zσ: right after an "
+            "abrupt onset σ is large and the lower threshold keeps the alarm a little "
+            "longer, but once the window holds only faulty samples σ < μ and T_vsa "
+            "equals T_comb. Faults shorter than about one window are therefore "
+            "reported without gaps by both, longer ones are not — see the detection "
+            "rates above. The same holds for Q.",
+        )
+    )
+    notes.append(
+        (
+            "Wavelet de-noising",
+            "Offline de-noising (the whole record, as in the thesis) lowers the noise "
+            "in T², which narrows the adaptive threshold; it cannot stop the window "
+            "from learning a persistent fault, and it is non-causal, so it cannot run "
+            "online as is (faultwatch.wavelets.CausalWaveletDenoiser is the online "
+            "form).",
+        )
+    )
     return notes
