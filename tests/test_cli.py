@@ -255,7 +255,11 @@ def test_subprocess_exit_code_and_one_line(tmp_path):
     assert "Traceback" not in completed.stderr
 
 
-def test_recommended_detector_through_the_cli(tmp_path, capsys):
+@pytest.mark.parametrize(
+    ("method", "kind"), [(None, "KalmanMonitor"), ("residual", "ResidualMonitor")]
+)
+def test_command_driven_detectors_through_the_cli(method, kind, tmp_path, capsys):
+    """With --commands the default is the Kalman detector; the residual one by name."""
     from faultwatch import plants as P
     from faultwatch.studies.suite import training_runs
 
@@ -266,22 +270,11 @@ def test_recommended_detector_through_the_cli(tmp_path, capsys):
         run.data.to_csv(path, index=False)
         paths.append(str(path))
     model = tmp_path / "model.json"
-    assert (
-        main(
-            [
-                "fit",
-                *paths,
-                "--commands",
-                "u_cmd",
-                "--exclude",
-                "setpoint",
-                "-o",
-                str(model),
-            ]
-        )
-        == 0
-    )
-    assert "residual detector" in capsys.readouterr().out
+    chosen = [] if method is None else ["--method", method]
+    argv = ["fit", *paths, "--commands", "u_cmd", "--exclude", "setpoint", *chosen]
+    assert main([*argv, "-o", str(model)]) == 0
+    assert kind in capsys.readouterr().out or method == "residual"
+    assert json.loads(model.read_text())["kind"] == kind
     test = P.simulate(
         P.DCMotor(),
         10.0,
@@ -295,13 +288,11 @@ def test_recommended_detector_through_the_cli(tmp_path, capsys):
     out = tmp_path / "out.csv"
     assert main(["monitor", str(model), str(data), "-o", str(out)]) == 0
     results = pd.read_csv(out)
-    assert {"time", "t2", "t2_limit", "q", "q_limit", "alarm", "blame_speed"} <= set(
-        results
-    )
+    assert {"time", "alarm", "blame_speed"} <= set(results)
     assert results["alarm"][:900].mean() < 0.01
     assert results["alarm"][1000:].mean() > 0.95
     assert main(["contributions", str(model), str(data), "--rows", "1000:2000"]) == 0
-    assert "do not apply to a ResidualMonitor" in _run_error(
+    assert f"do not apply to a {kind}" in _run_error(
         ["monitor", str(model), str(data), "-o", str(out), "--threshold", "vsa"], capsys
     )
 

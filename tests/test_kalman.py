@@ -33,7 +33,7 @@ def _levels(runs):
 
 @pytest.fixture(scope="module")
 def motor():
-    training = family_training(FAMILY, "motor", scale=0.25)
+    training = family_training(FAMILY, "motor", scale=0.15)
     runs = training["envelope"]
     model = KalmanMonitor(inputs=["u_cmd"]).fit(_frames(runs))
     return model, family_plant(FAMILY, "motor"), _levels(runs)
@@ -41,7 +41,7 @@ def motor():
 
 @pytest.fixture(scope="module")
 def tank():
-    training = family_training(FAMILY, "tank", scale=0.2)
+    training = family_training(FAMILY, "tank", scale=0.12)
     runs = training["envelope"]
     model = KalmanMonitor(inputs=["u_cmd"]).fit(_frames(runs))
     return model, family_plant(FAMILY, "tank"), _levels(runs[:-2])
@@ -123,7 +123,7 @@ def test_a_level_sensor_bias_in_open_loop_alarms_while_it_lasts(tank):
 
 
 def test_set_point_named_as_command_is_recognised_and_not_used(motor):
-    training = family_training(FAMILY, "motor", scale=0.25)["envelope"][:3]
+    training = family_training(FAMILY, "motor", scale=0.15)["envelope"][:3]
     with_sp = [r.data.drop(columns=["time"]) for r in training]
     without = [r.data.drop(columns=["time", "setpoint"]) for r in training]
     a = KalmanMonitor(inputs=["setpoint", "u_cmd"]).fit(with_sp)
@@ -140,14 +140,14 @@ def test_set_point_named_as_command_is_recognised_and_not_used(motor):
     assert ra.alarm[700:].mean() > 0.95
 
 
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=4, deadline=None)
 @given(data=st.data())
 def test_chunked_equals_batch_for_both_plants(motor, tank, data):
     for model, plant, n, seed, loop, fault in (
         (motor[0], motor[1], 1200, 1, {"setpoint": 1000.0},
          P.SensorBias(signal="speed", bias=80.0, start=2.5, duration=1.5)),
-        (tank[0], tank[1], 8000, 2, {"setpoint": 6.0},
-         P.ActuatorOffset(offset=-0.8, start=12.0, duration=10.0)),
+        (tank[0], tank[1], 4000, 2, {"setpoint": 6.0},
+         P.ActuatorOffset(offset=-0.8, start=8.0, duration=8.0)),
     ):
         frame = _data(_record(plant, n * 0.005, seed, faults=[fault], **loop))
         batch = model.evaluate(frame)

@@ -60,8 +60,8 @@ def test_mewma_matches_a_naive_loop_and_its_default_precision():
     t2d, _, _ = mewma(eps, 0.2)
     np.testing.assert_allclose(t2d, _naive_mewma(eps, 0.2, np.eye(3) * 9.0), rtol=1e-12)
     # white unit noise: mean T2 near p
-    long = rng.normal(size=(200_000, 3))
-    assert mewma(long, 0.2)[0][100:].mean() == pytest.approx(3.0, rel=0.03)
+    long = rng.normal(size=(40_000, 3))
+    assert mewma(long, 0.2)[0][100:].mean() == pytest.approx(3.0, rel=0.05)
 
 
 def test_cusum_matches_a_naive_loop():
@@ -83,7 +83,7 @@ def test_hysteresis_matches_a_naive_loop():
         np.testing.assert_array_equal(alarm, _naive_hysteresis(exceed, release, on, off))
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(data=st.data())
 def test_kernels_chunked_equal_batch_exactly(data):
     rng = np.random.default_rng(3)

@@ -551,19 +551,14 @@ class KalmanMonitor(Detector):
 
     # -- columns ----------------------------------------------------------------
     def _split_fit(self, frame: pd.DataFrame) -> tuple[list[str], list[str]]:
+        """The commands present in a training run, and its outputs."""
         columns = [str(c) for c in frame.columns]
         inputs = [str(c) for c in self.inputs]
-        missing = [c for c in inputs if c not in columns]
-        if missing:
-            raise DataError(
-                f"Command column(s) {missing} not in the data (columns: {columns}). "
-                "Name the commanded inputs with --commands."
-            )
         excluded = set(map(str, self.exclude)) - set(inputs)
         outputs = [c for c in columns if c not in inputs and c not in excluded]
         if not outputs:
             raise DataError("No measured outputs left to monitor besides the commands.")
-        return inputs, outputs
+        return [c for c in inputs if c in columns], outputs
 
     def _arrays(self, X: object) -> tuple[np.ndarray, np.ndarray, pd.Index | None]:
         """Commands and outputs of a record in model column order."""
@@ -577,6 +572,9 @@ class KalmanMonitor(Detector):
             index = None
         elif isinstance(X, pd.DataFrame):
             columns = [str(c) for c in X.columns]
+            if any(c not in columns for c in self.references_):
+                X = X.assign(**{c: 0.0 for c in self.references_ if c not in columns})
+                columns = [str(c) for c in X.columns]
             missing = [c for c in names if c not in columns]
             if missing:
                 raise DataError(
@@ -603,6 +601,13 @@ class KalmanMonitor(Detector):
         """Variables the model reads: the commands, then the outputs."""
         self.check_fitted()
         return np.asarray([*self.inputs_, *self.outputs_], dtype=object)
+
+    @property
+    def optional_variables_(self) -> list[str]:
+        """Variables a record may lack: the recognised set-points (never used to
+        predict; ``evaluate`` fills them in when absent)."""
+        self.check_fitted()
+        return list(self.references_)
 
     def blame_names(self) -> list[str]:
         """Blame is per monitored output."""
@@ -696,16 +701,21 @@ class KalmanMonitor(Detector):
         if float(self.protect) <= 0:
             raise DataError(f"protect must be > 0; got {self.protect}.")
 
-    def _references(self, u: np.ndarray, y: np.ndarray) -> list[int]:
-        """Indices of commands that an output tracks (set-points)."""
+    def _references(self, runs) -> list[int]:
+        """Indices of commands that an output tracks (set-points), judged on the runs
+        that have them: piecewise constant, and some output stays within 2 % of its
+        range of the command on the median sample."""
         refs = []
-        for i in range(u.shape[1]):
-            steps = np.mean(np.diff(u[:, i]) != 0) if u.shape[0] > 1 else 1.0
+        for i in range(len(self.inputs_)):
+            rows = [k for k in range(len(runs)) if self._has[k, i]]
+            u = np.concatenate([runs[k][0][:, i] for k in rows])
+            y = np.vstack([runs[k][1] for k in rows])
+            steps = np.mean(np.diff(u) != 0) if u.size > 1 else 1.0
             if steps > 0.05:
                 continue
             for j in range(y.shape[1]):
                 span = np.quantile(y[:, j], 0.99) - np.quantile(y[:, j], 0.01)
-                if span > 0 and np.median(np.abs(y[:, j] - u[:, i])) <= 0.02 * span:
+                if span > 0 and np.median(np.abs(y[:, j] - u)) <= 0.02 * span:
                     refs.append(i)
                     break
         return refs
@@ -751,19 +761,36 @@ class KalmanMonitor(Detector):
         frames = as_runs(X)
         if not all(isinstance(f, pd.DataFrame) for f in frames):
             raise DataError("KalmanMonitor needs DataFrames (named columns) to fit.")
-        inputs, outputs = self._split_fit(frames[0])
+        inputs = [str(c) for c in self.inputs]
+        present, outputs = self._split_fit(frames[0])
+        seen = set(present)
         for frame in frames[1:]:
-            if self._split_fit(frame)[1] != outputs:
+            have, cols = self._split_fit(frame)
+            if cols != outputs:
                 raise DataError("All training runs must have the same columns.")
+            seen |= set(have)
+        missing = [c for c in inputs if c not in seen]
+        if missing:
+            columns = [str(c) for c in frames[0].columns]
+            raise DataError(
+                f"Command column(s) {missing} not in the data (columns: {columns}). "
+                "Name the commanded inputs with --commands."
+            )
         self.inputs_, self.outputs_ = inputs, outputs
-        runs = []
+        runs, has = [], []
         for frame in frames:
             cols = [str(c) for c in frame.columns]
             f = frame.copy()
             f.columns = cols
-            arr = check_array(frame_to_array(f[[*inputs, *outputs]]), name="training run",
-                              feature_names=[*inputs, *outputs], min_samples=50)
-            runs.append((arr[:, : len(inputs)], arr[:, len(inputs):]))
+            here = [c for c in inputs if c in cols]
+            arr = check_array(frame_to_array(f[[*here, *outputs]]), name="training run",
+                              feature_names=[*here, *outputs], min_samples=50)
+            u = np.zeros((arr.shape[0], len(inputs)))  # an absent command reads 0
+            for k, c in enumerate(here):
+                u[:, inputs.index(c)] = arr[:, k]
+            runs.append((u, arr[:, len(here):]))
+            has.append([c in cols for c in inputs])
+        self._has = np.asarray(has, dtype=bool)
         u_all = np.vstack([r[0] for r in runs])
         y_all = np.vstack([r[1] for r in runs])
         constant = [name for name, sd in zip(outputs, y_all.std(axis=0), strict=True)
@@ -771,8 +798,15 @@ class KalmanMonitor(Detector):
         if constant:
             raise DataError(f"Output column(s) {constant} are constant in the training "
                             "data; leave them out with --exclude.")
-        refs = self._references(u_all, y_all)
+        refs = self._references(runs)
         plant = [i for i in range(len(inputs)) if i not in refs] or list(range(len(inputs)))
+        absent = [inputs[i] for i in plant if not self._has[:, i].all()]
+        if absent:
+            raise DataError(
+                f"Command column(s) {absent} are missing from some training runs; only a "
+                "set-point (a command an output tracks) may be absent."
+            )
+        del self._has
         self.references_ = [inputs[i] for i in refs if i not in plant]
         self.plant_index_ = np.asarray(plant, dtype=int)
         self.plant_inputs_ = [inputs[i] for i in plant]

@@ -36,7 +36,7 @@ __all__ = ["add_parser"]
 
 #: The detector ``fit`` chooses when ``--method`` is not given, with and without
 #: ``--commands`` (see docs/detector.md for how each default was chosen).
-DEFAULT_METHOD_WITH_COMMANDS = "residual"
+DEFAULT_METHOD_WITH_COMMANDS = "kalman"
 DEFAULT_METHOD_WITHOUT_COMMANDS = "drift"
 
 #: CLI options that set a detector parameter of the same meaning, where the

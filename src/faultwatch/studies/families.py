@@ -350,7 +350,7 @@ def family_scenarios(family: Family, plant: str, *, quick: bool = False) -> list
     add("coldstart", "closed", P.constant(float(levels[len(levels) // 2])), initial="rest",
         length=10.0 if motor else 200.0, description="start-up from rest")
     if quick:
-        keep = {0, 3, 5, len(out) - 5, len(out) - 2}
+        keep = {5, len(out) - 5, len(out) - 2}
         out = [s for i, s in enumerate(out) if i in keep]
     return out
 
@@ -507,7 +507,7 @@ def run_families(
     for family in families:
         for plant in plants:
             progress(f"[{family.name}/{plant}] training runs")
-            training = family_training(family, plant, scale=0.25 if quick else 1.0)
+            training = family_training(family, plant, scale=0.1 if quick else 1.0)
             models: dict[tuple[str, str], Any] = {}
             for detector in detectors:
                 for setting in trainings:
@@ -545,3 +545,30 @@ def run_families(
     return {"table": table, "rows": rows, "csv": out / "families.csv",
             "json": out / "families.json", "chart": out / "families.png",
             "runs": out / "families_runs.csv"}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m faultwatch.studies.families OUT [--detectors kalman,residual]``."""
+    import argparse
+    import time
+
+    parser = argparse.ArgumentParser(prog="python -m faultwatch.studies.families",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("out", help="output folder")
+    parser.add_argument("--detectors", default="kalman,residual")
+    parser.add_argument("--trainings", default="envelope,envelope+nominal")
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args(argv)
+    start = time.time()
+    result = run_families(args.out, detectors=args.detectors.split(","),
+                          trainings=args.trainings.split(","), quick=args.quick,
+                          progress=lambda m: print(f"{time.time() - start:7.0f} s  {m}",
+                                                   flush=True))
+    table = result["table"]
+    print(table[table.plant == "all"].to_string(index=False))
+    print(f"written: {result['csv']}, {result['json']}, {result['chart']}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
