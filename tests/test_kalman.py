@@ -21,19 +21,22 @@ FAMILY = FAMILIES[0]  # the development family
 
 
 def _frames(runs):
-    return [r.data.drop(columns=[c for c in ("time", "setpoint") if c in r.data.columns])
-            for r in runs]
+    return [
+        r.data.drop(columns=[c for c in ("time", "setpoint") if c in r.data.columns])
+        for r in runs
+    ]
 
 
 def _levels(runs):
-    values = np.concatenate([r.data["setpoint"].to_numpy() for r in runs
-                             if "setpoint" in r.data.columns])
+    values = np.concatenate(
+        [r.data["setpoint"].to_numpy() for r in runs if "setpoint" in r.data.columns]
+    )
     return np.unique(values)
 
 
 @pytest.fixture(scope="module")
 def motor():
-    training = family_training(FAMILY, "motor", scale=0.15)
+    training = family_training(FAMILY, "motor", scale=0.25)
     runs = training["envelope"]
     model = KalmanMonitor(inputs=["u_cmd"]).fit(_frames(runs))
     return model, family_plant(FAMILY, "motor"), _levels(runs)
@@ -41,18 +44,22 @@ def motor():
 
 @pytest.fixture(scope="module")
 def tank():
-    training = family_training(FAMILY, "tank", scale=0.12)
+    training = family_training(FAMILY, "tank", scale=0.2)
     runs = training["envelope"]
     model = KalmanMonitor(inputs=["u_cmd"]).fit(_frames(runs))
     return model, family_plant(FAMILY, "tank"), _levels(runs[:-2])
 
 
 def _record(plant, duration, seed, faults=(), **loop):
-    return P.simulate(plant, duration, initial="steady", rng=seed, faults=faults, **loop)
+    return P.simulate(
+        plant, duration, initial="steady", rng=seed, faults=faults, **loop
+    )
 
 
 def _data(run):
-    return run.data.drop(columns=[c for c in ("time", "setpoint") if c in run.data.columns])
+    return run.data.drop(
+        columns=[c for c in ("time", "setpoint") if c in run.data.columns]
+    )
 
 
 def test_it_is_registered_and_needs_commands():
@@ -72,7 +79,9 @@ def test_motor_model_is_low_order_and_fast(motor):
 
 def test_tank_level_gets_the_physics_shaped_model(tank):
     model, _, _ = tank
-    kinds = {name: m.kind for name, m in zip(model.outputs_, model.models_, strict=True)}
+    kinds = {
+        name: m.kind for name, m in zip(model.outputs_, model.models_, strict=True)
+    }
     assert kinds == {"level": "physics", "flow": "hammerstein"}
     level = model.models_[model.outputs_.index("level")]
     assert level.driver == model.outputs_.index("flow") and level.theta[1] < 0
@@ -123,7 +132,7 @@ def test_a_level_sensor_bias_in_open_loop_alarms_while_it_lasts(tank):
 
 
 def test_set_point_named_as_command_is_recognised_and_not_used(motor):
-    training = family_training(FAMILY, "motor", scale=0.15)["envelope"][:3]
+    training = family_training(FAMILY, "motor", scale=0.25)["envelope"][:3]
     with_sp = [r.data.drop(columns=["time"]) for r in training]
     without = [r.data.drop(columns=["time", "setpoint"]) for r in training]
     a = KalmanMonitor(inputs=["setpoint", "u_cmd"]).fit(with_sp)
@@ -131,8 +140,13 @@ def test_set_point_named_as_command_is_recognised_and_not_used(motor):
     assert a.references_ == ["setpoint"] and a.plant_inputs_ == ["u_cmd"]
     assert list(a.feature_names_in_) == ["setpoint", "u_cmd", "speed", "current"]
     _, plant, _ = motor
-    run = _record(plant, 6.0, 3, setpoint=900.0,
-                  faults=[P.SensorBias(signal="speed", bias=60.0, start=3.0)])
+    run = _record(
+        plant,
+        6.0,
+        3,
+        setpoint=900.0,
+        faults=[P.SensorBias(signal="speed", bias=60.0, start=3.0)],
+    )
     ra = a.evaluate(run.data.drop(columns=["time"]))
     rb = b.evaluate(run.data.drop(columns=["time", "setpoint"]))
     np.testing.assert_allclose(ra.t2, rb.t2, rtol=1e-9, atol=1e-9)
@@ -144,10 +158,22 @@ def test_set_point_named_as_command_is_recognised_and_not_used(motor):
 @given(data=st.data())
 def test_chunked_equals_batch_for_both_plants(motor, tank, data):
     for model, plant, n, seed, loop, fault in (
-        (motor[0], motor[1], 1200, 1, {"setpoint": 1000.0},
-         P.SensorBias(signal="speed", bias=80.0, start=2.5, duration=1.5)),
-        (tank[0], tank[1], 4000, 2, {"setpoint": 6.0},
-         P.ActuatorOffset(offset=-0.8, start=8.0, duration=8.0)),
+        (
+            motor[0],
+            motor[1],
+            1200,
+            1,
+            {"setpoint": 1000.0},
+            P.SensorBias(signal="speed", bias=80.0, start=2.5, duration=1.5),
+        ),
+        (
+            tank[0],
+            tank[1],
+            4000,
+            2,
+            {"setpoint": 6.0},
+            P.ActuatorOffset(offset=-0.8, start=8.0, duration=8.0),
+        ),
     ):
         frame = _data(_record(plant, n * 0.005, seed, faults=[fault], **loop))
         batch = model.evaluate(frame)
@@ -157,16 +183,27 @@ def test_chunked_equals_batch_for_both_plants(motor, tank, data):
             if b <= a:
                 continue
             result = model.evaluate(frame.iloc[a:b], state=state)
-            state = KalmanState.from_dict(json.loads(json.dumps(result.state.to_dict())))
+            state = KalmanState.from_dict(
+                json.loads(json.dumps(result.state.to_dict()))
+            )
             parts.append(result)
         np.testing.assert_array_equal(np.concatenate([p.t2 for p in parts]), batch.t2)
-        np.testing.assert_array_equal(np.concatenate([p.alarm for p in parts]), batch.alarm)
+        np.testing.assert_array_equal(
+            np.concatenate([p.alarm for p in parts]), batch.alarm
+        )
 
 
 def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
     model, plant, _ = tank
-    frame = _data(_record(plant, 40.0, 4, setpoint=6.0,
-                          faults=[P.SensorBias(signal="flow", bias=0.25, start=20.0)]))
+    frame = _data(
+        _record(
+            plant,
+            40.0,
+            4,
+            setpoint=6.0,
+            faults=[P.SensorBias(signal="flow", bias=0.25, start=20.0)],
+        )
+    )
     before = model.fingerprint()
     first = model.evaluate(frame)
     assert model.fingerprint() == before
@@ -201,8 +238,12 @@ def test_identification_recovers_a_first_order_plant_and_refuses_bad_data():
     pole = np.exp(-1 / 20)
     from scipy.signal import lfilter
 
-    y = lfilter([2 * (1 - pole)], [1, -pole], np.concatenate([[u[0]], u[:-1]]),
-                zi=[2 * u[0] * pole])[0]
+    y = lfilter(
+        [2 * (1 - pole)],
+        [1, -pole],
+        np.concatenate([[u[0]], u[:-1]]),
+        zi=[2 * u[0] * pole],
+    )[0]
     frame = pd.DataFrame({"u": u, "y": y + 0.01 * rng.normal(size=u.size)})
     model = KalmanMonitor(inputs=["u"]).fit(frame)
     m = model.models_[0]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -80,7 +82,9 @@ def test_hysteresis_matches_a_naive_loop():
     exceed, release = x > 1.0, x < 0.5
     for on, off in [(0, 0), (2, 5), (4, 1)]:
         alarm, _ = hysteresis(exceed, release, on, off)
-        np.testing.assert_array_equal(alarm, _naive_hysteresis(exceed, release, on, off))
+        np.testing.assert_array_equal(
+            alarm, _naive_hysteresis(exceed, release, on, off)
+        )
 
 
 @settings(max_examples=15, deadline=None)
@@ -97,10 +101,12 @@ def test_kernels_chunked_equal_batch_exactly(data):
     al_b, _ = hysteresis(exceed, release, 2, 3)
     z, g, h = None, None, HysteresisState()
     t2s, css, als = [], [], []
-    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+    for a, b in itertools.pairwise(cuts):
         t2, _, z = mewma(eps[a:b], 0.15, z0=z)
         cs, _, g = cusum(eps[a:b], 0.5, g)
-        al, h = hysteresis(exceed[a:b], release[a:b], 2, 3, HysteresisState.from_dict(h.to_dict()))
+        al, h = hysteresis(
+            exceed[a:b], release[a:b], 2, 3, HysteresisState.from_dict(h.to_dict())
+        )
         t2s.append(t2)
         css.append(cs)
         als.append(al)

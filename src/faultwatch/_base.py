@@ -342,6 +342,11 @@ class Detector(ParamsMixin, ABC):
         self.check_fitted()
         return [str(v) for v in self.feature_names_in_]  # type: ignore[attr-defined]
 
+    @property
+    def optional_variables_(self) -> list[str]:
+        """Variables a record to score may lack (default: none)."""
+        return []
+
     def blame_names(self) -> list[str]:
         """Names of the columns of :meth:`blame` (default: the variables)."""
         return self.variables_

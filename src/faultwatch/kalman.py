@@ -8,16 +8,23 @@ from cross-validated training statistics.
 
 1. **Identification (output-error, per output).** Each output is modelled as
 
-   ``y(k) = c + d'φ(u(k-1)) + Σ_i s_i(k)``, ``s_i(k+1) = p_i s_i(k) + (1 - p_i) b_i'φ(u(k))``
+   ``y(k) = c + d'φ(u(k-1)) + Σ_l f_l' z(u(k-l)) + Σ_i s_i(k)`` with
+   ``s_i(k+1) = p_i s_i(k) + (1 - p_i) b_i'φ(u(k))``
 
    a Hammerstein model: ``φ`` holds each autoscaled plant input ``z`` and hinges
-   ``max(z - κ, 0)`` (dead bands, saturations, a curved steady-state map), and the
-   linear part has ``n_f`` real poles ``p_i = exp(-1/τ_i)``. For given poles the
-   model is linear in ``(c, d, b)``, so the simulation (output-error) fit is a
-   least-squares problem. The poles (greedily, one at a time, from a geometric grid
-   of time constants), their number and the hinge set are chosen by
-   cross-validation of the simulation error over contiguous blocks of the runs. Gram matrices of every candidate column
-   are formed once, so each candidate costs a small solve per fold.
+   ``max(z - κ, 0)`` (dead bands, saturations, a curved steady-state map), the
+   linear part has ``n_f`` real poles ``p_i = exp(-1/τ_i)`` and an FIR part of up to
+   32 lags (fast decaying dynamics such as a shaft mode, without filter states).
+   For given poles the model is linear in ``(c, d, f, b)``, so the simulation
+   (output-error) fit is a least-squares problem. The poles (greedily, one at a
+   time, from a geometric grid of time constants), their number, the hinge set and
+   the FIR length are chosen by cross-validation of the simulation error over
+   contiguous blocks of the runs. Gram matrices of every candidate column are
+   formed once, so each candidate costs a small solve per fold. Where it measures
+   better, an output gets the physics-shaped model
+   ``y(k+1) = y(k) + a ŷ_l(k) + b sqrt(y(k)) + c`` instead (a level fed by another
+   output's prediction and drained through a valve), run as an extended Kalman
+   filter; see docs/detector.md for the re-anchoring and closed-loop rules.
 2. **Set-points are not plant inputs.** A command that an output tracks (a
    set-point given with ``--commands setpoint,u_cmd``) is recognised (the output
    stays within 2 % of its range of it on the median sample, and it is piecewise
@@ -171,42 +178,65 @@ class _OutputModel:
     rho_tau: float = 1.0  # physics: low-pass time constant of the equilibrium check
     rho_scale: float = np.inf  # physics: normal spread of the equilibrium residual
     eq: np.ndarray = field(default_factory=lambda: np.zeros(0))  # sqrt(y) = eq0 q + eq1
-    fir: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (lags 2.., inputs)
+    fir: np.ndarray = field(
+        default_factory=lambda: np.zeros((0, 0))
+    )  # (lags 2.., inputs)
 
     @property
     def poles(self) -> np.ndarray:
         return np.exp(-1.0 / self.taus)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"taus": self.taus.tolist(), "basis": self.basis.astype(int).tolist(),
-                "b": self.b.tolist(), "d": self.d.tolist(), "c": float(self.c),
-                "noise": float(self.noise), "q": self.q.tolist(), "p0": float(self.p0),
-                "kind": self.kind, "driver": int(self.driver),
-                "theta": self.theta.tolist(), "floor": float(self.floor),
-                "rho_tau": float(self.rho_tau), "eq": self.eq.tolist(),
-                "fir": self.fir.tolist(), "fir_inputs": int(self.fir.shape[1]),
-                "rho_scale": float(self.rho_scale) if np.isfinite(self.rho_scale) else None}
+        return {
+            "taus": self.taus.tolist(),
+            "basis": self.basis.astype(int).tolist(),
+            "b": self.b.tolist(),
+            "d": self.d.tolist(),
+            "c": float(self.c),
+            "noise": float(self.noise),
+            "q": self.q.tolist(),
+            "p0": float(self.p0),
+            "kind": self.kind,
+            "driver": int(self.driver),
+            "theta": self.theta.tolist(),
+            "floor": float(self.floor),
+            "rho_tau": float(self.rho_tau),
+            "eq": self.eq.tolist(),
+            "fir": self.fir.tolist(),
+            "fir_inputs": int(self.fir.shape[1]),
+            "rho_scale": float(self.rho_scale) if np.isfinite(self.rho_scale) else None,
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> _OutputModel:
         nf = len(data["taus"])
         m = len(data["d"])
-        return cls(taus=np.asarray(data["taus"], dtype=np.float64).reshape(nf),
-                   basis=np.asarray(data["basis"], dtype=bool).reshape(m),
-                   b=np.asarray(data["b"], dtype=np.float64).reshape(nf, m),
-                   d=np.asarray(data["d"], dtype=np.float64).reshape(m),
-                   c=float(data["c"]), noise=float(data["noise"]),
-                   q=np.asarray(data["q"], dtype=np.float64).reshape(-1),
-                   p0=float(data["p0"]), kind=str(data["kind"]),
-                   driver=int(data["driver"]),
-                   theta=np.asarray(data["theta"], dtype=np.float64).reshape(3),
-                   floor=float(data["floor"]), rho_tau=float(data["rho_tau"]),
-                   eq=np.asarray(data["eq"], dtype=np.float64).reshape(-1),
-                   fir=(np.asarray(data["fir"], dtype=np.float64).reshape(
-                       -1, int(data["fir_inputs"])) if int(data["fir_inputs"])
-                       else np.zeros((0, 0))),
-                   rho_scale=(np.inf if data["rho_scale"] is None
-                              else float(data["rho_scale"])))
+        return cls(
+            taus=np.asarray(data["taus"], dtype=np.float64).reshape(nf),
+            basis=np.asarray(data["basis"], dtype=bool).reshape(m),
+            b=np.asarray(data["b"], dtype=np.float64).reshape(nf, m),
+            d=np.asarray(data["d"], dtype=np.float64).reshape(m),
+            c=float(data["c"]),
+            noise=float(data["noise"]),
+            q=np.asarray(data["q"], dtype=np.float64).reshape(-1),
+            p0=float(data["p0"]),
+            kind=str(data["kind"]),
+            driver=int(data["driver"]),
+            theta=np.asarray(data["theta"], dtype=np.float64).reshape(3),
+            floor=float(data["floor"]),
+            rho_tau=float(data["rho_tau"]),
+            eq=np.asarray(data["eq"], dtype=np.float64).reshape(-1),
+            fir=(
+                np.asarray(data["fir"], dtype=np.float64).reshape(
+                    -1, int(data["fir_inputs"])
+                )
+                if int(data["fir_inputs"])
+                else np.zeros((0, 0))
+            ),
+            rho_scale=(
+                np.inf if data["rho_scale"] is None else float(data["rho_scale"])
+            ),
+        )
 
 
 def _rowdot(X: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -316,8 +346,10 @@ def _kalman_loop(
             P = [[P[i][j] - g[i] * c[j] for j in rng] for i in rng]
         dk = dl[k]
         x = [poles[i] * x[i] + dk[i] for i in rng]
-        P = [[poles[i] * poles[j] * P[i][j] + (q[i] if i == j else 0.0) for j in rng]
-             for i in rng]
+        P = [
+            [poles[i] * poles[j] * P[i][j] + (q[i] if i == j else 0.0) for j in rng]
+            for i in rng
+        ]
     return eps, innov, x, P
 
 
@@ -378,8 +410,9 @@ def _ekf_loop(
     return eps, innov, x, P, count
 
 
-def _simulate_physics(v: np.ndarray, theta, x0: float, low: float, high: float
-                      ) -> np.ndarray:
+def _simulate_physics(
+    v: np.ndarray, theta, x0: float, low: float, high: float
+) -> np.ndarray:
     """Open-loop simulation of a physics-shaped output, kept within [low, high]."""
     a, b, c = (float(t) for t in theta)
     out = np.empty(v.size)
@@ -394,7 +427,8 @@ def _simulate_physics(v: np.ndarray, theta, x0: float, low: float, high: float
 
 
 def _retention(poles: np.ndarray, q: np.ndarray, r: float) -> float:
-    """Share of a persistent output bias the steady-state filter keeps in its innovation."""
+    """Share of a persistent output bias the steady-state filter keeps in its
+    innovation."""
     nf = poles.size
     A = np.diag(poles)
     C = np.ones((1, nf))
@@ -566,8 +600,10 @@ class KalmanMonitor(Detector):
         if isinstance(X, np.ndarray):
             array = np.atleast_2d(np.asarray(X, dtype=np.float64))
             if array.ndim != 2 or array.shape[1] != len(names):
-                raise DataError(f"X has shape {np.shape(X)}; expected (n, {len(names)}) "
-                                f"columns {names}.")
+                raise DataError(
+                    f"X has shape {np.shape(X)}; expected (n, {len(names)}) "
+                    f"columns {names}."
+                )
             array = check_array(array, name="X", feature_names=names)
             index = None
         elif isinstance(X, pd.DataFrame):
@@ -578,9 +614,12 @@ class KalmanMonitor(Detector):
             missing = [c for c in names if c not in columns]
             if missing:
                 raise DataError(
-                    f"The data lacks variable(s) {missing} of the model (expects {names})."
+                    f"The data lacks variable(s) {missing} of the model "
+                    f"(expects {names})."
                 )
-            extra = [c for c in columns if c not in names and c not in set(self.exclude)]
+            extra = [
+                c for c in columns if c not in names and c not in set(self.exclude)
+            ]
             if extra:
                 raise DataError(
                     f"Column(s) {extra} are not in the model (expects {names}). Remove "
@@ -588,11 +627,15 @@ class KalmanMonitor(Detector):
                 )
             frame = X.copy()
             frame.columns = columns
-            array = check_array(frame_to_array(frame[names]), name="X", feature_names=names)
+            array = check_array(
+                frame_to_array(frame[names]), name="X", feature_names=names
+            )
             index = X.index
         else:
-            raise DataError("KalmanMonitor needs a DataFrame with named columns or an "
-                            "array in the model's column order.")
+            raise DataError(
+                "KalmanMonitor needs a DataFrame with named columns or an "
+                "array in the model's column order."
+            )
         m = len(self.inputs_)
         return array[:, :m], array[:, m:], index
 
@@ -655,10 +698,12 @@ class KalmanMonitor(Detector):
         n, m = z.shape
         out = np.empty((n, (L - 1) * m))
         for lag in range(2, L + 1):
-            out[:, (lag - 2) * m: (lag - 1) * m] = full[L - lag: L - lag + n]
+            out[:, (lag - 2) * m : (lag - 1) * m] = full[L - lag : L - lag + n]
         return out
 
-    def _fir_term(self, z: np.ndarray, history: np.ndarray, fir: np.ndarray) -> np.ndarray:
+    def _fir_term(
+        self, z: np.ndarray, history: np.ndarray, fir: np.ndarray
+    ) -> np.ndarray:
         """``sum_l fir[l - 2] . z(k - l)`` without forming the lag matrix (one
         vector operation per lag, in a fixed order: exact under chunking)."""
         n = z.shape[0]
@@ -671,7 +716,7 @@ class KalmanMonitor(Detector):
             w = fir[lag - 2]
             if not np.any(w):
                 continue
-            out += _rowdot(full[L - lag: L - lag + n], w)
+            out += _rowdot(full[L - lag : L - lag + n], w)
         return out
 
     def _basis_sets(self) -> list[np.ndarray]:
@@ -683,7 +728,7 @@ class KalmanMonitor(Detector):
             mask = np.zeros(m * (1 + n_k), dtype=bool)
             mask[:m] = True
             for k in keep:
-                mask[m * (1 + k): m * (2 + k)] = True
+                mask[m * (1 + k) : m * (2 + k)] = True
             if not any((mask == s).all() for s in sets):
                 sets.append(mask)
         return sets
@@ -730,8 +775,13 @@ class KalmanMonitor(Detector):
         out = []
         for n in lengths:
             edges = np.linspace(0, n, k + 1).astype(int)
-            out.append([(int(edges[i]), int(edges[i + 1]), i) for i in range(k)
-                        if edges[i + 1] > edges[i]])
+            out.append(
+                [
+                    (int(edges[i]), int(edges[i + 1]), i)
+                    for i in range(k)
+                    if edges[i + 1] > edges[i]
+                ]
+            )
         return out
 
     def _tau_grid(self, longest: int) -> np.ndarray:
@@ -783,27 +833,39 @@ class KalmanMonitor(Detector):
             f = frame.copy()
             f.columns = cols
             here = [c for c in inputs if c in cols]
-            arr = check_array(frame_to_array(f[[*here, *outputs]]), name="training run",
-                              feature_names=[*here, *outputs], min_samples=50)
+            arr = check_array(
+                frame_to_array(f[[*here, *outputs]]),
+                name="training run",
+                feature_names=[*here, *outputs],
+                min_samples=50,
+            )
             u = np.zeros((arr.shape[0], len(inputs)))  # an absent command reads 0
             for k, c in enumerate(here):
                 u[:, inputs.index(c)] = arr[:, k]
-            runs.append((u, arr[:, len(here):]))
+            runs.append((u, arr[:, len(here) :]))
             has.append([c in cols for c in inputs])
         self._has = np.asarray(has, dtype=bool)
         u_all = np.vstack([r[0] for r in runs])
         y_all = np.vstack([r[1] for r in runs])
-        constant = [name for name, sd in zip(outputs, y_all.std(axis=0), strict=True)
-                    if not sd > 0]
+        constant = [
+            name
+            for name, sd in zip(outputs, y_all.std(axis=0), strict=True)
+            if not sd > 0
+        ]
         if constant:
-            raise DataError(f"Output column(s) {constant} are constant in the training "
-                            "data; leave them out with --exclude.")
+            raise DataError(
+                f"Output column(s) {constant} are constant in the training "
+                "data; leave them out with --exclude."
+            )
         refs = self._references(runs)
-        plant = [i for i in range(len(inputs)) if i not in refs] or list(range(len(inputs)))
+        plant = [i for i in range(len(inputs)) if i not in refs] or list(
+            range(len(inputs))
+        )
         absent = [inputs[i] for i in plant if not self._has[:, i].all()]
         if absent:
             raise DataError(
-                f"Command column(s) {absent} are missing from some training runs; only a "
+                f"Command column(s) {absent} are missing from some training runs; "
+                "only a "
                 "set-point (a command an output tracks) may be absent."
             )
         del self._has
@@ -815,8 +877,10 @@ class KalmanMonitor(Detector):
         self.input_range_ = np.vstack([v.min(axis=0), v.max(axis=0)])
         self.input_scale_ = v.std(axis=0)
         if np.any(self.input_scale_ <= 1e-12):
-            raise DataError(f"The command(s) {self.plant_inputs_} are constant in the "
-                            "training data; the model needs them to vary.")
+            raise DataError(
+                f"The command(s) {self.plant_inputs_} are constant in the "
+                "training data; the model needs them to vary."
+            )
         z = (v - self.input_mean_) / self.input_scale_
         n_k = int(self.n_knots)
         self.knots_ = self._knots(z, n_k)
@@ -837,9 +901,13 @@ class KalmanMonitor(Detector):
             lagged = np.vstack([phi0[None, :], phi[:-1]])
             cols.append(lagged[rows])
             z0 = self._z(start[None, :])
-            cols.append(self._fir_regressors(self._z(u), np.repeat(z0, self._FIR_MAX, 0))[rows])
+            cols.append(
+                self._fir_regressors(self._z(u), np.repeat(z0, self._FIR_MAX, 0))[rows]
+            )
             for tau in taus:
-                cols.append(_lowpass_regressor(phi, float(np.exp(-1.0 / tau)), phi0)[rows])
+                cols.append(
+                    _lowpass_regressor(phi, float(np.exp(-1.0 / tau)), phi0)[rows]
+                )
             blocks_X.append(np.hstack(cols))
             blocks_Y.append(y[rows])
             lab = np.empty(rows.size, dtype=int)
@@ -869,11 +937,15 @@ class KalmanMonitor(Detector):
                 H[f] = Xd[rows].T @ Yd[rows]
                 YY[f] = np.sum(Yd[rows] ** 2, axis=0)
             Gt, Ht = G.sum(axis=0), H.sum(axis=0)
-            choice = [self._select(Gt, Ht, G, H, YY, j, taus, M, sets)
-                      for j in range(Yd.shape[1])]
+            choice = [
+                self._select(Gt, Ht, G, H, YY, j, taus, M, sets)
+                for j in range(Yd.shape[1])
+            ]
             self._set_models(Gt, Ht, choice, taus, M)
             new_starts = [self._choose_start(u, y) for u, y in runs]
-            if all(np.array_equal(a, b) for a, b in zip(new_starts, starts, strict=True)):
+            if all(
+                np.array_equal(a, b) for a, b in zip(new_starts, starts, strict=True)
+            ):
                 break
             starts = new_starts
         self.starts_ = starts
@@ -882,8 +954,10 @@ class KalmanMonitor(Detector):
             "kinds": [m.kind for m in self.models_],
             "drivers": [int(m.driver) for m in self.models_],
             "taus": [m.taus.tolist() for m in self.models_],
-            "knots": [int(m.basis.sum() // max(len(self.plant_index_), 1) - 1)
-                      for m in self.models_],
+            "knots": [
+                int(m.basis.sum() // max(len(self.plant_index_), 1) - 1)
+                for m in self.models_
+            ],
             "cv_rmse_hammerstein": [float(c[3]) for c in choice],
             "cv_rmse": [float(math.sqrt(e)) for e in self._cv_mse],
             "fir": [self._n_fir(m) if m.kind != "physics" else 0 for m in self.models_],
@@ -903,62 +977,80 @@ class KalmanMonitor(Detector):
         self._physics_grams: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
         if p < 2:
             return
-        sims = [self._simulate(u, s) for (u, _), s in zip(runs, self.starts_, strict=True)]
+        sims = [
+            self._simulate(u, s) for (u, _), s in zip(runs, self.starts_, strict=True)
+        ]
         total = sum(u.shape[0] for u, _ in runs)
-        B = max(1, int(round(total / 20_000)))
+        B = max(1, round(total / 20_000))
         candidates = []
         for j in range(p):
             span = float(self.output_range_[1, j] - self.output_range_[0, j]) or 1.0
             low = float(self.output_range_[0, j]) - span
             high = float(self.output_range_[1, j]) + span
-            for l in range(p):
-                if l == j:
+            for src in range(p):
+                if src == j:
                     continue
                 G = np.zeros((n_folds, 3, 3))
                 h = np.zeros((n_folds, 3))
-                for (u, y), sim, run_folds in zip(runs, sims, folds, strict=True):
+                for (_u, y), sim, run_folds in zip(runs, sims, folds, strict=True):
                     for a, b, f in run_folds:
                         nb = (b - a) // B
                         if nb < 3:
                             continue
-                        yb = y[a: a + nb * B, j].reshape(nb, B).mean(axis=1)
-                        vb = sim[a: a + nb * B, l].reshape(nb, B).mean(axis=1)
-                        X = np.column_stack([vb[:-1], np.sqrt(np.maximum(yb[:-1], 0.0)),
-                                             np.ones(nb - 1)])
+                        yb = y[a : a + nb * B, j].reshape(nb, B).mean(axis=1)
+                        vb = sim[a : a + nb * B, src].reshape(nb, B).mean(axis=1)
+                        X = np.column_stack(
+                            [
+                                vb[:-1],
+                                np.sqrt(np.maximum(yb[:-1], 0.0)),
+                                np.ones(nb - 1),
+                            ]
+                        )
                         G[f] += X.T @ X
                         h[f] += X.T @ np.diff(yb)
                 theta = self._solve(G.sum(axis=0), h.sum(axis=0)) / B
                 if not theta[1] < 0:
                     continue
                 rss = count = 0.0
-                for (u, y), sim, run_folds in zip(runs, sims, folds, strict=True):
+                for (_u, y), sim, run_folds in zip(runs, sims, folds, strict=True):
                     for a, b, f in run_folds:
                         th = self._solve(G.sum(axis=0) - G[f], h.sum(axis=0) - h[f]) / B
                         if not th[1] < 0:
                             rss = np.inf
                             break
-                        out = _simulate_physics(sim[a:b, l], th, y[a, j], low, high)
+                        out = _simulate_physics(sim[a:b, src], th, y[a, j], low, high)
                         rss += float(np.sum((y[a:b, j] - out) ** 2))
                         count += b - a
                 mse = rss / max(count, 1.0)
                 if mse < self._cv_mse[j]:
-                    candidates.append((mse / self._cv_mse[j], j, l, theta, mse, (G, h, B)))
+                    candidates.append(
+                        (mse / self._cv_mse[j], j, src, theta, mse, (G, h, B))
+                    )
         drivers: set[int] = set()
         physics: set[int] = set()
-        for _, j, l, theta, mse, grams in sorted(candidates, key=lambda c: c[0]):
-            if j in physics or j in drivers or l in physics:
+        for _, j, src, theta, mse, grams in sorted(candidates, key=lambda c: c[0]):
+            if j in physics or j in drivers or src in physics:
                 continue
             old = self.models_[j]
             median = float(np.median(np.concatenate([y[:, j] for _, y in runs])))
             self.models_[j] = _OutputModel(
-                taus=np.zeros(0), basis=old.basis, b=np.zeros((0, old.d.size)),
-                d=np.zeros(old.d.size), c=0.0, noise=1.0, q=np.zeros(1), p0=old.p0,
-                kind="physics", driver=l, theta=np.asarray(theta, dtype=np.float64),
-                floor=max(0.05 * abs(median), 1e-9))
+                taus=np.zeros(0),
+                basis=old.basis,
+                b=np.zeros((0, old.d.size)),
+                d=np.zeros(old.d.size),
+                c=0.0,
+                noise=1.0,
+                q=np.zeros(1),
+                p0=old.p0,
+                kind="physics",
+                driver=src,
+                theta=np.asarray(theta, dtype=np.float64),
+                floor=max(0.05 * abs(median), 1e-9),
+            )
             self._cv_mse[j] = mse
             self._physics_grams[j] = grams
             physics.add(j)
-            drivers.add(l)
+            drivers.add(src)
 
     def _order(self) -> list[int]:
         """Outputs in filtering order: command-driven models before those they drive."""
@@ -969,8 +1061,9 @@ class KalmanMonitor(Detector):
     def _physics_pole(m: _OutputModel, level: float) -> float:
         return 1.0 + 0.5 * float(m.theta[1]) / math.sqrt(max(level, m.floor))
 
-    def _columns(self, k_taus: list[int], basis: np.ndarray, M: int, n_fir: int = 1
-                 ) -> np.ndarray:
+    def _columns(
+        self, k_taus: list[int], basis: np.ndarray, M: int, n_fir: int = 1
+    ) -> np.ndarray:
         """Design columns: constant, lag-1 basis, FIR lags 2..n_fir of each input,
         then the low-passed basis of each chosen pole."""
         m = len(self.plant_index_)
@@ -1010,20 +1103,39 @@ class KalmanMonitor(Detector):
         for n_fir in self._FIR_CHOICES:
             for basis in sets:
                 chosen: list[int] = []
-                err = self._cv_error(self._columns(chosen, basis, M, n_fir), G, H, YY,
-                                     Gt, Ht, j)
+                err = self._cv_error(
+                    self._columns(chosen, basis, M, n_fir), G, H, YY, Gt, Ht, j
+                )
                 while len(chosen) < int(self.max_poles):
-                    trial = [(self._cv_error(self._columns([*chosen, t], basis, M, n_fir),
-                                             G, H, YY, Gt, Ht, j), t)
-                             for t in range(taus.size) if t not in chosen]
+                    trial = [
+                        (
+                            self._cv_error(
+                                self._columns([*chosen, t], basis, M, n_fir),
+                                G,
+                                H,
+                                YY,
+                                Gt,
+                                Ht,
+                                j,
+                            ),
+                            t,
+                        )
+                        for t in range(taus.size)
+                        if t not in chosen
+                    ]
                     e, t = min(trial)
                     if e >= err * 0.99:
                         break
                     chosen.append(t)
                     err = e
                 if best is None or err < best[2] * 0.99:
-                    best = (sorted(chosen, key=lambda t: taus[t]), basis, err,
-                            math.sqrt(err), n_fir)
+                    best = (
+                        sorted(chosen, key=lambda t: taus[t]),
+                        basis,
+                        err,
+                        math.sqrt(err),
+                        n_fir,
+                    )
         return best
 
     def _set_models(self, Gt, Ht, choice, taus, M) -> None:
@@ -1033,9 +1145,19 @@ class KalmanMonitor(Detector):
             w = self._solve(Gt[np.ix_(cols, cols)], Ht[cols, j])
             c, d, fir, b = self._unpack(w, basis, M, n_fir, len(chosen))
             span = float(self.output_range_[1, j] - self.output_range_[0, j]) or 1.0
-            models.append(_OutputModel(taus=np.asarray([taus[t] for t in chosen]),
-                                       basis=basis.copy(), b=b, d=d, c=c, fir=fir,
-                                       noise=1.0, q=np.zeros(len(chosen)), p0=span**2))
+            models.append(
+                _OutputModel(
+                    taus=np.asarray([taus[t] for t in chosen]),
+                    basis=basis.copy(),
+                    b=b,
+                    d=d,
+                    c=c,
+                    fir=fir,
+                    noise=1.0,
+                    q=np.zeros(len(chosen)),
+                    p0=span**2,
+                )
+            )
         self.models_ = models
 
     def _unpack(self, w: np.ndarray, basis: np.ndarray, M: int, n_fir: int, nf: int):
@@ -1043,27 +1165,36 @@ class KalmanMonitor(Detector):
         m = len(self.plant_index_)
         sel = np.flatnonzero(basis)
         d = np.zeros(M)
-        d[sel] = w[1: 1 + sel.size]
+        d[sel] = w[1 : 1 + sel.size]
         fir = np.zeros((self._FIR_MAX - 1, m))
         k = (n_fir - 1) * m
-        fir[: n_fir - 1] = w[1 + sel.size: 1 + sel.size + k].reshape(n_fir - 1, m)
+        fir[: n_fir - 1] = w[1 + sel.size : 1 + sel.size + k].reshape(n_fir - 1, m)
         off = 1 + sel.size + k
         b = np.zeros((nf, M))
         for i in range(nf):
-            b[i, sel] = w[off + sel.size * i: off + sel.size * (i + 1)]
+            b[i, sel] = w[off + sel.size * i : off + sel.size * (i + 1)]
         return float(w[0]), d, fir, b
 
     @staticmethod
     def _n_fir(m: _OutputModel) -> int:
-        nz = np.flatnonzero(np.any(m.fir != 0, axis=1)) if m.fir.size else np.zeros(0, int)
+        nz = (
+            np.flatnonzero(np.any(m.fir != 0, axis=1))
+            if m.fir.size
+            else np.zeros(0, int)
+        )
         return int(nz[-1]) + 2 if nz.size else 1
 
     def _steady_output(self, u0: np.ndarray) -> np.ndarray:
         phi = self._phi(u0[None, :])[0]
         z0 = self._z(u0[None, :])[0]
-        out = np.array([m.c + m.d @ phi + float(np.sum(m.b @ phi))
-                        + float(np.sum(m.fir @ z0)) if m.fir.size else
-                        m.c + m.d @ phi + float(np.sum(m.b @ phi)) for m in self.models_])
+        out = np.array(
+            [
+                m.c + m.d @ phi + float(np.sum(m.b @ phi)) + float(np.sum(m.fir @ z0))
+                if m.fir.size
+                else m.c + m.d @ phi + float(np.sum(m.b @ phi))
+                for m in self.models_
+            ]
+        )
         for j, m in enumerate(self.models_):
             if m.kind == "physics":
                 a, b, c = m.theta
@@ -1096,14 +1227,22 @@ class KalmanMonitor(Detector):
                 if steady is None:
                     steady = self._steady_output(start)
                 span = float(self.output_range_[1, j] - self.output_range_[0, j]) or 1.0
-                out[:, j] = _simulate_physics(out[:, m.driver], m.theta, steady[j],
-                                              float(self.output_range_[0, j]) - span,
-                                              float(self.output_range_[1, j]) + span)
+                out[:, j] = _simulate_physics(
+                    out[:, m.driver],
+                    m.theta,
+                    steady[j],
+                    float(self.output_range_[0, j]) - span,
+                    float(self.output_range_[1, j]) + span,
+                )
                 continue
             pred = m.c + _rowdot(lagged, m.d) + self._fir_term(z, z0, m.fir)
             for i, p in enumerate(m.poles):
-                pred = pred + _lowpass_regressor(phi @ m.b[i][:, None], float(p),
-                                                 np.array([phi0 @ m.b[i]]))[:, 0]
+                pred = (
+                    pred
+                    + _lowpass_regressor(
+                        phi @ m.b[i][:, None], float(p), np.array([phi0 @ m.b[i]])
+                    )[:, 0]
+                )
             out[:, j] = pred
         return out
 
@@ -1117,13 +1256,23 @@ class KalmanMonitor(Detector):
                 Ps.append([[m.p0]])
                 continue
             xs.append([float(m.b[i] @ phi0) for i in range(m.taus.size)])
-            Ps.append([[m.p0 if i == j else 0.0 for j in range(m.taus.size)]
-                       for i in range(m.taus.size)])
+            Ps.append(
+                [
+                    [m.p0 if i == j else 0.0 for j in range(m.taus.size)]
+                    for i in range(m.taus.size)
+                ]
+            )
         p = len(self.models_)
         z0 = self._z(u0[None, :])[0].tolist()
-        return KalmanState(x=xs, P=Ps, phi_last=phi0.tolist(), z=[0.0] * p,
-                           aux=[[] for _ in range(p)], loop=[],
-                           z_hist=[list(z0) for _ in range(self._FIR_MAX)])
+        return KalmanState(
+            x=xs,
+            P=Ps,
+            phi_last=phi0.tolist(),
+            z=[0.0] * p,
+            aux=[[] for _ in range(p)],
+            loop=[],
+            z_hist=[list(z0) for _ in range(self._FIR_MAX)],
+        )
 
     def _filter(self, u: np.ndarray, y: np.ndarray, state: KalmanState):
         """Whitened innovations of every output; the new filter part of the state."""
@@ -1131,7 +1280,7 @@ class KalmanMonitor(Detector):
         lagged = np.vstack([np.asarray(state.phi_last)[None, :], phi[:-1]])
         z = self._z(u)
         history = np.asarray(state.z_hist, dtype=np.float64).reshape(self._FIR_MAX, -1)
-        z_hist = np.vstack([history, z])[-self._FIR_MAX:].tolist()
+        z_hist = np.vstack([history, z])[-self._FIR_MAX :].tolist()
         eps = np.empty_like(y)
         innov = np.empty_like(y)
         p = len(self.models_)
@@ -1151,12 +1300,19 @@ class KalmanMonitor(Detector):
                 # command is saturated: then nothing is compensated)
                 locked = np.abs(eps[:, m.driver]) > float(self.protect)
                 command = u[:, self.plant_index_]
-                saturated = np.any((command <= self.input_range_[0])
-                                   | (command >= self.input_range_[1]), axis=1)
+                saturated = np.any(
+                    (command <= self.input_range_[0])
+                    | (command >= self.input_range_[1]),
+                    axis=1,
+                )
                 v = np.where(closed & locked & ~saturated, y[:, m.driver], v)
-                others = [i for i in range(p) if i != j and self.models_[i].kind != "physics"]
+                others = [
+                    i for i in range(p) if i != j and self.models_[i].kind != "physics"
+                ]
                 normal = np.all(np.abs(eps[:, others]) <= float(self.protect), axis=1)
-                rho, lp = self._equilibrium(m, y[:, j], y[:, m.driver], state.aux[j][:2])
+                rho, lp = self._equilibrium(
+                    m, y[:, j], y[:, m.driver], state.aux[j][:2]
+                )
                 # re-anchor only after 3 low-pass time constants of consistency while
                 # locked out (the low-pass lags a new fault's onset)
                 carry = int(state.aux[j][2]) if len(state.aux[j]) > 2 else 0
@@ -1165,9 +1321,19 @@ class KalmanMonitor(Detector):
                 band = max(3.0 * m.rho_scale, float(self.protect) * m.noise)
                 anchor = normal & (np.abs(rho) <= band)
                 e, r, x1, P1, count = _ekf_loop(
-                    y[:, j], v, tuple(m.theta), m.floor, float(m.q[0]), m.noise**2,
-                    float(self.protect), state.x[j][0], state.P[j][0][0], anchor, need,
-                    carry)
+                    y[:, j],
+                    v,
+                    tuple(m.theta),
+                    m.floor,
+                    float(m.q[0]),
+                    m.noise**2,
+                    float(self.protect),
+                    state.x[j][0],
+                    state.P[j][0][0],
+                    anchor,
+                    need,
+                    carry,
+                )
                 aux[j] = [*lp, float(count)]
                 eps[:, j] = e
                 innov[:, j] = r
@@ -1176,20 +1342,32 @@ class KalmanMonitor(Detector):
                 continue
             poles = m.poles
             base = m.c + _rowdot(lagged, m.d) + self._fir_term(z, history, m.fir)
-            drive = np.column_stack([_rowdot(phi, m.b[i]) for i in range(poles.size)]
-                                    ) * (1.0 - poles)[None, :] if poles.size else \
-                np.zeros((phi.shape[0], 0))
-            e, r, x, P = _kalman_loop(y[:, j], base, drive, poles.tolist(), m.q.tolist(),
-                                      m.noise**2, float(self.protect), state.x[j],
-                                      state.P[j])
+            drive = (
+                np.column_stack([_rowdot(phi, m.b[i]) for i in range(poles.size)])
+                * (1.0 - poles)[None, :]
+                if poles.size
+                else np.zeros((phi.shape[0], 0))
+            )
+            e, r, x, P = _kalman_loop(
+                y[:, j],
+                base,
+                drive,
+                poles.tolist(),
+                m.q.tolist(),
+                m.noise**2,
+                float(self.protect),
+                state.x[j],
+                state.P[j],
+            )
             eps[:, j] = e
             innov[:, j] = r
             xs[j] = x
             Ps[j] = P
         return eps, innov, xs, Ps, phi[-1].tolist(), aux, loop, z_hist
 
-    def _closed_loop(self, u: np.ndarray, y: np.ndarray, loop: list[float]
-                     ) -> tuple[np.ndarray, list[float]]:
+    def _closed_loop(
+        self, u: np.ndarray, y: np.ndarray, loop: list[float]
+    ) -> tuple[np.ndarray, list[float]]:
         """Is the record in closed loop? A controller output reacts to the noise of
         the measurement it acts on within the same sample, so the running
         correlation of the sample-to-sample changes of the plant input and of some
@@ -1202,30 +1380,39 @@ class KalmanMonitor(Detector):
         p = y.shape[1]
         if not loop:
             loop = [float(v[0]), *map(float, y[0]), *([0.0] * (2 * p + 1))]
-        prev_u, prev_y = loop[0], np.asarray(loop[1: 1 + p])
+        prev_u, prev_y = loop[0], np.asarray(loop[1 : 1 + p])
         du = np.diff(np.concatenate([[prev_u], v]))
         dy = np.diff(np.vstack([prev_y[None, :], y]), axis=0)
         lam = 1.0 / 500.0
-        sums = np.asarray(loop[1 + p:], dtype=np.float64)
+        sums = np.asarray(loop[1 + p :], dtype=np.float64)
         # only samples where the command moves are evidence (a saturated or held
         # command says nothing about the loop)
         moving = np.flatnonzero(du != 0)
         products = np.column_stack([du[:, None] * dy, du**2, dy**2])[moving]
         if moving.size:
-            upd, _ = lfilter([lam], [1.0, lam - 1.0], products, axis=0,
-                             zi=((1.0 - lam) * sums)[None, :])
+            upd, _ = lfilter(
+                [lam],
+                [1.0, lam - 1.0],
+                products,
+                axis=0,
+                zi=((1.0 - lam) * sums)[None, :],
+            )
             last = np.searchsorted(moving, np.arange(du.size), side="right") - 1
-            means = np.where((last >= 0)[:, None], upd[np.maximum(last, 0)], sums[None, :])
+            means = np.where(
+                (last >= 0)[:, None], upd[np.maximum(last, 0)], sums[None, :]
+            )
         else:
             means = np.repeat(sums[None, :], du.size, axis=0)
-        cross, uu, yy = means[:, :p], means[:, p], means[:, p + 1:]
+        cross, uu, yy = means[:, :p], means[:, p], means[:, p + 1 :]
         corr = cross / np.sqrt(np.maximum(uu[:, None] * yy, 1e-300))
         closed = np.any(corr < -0.5, axis=1)
         new = [float(v[-1]), *map(float, y[-1]), *map(float, means[-1])]
         return closed, new
+
     @staticmethod
-    def _equilibrium(m: _OutputModel, level: np.ndarray, feed: np.ndarray,
-                     aux: list[float]) -> tuple[np.ndarray, list[float]]:
+    def _equilibrium(
+        m: _OutputModel, level: np.ndarray, feed: np.ndarray, aux: list[float]
+    ) -> tuple[np.ndarray, list[float]]:
         """Memoryless check of a physics output: its low-passed measurement minus the
         equilibrium ``((a q + c) / -b)²`` of its low-passed measured driver."""
         pole = math.exp(-1.0 / m.rho_tau)
@@ -1254,19 +1441,33 @@ class KalmanMonitor(Detector):
         ly_all, lq_all, steady = [], [], []
         for _, y in runs:
             ly, _ = lfilter([1 - pole], [1, -pole], y[:, j], zi=[pole * y[0, j]])
-            lq, _ = lfilter([1 - pole], [1, -pole], y[:, m.driver], zi=[pole * y[0, m.driver]])
+            lq, _ = lfilter(
+                [1 - pole], [1, -pole], y[:, m.driver], zi=[pole * y[0, m.driver]]
+            )
             drift = a * lq + b * np.sqrt(np.maximum(ly, 0.0)) + c
             ly_all.append(ly)
             lq_all.append(lq)
             steady.append(np.abs(drift) * tau_lin < 2.0 * m.noise)
-        ly, lq, ok = np.concatenate(ly_all), np.concatenate(lq_all), np.concatenate(steady)
+        ly, lq, ok = (
+            np.concatenate(ly_all),
+            np.concatenate(lq_all),
+            np.concatenate(steady),
+        )
         m.eq = np.zeros(0)
         if ok.sum() >= 100:
             X = np.column_stack([lq[ok], np.ones(int(ok.sum()))])
             coef = np.linalg.lstsq(X, np.sqrt(np.maximum(ly[ok], 0.0)), rcond=None)[0]
             m.eq = np.asarray(coef, dtype=np.float64)
-        rho = ly - np.maximum((m.eq[0] * lq + m.eq[1]) if m.eq.size == 2 else
-                              (np.maximum(a * lq + c, 0.0) / -b), 0.0) ** 2
+        rho = (
+            ly
+            - np.maximum(
+                (m.eq[0] * lq + m.eq[1])
+                if m.eq.size == 2
+                else (np.maximum(a * lq + c, 0.0) / -b),
+                0.0,
+            )
+            ** 2
+        )
         sample = rho[ok] if ok.sum() >= 100 else rho
         mad = float(np.median(np.abs(sample - np.median(sample))))
         m.rho_scale = max(mad / 0.6744897501960817, m.noise / 10)
@@ -1276,8 +1477,12 @@ class KalmanMonitor(Detector):
         lengths = [u.shape[0] for u, _ in runs]
         folds = self._folds(lengths)
         # measurement noise of each output from the in-sample simulation residuals
-        resid = np.vstack([y - self._simulate(u, s)
-                           for (u, y), s in zip(runs, self.starts_, strict=True)])
+        resid = np.vstack(
+            [
+                y - self._simulate(u, s)
+                for (u, y), s in zip(runs, self.starts_, strict=True)
+            ]
+        )
         y_all = np.vstack([y for _, y in runs])
         for j, m in enumerate(self.models_):
             m.noise = _robust_noise(resid[:, j])
@@ -1286,7 +1491,9 @@ class KalmanMonitor(Detector):
                 m.rho_tau = max(float(np.max(driver.taus, initial=1.0)), 1.0)
                 self._fit_equilibrium(m, j, runs)
                 pole = self._physics_pole(m, float(np.median(y_all[:, j])))
-                m.q = _process_noise(np.array([pole]), m.noise**2, float(self.retention))
+                m.q = _process_noise(
+                    np.array([pole]), m.noise**2, float(self.retention)
+                )
             else:
                 m.q = _process_noise(m.poles, m.noise**2, float(self.retention))
         # cross-validated innovations: each fold filtered cold by a model fitted
@@ -1298,8 +1505,13 @@ class KalmanMonitor(Detector):
         # it alone can still reach far beyond the limit
         self.clip_scale_ = np.ones(len(self.models_))
         white = math.sqrt(lam / (2.0 - lam))
-        pilot = np.vstack([mewma(self._clip(e), lam)[1][k] for e, k in
-                           zip(segments, inside, strict=True) if k.any()])
+        pilot = np.vstack(
+            [
+                mewma(self._clip(e), lam)[1][k]
+                for e, k in zip(segments, inside, strict=True)
+                if k.any()
+            ]
+        )
         self.clip_scale_ = np.maximum(1.0, pilot.std(axis=0) / white)
         zs = []
         for eps, keep in zip(segments, inside, strict=True):
@@ -1333,8 +1545,9 @@ class KalmanMonitor(Detector):
         release = min(self.release_, limit)
         alarms = total = 0
         for t in t2s:
-            a, _ = hysteresis(t > limit, t < release, self._on_delay(),
-                              self._off_delay())
+            a, _ = hysteresis(
+                t > limit, t < release, self._on_delay(), self._off_delay()
+            )
             alarms += int(a.sum())
             total += t.size
         return alarms / max(total, 1)
@@ -1358,9 +1571,9 @@ class KalmanMonitor(Detector):
                 sel = np.flatnonzero(m.basis)
                 lagged = np.vstack([phi0[None, :], phi[:-1]])[:, sel]
                 n_fir = self._n_fir(m)
-                firx = self._fir_regressors(self._z(u), np.repeat(
-                    self._z(start[None, :]), self._FIR_MAX, 0))[:, : (n_fir - 1) * len(
-                        self.plant_index_)]
+                firx = self._fir_regressors(
+                    self._z(u), np.repeat(self._z(start[None, :]), self._FIR_MAX, 0)
+                )[:, : (n_fir - 1) * len(self.plant_index_)]
                 cols = [np.ones((u.shape[0], 1)), lagged, firx]
                 for p in m.poles:
                     cols.append(_lowpass_regressor(phi[:, sel], float(p), phi0[sel]))
@@ -1398,16 +1611,30 @@ class KalmanMonitor(Detector):
                         th = self._solve(G.sum(axis=0) - G[f], h.sum(axis=0) - h[f]) / B
                         if not th[1] < 0:
                             th = m.theta
-                        fold_models.append(_OutputModel.from_dict(
-                            {**m.to_dict(), "theta": th.tolist()}))
+                        fold_models.append(
+                            _OutputModel.from_dict(
+                                {**m.to_dict(), "theta": th.tolist()}
+                            )
+                        )
                         continue
                     G, h = grams[j]
                     w = self._solve(G.sum(axis=0) - G[f], h.sum(axis=0) - h[f])
-                    c, d, fir, bmat = self._unpack(w, m.basis, M, self._n_fir(m),
-                                                   m.taus.size)
-                    fold_models.append(_OutputModel(
-                        taus=m.taus, basis=m.basis, b=bmat, d=d, c=c, fir=fir,
-                        noise=m.noise, q=m.q, p0=m.p0))
+                    c, d, fir, bmat = self._unpack(
+                        w, m.basis, M, self._n_fir(m), m.taus.size
+                    )
+                    fold_models.append(
+                        _OutputModel(
+                            taus=m.taus,
+                            basis=m.basis,
+                            b=bmat,
+                            d=d,
+                            c=c,
+                            fir=fir,
+                            noise=m.noise,
+                            q=m.q,
+                            p0=m.p0,
+                        )
+                    )
                 self.models_ = fold_models
                 try:
                     state = self._initial_state(u[a])
@@ -1418,11 +1645,18 @@ class KalmanMonitor(Detector):
         return segments, inside
 
     def _on_delay(self) -> int:
-        return int(self.on_delay) if self.on_delay is not None else round(1 / float(self.ewma))
+        return (
+            int(self.on_delay)
+            if self.on_delay is not None
+            else round(1 / float(self.ewma))
+        )
 
     def _off_delay(self) -> int:
-        return (int(self.off_delay) if self.off_delay is not None
-                else round(2 / float(self.ewma)))
+        return (
+            int(self.off_delay)
+            if self.off_delay is not None
+            else round(2 / float(self.ewma))
+        )
 
     def _clip(self, eps: np.ndarray) -> np.ndarray:
         """Whitened innovations limited to +-clip: a large fault is still far
@@ -1456,33 +1690,63 @@ class KalmanMonitor(Detector):
                 raise DataError("Empty record.")
             state = self._initial_state(u[0])
         eps, innov, xs, Ps, phi_last, aux, loop, z_hist = self._filter(u, y, state)
-        t2, z, z_last = mewma(self._clip(eps), float(self.ewma), self.precision_,
-                              np.asarray(state.z, dtype=np.float64))
+        t2, z, z_last = mewma(
+            self._clip(eps),
+            float(self.ewma),
+            self.precision_,
+            np.asarray(state.z, dtype=np.float64),
+        )
         exceed = t2 > self.limit_
         release = t2 < self.release_
-        alarm, hyst = hysteresis(exceed, release, self._on_delay(), self._off_delay(),
-                                 state.alarm)
-        new_state = KalmanState(x=xs, P=Ps, phi_last=phi_last if n else state.phi_last,
-                                z=z_last.tolist(), alarm=hyst, n_seen=state.n_seen + n,
-                                aux=aux, loop=loop, z_hist=z_hist)
+        alarm, hyst = hysteresis(
+            exceed, release, self._on_delay(), self._off_delay(), state.alarm
+        )
+        new_state = KalmanState(
+            x=xs,
+            P=Ps,
+            phi_last=phi_last if n else state.phi_last,
+            z=z_last.tolist(),
+            alarm=hyst,
+            n_seen=state.n_seen + n,
+            aux=aux,
+            loop=loop,
+            z_hist=z_hist,
+        )
         blame = pd.DataFrame((z / self.z_scale_) ** 2, columns=self.outputs_)
         if index is not None:
             blame.index = index
-        columns = {f"innovation_{name}": innov[:, j] for j, name in enumerate(self.outputs_)}
-        return Result(statistics={"t2": t2}, limits={"t2": self.limit_},
-                      exceed={"t2": exceed}, alarm=alarm, rule="t2", state=new_state,
-                      blame=blame, columns=columns, index=index)
+        columns = {
+            f"innovation_{name}": innov[:, j] for j, name in enumerate(self.outputs_)
+        }
+        return Result(
+            statistics={"t2": t2},
+            limits={"t2": self.limit_},
+            exceed={"t2": exceed},
+            alarm=alarm,
+            rule="t2",
+            state=new_state,
+            blame=blame,
+            columns=columns,
+            index=index,
+        )
 
     def summary(self) -> str:
         """One line describing the fitted model."""
         self.check_fitted()
-        parts = [(f"{name}: {m.taus.size} pole(s) tau={np.round(m.taus, 1).tolist()}"
-                  if m.kind != "physics" else
-                  f"{name}: fed by {self.outputs_[m.driver]}, sqrt outflow")
-                 for name, m in zip(self.outputs_, self.models_, strict=True)]
+        parts = [
+            (
+                f"{name}: {m.taus.size} pole(s) tau={np.round(m.taus, 1).tolist()}"
+                if m.kind != "physics"
+                else f"{name}: fed by {self.outputs_[m.driver]}, sqrt outflow"
+            )
+            for name, m in zip(self.outputs_, self.models_, strict=True)
+        ]
         refs = f"; set-points {self.references_} not used" if self.references_ else ""
-        return (f"KalmanMonitor on {self.plant_inputs_} -> {self.outputs_} ({'; '.join(parts)}"
-                f"{refs}); limit {self.limit_:.3g}")
+        return (
+            f"KalmanMonitor on {self.plant_inputs_} -> {self.outputs_} "
+            f"({'; '.join(parts)}"
+            f"{refs}); limit {self.limit_:.3g}"
+        )
 
     # -- persistence ------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -1526,8 +1790,9 @@ class KalmanMonitor(Detector):
             k = monitor.plant_index_.size
             monitor.input_mean_ = np.asarray(data["input_mean"], dtype=np.float64)
             monitor.input_scale_ = np.asarray(data["input_scale"], dtype=np.float64)
-            monitor.input_range_ = np.asarray(data["input_range"], dtype=np.float64
-                                              ).reshape(2, k)
+            monitor.input_range_ = np.asarray(
+                data["input_range"], dtype=np.float64
+            ).reshape(2, k)
             monitor.knots_ = np.asarray(data["knots"], dtype=np.float64).reshape(-1, k)
             monitor.output_range_ = np.asarray(data["output_range"], dtype=np.float64)
             monitor.models_ = [_OutputModel.from_dict(m) for m in data["models"]]
@@ -1542,5 +1807,7 @@ class KalmanMonitor(Detector):
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"Corrupt KalmanMonitor model: {exc!r}.") from None
         if len(monitor.models_) != len(monitor.outputs_):
-            raise DataError("Corrupt KalmanMonitor model: one model per output expected.")
+            raise DataError(
+                "Corrupt KalmanMonitor model: one model per output expected."
+            )
         return monitor

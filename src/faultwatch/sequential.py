@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from scipy.signal import lfilter
 
+from .alarms import hysteresis as _alarm_hysteresis
 from .exceptions import DataError
 
 __all__ = ["HysteresisState", "cusum", "hysteresis", "mewma", "quadratic_form"]
@@ -36,7 +37,9 @@ def _as_2d(values: object, name: str) -> np.ndarray:
     if array.ndim == 1:
         array = array[:, None]
     if array.ndim != 2:
-        raise DataError(f"{name} must be (n_samples, n_channels); got shape {array.shape}.")
+        raise DataError(
+            f"{name} must be (n_samples, n_channels); got shape {array.shape}."
+        )
     return array
 
 
@@ -78,7 +81,9 @@ def mewma(
     W = np.asarray(precision, dtype=np.float64)
     if e.shape[0] == 0:
         return np.zeros(0), np.zeros((0, p)), start.copy()
-    z, _ = lfilter([lam], [1.0, lam - 1.0], e, axis=0, zi=((1.0 - lam) * start)[None, :])
+    z, _ = lfilter(
+        [lam], [1.0, lam - 1.0], e, axis=0, zi=((1.0 - lam) * start)[None, :]
+    )
     return quadratic_form(z, W), z, z[-1].copy()
 
 
@@ -121,7 +126,9 @@ def cusum(
     nu = float(drift)
     if nu < 0:
         raise DataError(f"drift must be >= 0; got {nu}.")
-    state = np.zeros((2, p)) if g0 is None else np.array(g0, dtype=np.float64).reshape(2, p)
+    state = (
+        np.zeros((2, p)) if g0 is None else np.array(g0, dtype=np.float64).reshape(2, p)
+    )
     g = np.empty((n, 2, p))
     up = state[0].tolist()
     down = state[1].tolist()
@@ -150,18 +157,16 @@ class HysteresisState:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
-        return {"active": bool(self.active), "above": int(self.above), "below": int(self.below)}
+        return {
+            "active": bool(self.active),
+            "above": int(self.above),
+            "below": int(self.below),
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> HysteresisState:
         """Inverse of :meth:`to_dict`."""
         return cls(bool(data["active"]), int(data["above"]), int(data["below"]))
-
-
-def _run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
-    index = np.arange(flags.size)
-    last_false = np.maximum.accumulate(np.where(flags, -1 - carry, index))
-    return index - last_false
 
 
 def hysteresis(
@@ -178,27 +183,22 @@ def hysteresis(
     end at the same sample. ``release`` should imply ``not exceed`` (a release
     level at or below the limit), so one excursion gives one alarm.
 
+    This is :func:`faultwatch.alarms.hysteresis` with its carried state as one
+    :class:`HysteresisState` object.
+
     Returns
     -------
     alarm : ndarray of bool
     state : HysteresisState
     """
-    exceed = np.asarray(exceed, dtype=bool)
-    release = np.asarray(release, dtype=bool)
     state = HysteresisState() if state is None else state
-    on_runs = _run_lengths(exceed, state.above)
-    off_runs = _run_lengths(release, state.below)
-    start = on_runs >= on_delay + 1
-    stop = (off_runs >= off_delay + 1) & ~start
-    index = np.arange(exceed.size)
-    last_start = np.maximum.accumulate(np.where(start, index, -1))
-    last_stop = np.maximum.accumulate(np.where(stop, index, -1))
-    alarm = np.where((last_start < 0) & (last_stop < 0), state.active,
-                     last_start > last_stop).astype(bool)
-    if exceed.size == 0:
-        return alarm, HysteresisState(state.active, state.above, state.below)
-    return alarm, HysteresisState(
-        bool(alarm[-1]),
-        int(min(on_runs[-1], on_delay + 1)),
-        int(min(off_runs[-1], off_delay + 1)),
+    alarm, active, above, below = _alarm_hysteresis(
+        exceed,
+        release,
+        on_delay=on_delay,
+        off_delay=off_delay,
+        active=state.active,
+        run_exceed=state.above,
+        run_release=state.below,
     )
+    return alarm, HysteresisState(active, above, below)

@@ -283,7 +283,8 @@ def _prepare_monitor_data(saved, table, ignore_extra: bool) -> pd.DataFrame:
     expected = list(saved.monitor.feature_names_in_)
     excluded = set((saved.metadata or {}).get("excluded_columns", []))
     columns = [c for c in table.data.columns if c not in excluded]
-    missing = [c for c in expected if c not in columns]
+    optional = set(saved.monitor.optional_variables_)
+    missing = [c for c in expected if c not in columns and c not in optional]
     if missing:
         raise DataError(
             f"{table.source}: variable(s) {missing} of the model are missing from the "
@@ -295,7 +296,7 @@ def _prepare_monitor_data(saved, table, ignore_extra: bool) -> pd.DataFrame:
             f"{table.source}: column(s) {extra} are not in the model. Remove them, or "
             "pass --ignore-extra (or --exclude) to leave them out."
         )
-    data = table.data[expected]
+    data = table.data[[c for c in expected if c in columns]]
     if saved.denoiser is not None:
         data = saved.denoiser.transform(data)
     return data

@@ -79,46 +79,86 @@ class Family:
 
 
 FAMILIES: tuple[Family, ...] = (
-    Family(DEVELOPMENT,
-           motor={"armature_resistance": 1.10, "armature_inductance": 0.90,
-                  "motor_inertia": 1.15, "load_inertia": 1.15, "friction": 0.90},
-           tank={"area": 1.12, "valve_coefficient": 0.90, "pump_max_flow": 1.05},
-           profile="steps", noise=(0.8, 1.0, 1.2),
-           speed_levels=(600.0, 800.0, 1000.0, 1150.0, 1300.0, 1400.0),
-           volt_levels=(3.0, 4.0, 5.0, 6.0, 7.0, 8.0),
-           level_levels=(4.0, 5.0, 6.0, 7.5, 9.0, 10.0),
-           pump_levels=(6.5, 7.0, 7.5, 8.0, 8.5), fault_scale=1.0, seed=101,
-           description="random set-point steps; suite-like fault sizes"),
-    Family("ramps",
-           motor={"armature_resistance": 0.88, "armature_inductance": 1.20,
-                  "motor_inertia": 0.85, "load_inertia": 0.85, "friction": 1.15},
-           tank={"area": 0.88, "valve_coefficient": 1.12, "pump_time_constant": 1.2},
-           profile="ramps", noise=(0.8, 1.0),
-           speed_levels=(650.0, 850.0, 1050.0, 1250.0, 1350.0),
-           volt_levels=(3.5, 4.5, 5.5, 6.5, 7.5),
-           level_levels=(4.5, 5.5, 7.0, 8.5, 9.5),
-           pump_levels=(6.8, 7.3, 7.8, 8.3), fault_scale=0.8, seed=202,
-           description="set-point and input ramps; smaller faults"),
-    Family("sines",
-           motor={"armature_resistance": 1.18, "motor_inertia": 1.20,
-                  "load_inertia": 1.20, "friction": 1.20, "armature_inductance": 1.1},
-           tank={"area": 1.18, "valve_coefficient": 0.85, "pump_max_flow": 0.92},
-           profile="sines", noise=(1.0, 1.2),
-           speed_levels=(700.0, 900.0, 1100.0, 1300.0),
-           volt_levels=(4.0, 5.0, 6.0, 7.0),
-           level_levels=(5.0, 6.5, 8.0, 9.0),
-           pump_levels=(7.0, 7.5, 8.0), fault_scale=1.2, seed=303,
-           description="sinusoidal set-points; larger faults, more noise"),
-    Family("warm",
-           motor={"armature_resistance": 0.90, "armature_inductance": 0.80,
-                  "motor_inertia": 0.82, "load_inertia": 0.82, "friction": 0.85},
-           tank={"area": 0.85, "valve_coefficient": 1.15, "pump_max_flow": 1.08},
-           profile="warm", noise=(0.9, 1.1),
-           speed_levels=(620.0, 780.0, 950.0, 1120.0, 1280.0, 1420.0),
-           volt_levels=(3.2, 4.2, 5.2, 6.2, 7.2),
-           level_levels=(4.2, 5.2, 6.4, 7.8, 9.2),
-           pump_levels=(6.6, 7.1, 7.6, 8.1), fault_scale=0.9, seed=404,
-           description="records that start mid-operation at a steady state"),
+    Family(
+        DEVELOPMENT,
+        motor={
+            "armature_resistance": 1.10,
+            "armature_inductance": 0.90,
+            "motor_inertia": 1.15,
+            "load_inertia": 1.15,
+            "friction": 0.90,
+        },
+        tank={"area": 1.12, "valve_coefficient": 0.90, "pump_max_flow": 1.05},
+        profile="steps",
+        noise=(0.8, 1.0, 1.2),
+        speed_levels=(600.0, 800.0, 1000.0, 1150.0, 1300.0, 1400.0),
+        volt_levels=(3.0, 4.0, 5.0, 6.0, 7.0, 8.0),
+        level_levels=(4.0, 5.0, 6.0, 7.5, 9.0, 10.0),
+        pump_levels=(6.5, 7.0, 7.5, 8.0, 8.5),
+        fault_scale=1.0,
+        seed=101,
+        description="random set-point steps; suite-like fault sizes",
+    ),
+    Family(
+        "ramps",
+        motor={
+            "armature_resistance": 0.88,
+            "armature_inductance": 1.20,
+            "motor_inertia": 0.85,
+            "load_inertia": 0.85,
+            "friction": 1.15,
+        },
+        tank={"area": 0.88, "valve_coefficient": 1.12, "pump_time_constant": 1.2},
+        profile="ramps",
+        noise=(0.8, 1.0),
+        speed_levels=(650.0, 850.0, 1050.0, 1250.0, 1350.0),
+        volt_levels=(3.5, 4.5, 5.5, 6.5, 7.5),
+        level_levels=(4.5, 5.5, 7.0, 8.5, 9.5),
+        pump_levels=(6.8, 7.3, 7.8, 8.3),
+        fault_scale=0.8,
+        seed=202,
+        description="set-point and input ramps; smaller faults",
+    ),
+    Family(
+        "sines",
+        motor={
+            "armature_resistance": 1.18,
+            "motor_inertia": 1.20,
+            "load_inertia": 1.20,
+            "friction": 1.20,
+            "armature_inductance": 1.1,
+        },
+        tank={"area": 1.18, "valve_coefficient": 0.85, "pump_max_flow": 0.92},
+        profile="sines",
+        noise=(1.0, 1.2),
+        speed_levels=(700.0, 900.0, 1100.0, 1300.0),
+        volt_levels=(4.0, 5.0, 6.0, 7.0),
+        level_levels=(5.0, 6.5, 8.0, 9.0),
+        pump_levels=(7.0, 7.5, 8.0),
+        fault_scale=1.2,
+        seed=303,
+        description="sinusoidal set-points; larger faults, more noise",
+    ),
+    Family(
+        "warm",
+        motor={
+            "armature_resistance": 0.90,
+            "armature_inductance": 0.80,
+            "motor_inertia": 0.82,
+            "load_inertia": 0.82,
+            "friction": 0.85,
+        },
+        tank={"area": 0.85, "valve_coefficient": 1.15, "pump_max_flow": 1.08},
+        profile="warm",
+        noise=(0.9, 1.1),
+        speed_levels=(620.0, 780.0, 950.0, 1120.0, 1280.0, 1420.0),
+        volt_levels=(3.2, 4.2, 5.2, 6.2, 7.2),
+        level_levels=(4.2, 5.2, 6.4, 7.8, 9.2),
+        pump_levels=(6.6, 7.1, 7.6, 8.1),
+        fault_scale=0.9,
+        seed=404,
+        description="records that start mid-operation at a steady state",
+    ),
 )
 
 
@@ -129,11 +169,16 @@ def family_plant(family: Family, plant: str) -> P.Plant:
         changes: dict[str, Any] = {}
         for name, factor in family.motor.items():
             value = getattr(base, name)
-            changes[name] = (tuple(v * factor for v in value) if name == "friction"
-                             else value * factor)
+            changes[name] = (
+                tuple(v * factor for v in value)
+                if name == "friction"
+                else value * factor
+            )
         return P.DCMotor(replace(base, **changes))
     base = P.TankParams()
-    changes = {name: getattr(base, name) * factor for name, factor in family.tank.items()}
+    changes = {
+        name: getattr(base, name) * factor for name, factor in family.tank.items()
+    }
     return P.TankProcess(replace(base, **changes))
 
 
@@ -146,8 +191,13 @@ def _noise(plant: P.Plant, scale: float) -> dict[str, float]:
 # ---------------------------------------------------------------------------
 
 
-def _steps(levels: Sequence[float], dwell: tuple[float, float], duration: float,
-           rng: np.random.Generator, first: float | None = None) -> P.Profile:
+def _steps(
+    levels: Sequence[float],
+    dwell: tuple[float, float],
+    duration: float,
+    rng: np.random.Generator,
+    first: float | None = None,
+) -> P.Profile:
     current = float(levels[len(levels) // 2]) if first is None else float(first)
     points = [(0.0, current)]
     t = float(rng.uniform(*dwell))
@@ -158,9 +208,14 @@ def _steps(levels: Sequence[float], dwell: tuple[float, float], duration: float,
     return P.breakpoints(points)
 
 
-def _ramps(levels: Sequence[float], dwell: tuple[float, float], ramp: float,
-           duration: float, rng: np.random.Generator, first: float | None = None
-           ) -> P.Profile:
+def _ramps(
+    levels: Sequence[float],
+    dwell: tuple[float, float],
+    ramp: float,
+    duration: float,
+    rng: np.random.Generator,
+    first: float | None = None,
+) -> P.Profile:
     """Hold a level, ramp linearly (``ramp`` seconds) to another, hold, ..."""
     current = float(levels[len(levels) // 2]) if first is None else float(first)
     knots_t, knots_v = [0.0], [current]
@@ -190,12 +245,21 @@ def _sine(low: float, high: float, period: float, phase: float) -> P.Profile:
     return P.as_profile(profile)
 
 
-def _profile(family: Family, plant: str, loop: str, duration: float,
-             rng: np.random.Generator, *, moving: bool) -> P.Profile:
+def _profile(
+    family: Family,
+    plant: str,
+    loop: str,
+    duration: float,
+    rng: np.random.Generator,
+    *,
+    moving: bool,
+) -> P.Profile:
     """A test profile of the family: constant (a fault at a steady level) or moving."""
-    levels = (family.speed_levels if plant == "motor" else family.level_levels) \
-        if loop == "closed" else (family.volt_levels if plant == "motor"
-                                  else family.pump_levels)
+    levels = (
+        (family.speed_levels if plant == "motor" else family.level_levels)
+        if loop == "closed"
+        else (family.volt_levels if plant == "motor" else family.pump_levels)
+    )
     level = float(rng.choice(levels))
     if not moving:
         return P.constant(level)
@@ -224,11 +288,20 @@ class FamilyRun:
 
 
 def _simulate(plant: P.Plant, scenario: Scenario) -> P.SimulationResult:
-    loop = ({"setpoint": scenario.profile} if scenario.loop == "closed"
-            else {"u": scenario.profile})
-    return P.simulate(plant, scenario.duration, faults=scenario.faults,
-                      noise=_noise(plant, scenario.noise_scale), initial=scenario.initial,
-                      rng=scenario.seed, **loop)
+    loop = (
+        {"setpoint": scenario.profile}
+        if scenario.loop == "closed"
+        else {"u": scenario.profile}
+    )
+    return P.simulate(
+        plant,
+        scenario.duration,
+        faults=scenario.faults,
+        noise=_noise(plant, scenario.noise_scale),
+        initial=scenario.initial,
+        rng=scenario.seed,
+        **loop,
+    )
 
 
 def _run(plant: P.Plant, scenario: Scenario) -> ScenarioRun:
@@ -240,8 +313,9 @@ def _run(plant: P.Plant, scenario: Scenario) -> ScenarioRun:
     return ScenarioRun(scenario, run, twin, observable, _regions(run, observable))
 
 
-def family_training(family: Family, plant: str, *, scale: float = 1.0
-                    ) -> dict[str, list[P.SimulationResult]]:
+def family_training(
+    family: Family, plant: str, *, scale: float = 1.0
+) -> dict[str, list[P.SimulationResult]]:
     """The family's fault-free training runs: ``envelope`` and ``nominal``.
 
     ``envelope``: a closed-loop operating-range run per noise scale (random steps
@@ -257,54 +331,188 @@ def family_training(family: Family, plant: str, *, scale: float = 1.0
     nominal = float(levels[len(levels) // 2])
     envelope = []
     for k, noise in enumerate(family.noise):
-        envelope.append(P.simulate(instance, long, setpoint=_steps(levels, dwell, long, rng),
-                                   noise=_noise(instance, noise), initial="steady",
-                                   rng=family.seed * 100 + k))
-    envelope.append(P.simulate(instance, long, u=_steps(volts, dwell, long, rng),
-                               noise=_noise(instance, 1.0), initial="steady",
-                               rng=family.seed * 100 + 10))
-    envelope.append(P.simulate(instance, long / 4, setpoint=P.constant(nominal),
-                               initial="rest", noise=_noise(instance, 1.0),
-                               rng=family.seed * 100 + 11))
-    steady = [P.simulate(instance, long / 2, setpoint=P.constant(nominal), initial="steady",
-                         noise=_noise(instance, 1.0), rng=family.seed * 100 + 12)]
+        envelope.append(
+            P.simulate(
+                instance,
+                long,
+                setpoint=_steps(levels, dwell, long, rng),
+                noise=_noise(instance, noise),
+                initial="steady",
+                rng=family.seed * 100 + k,
+            )
+        )
+    envelope.append(
+        P.simulate(
+            instance,
+            long,
+            u=_steps(volts, dwell, long, rng),
+            noise=_noise(instance, 1.0),
+            initial="steady",
+            rng=family.seed * 100 + 10,
+        )
+    )
+    envelope.append(
+        P.simulate(
+            instance,
+            long / 4,
+            setpoint=P.constant(nominal),
+            initial="rest",
+            noise=_noise(instance, 1.0),
+            rng=family.seed * 100 + 11,
+        )
+    )
+    steady = [
+        P.simulate(
+            instance,
+            long / 2,
+            setpoint=P.constant(nominal),
+            initial="steady",
+            noise=_noise(instance, 1.0),
+            rng=family.seed * 100 + 12,
+        )
+    ]
     return {"envelope": envelope, "nominal": steady}
 
 
-def _fault_makers(plant: str, instance: P.Plant, family: Family
-                  ) -> list[tuple[str, Callable[[float, float], P.Fault], str]]:
+def _fault_makers(
+    plant: str, instance: P.Plant, family: Family
+) -> list[tuple[str, Callable[[float, float], P.Fault], str]]:
     s = family.fault_scale
     if plant == "motor":
         span = max(family.speed_levels) - min(family.speed_levels)
         return [
-            ("actuator-disconnection", lambda a, d: P.ActuatorDisconnection(start=a, duration=d), "both"),
-            ("actuator-offset", lambda a, d: P.ActuatorOffset(offset=-1.0 * s, start=a, duration=d), "both"),
-            ("actuator-loss", lambda a, d: P.ActuatorGain(gain=1 - 0.3 * s, start=a, duration=d), "both"),
-            ("speed-disconnection", lambda a, d: P.SensorDisconnection(signal="speed", start=a, duration=d), "both"),
-            ("current-disconnection", lambda a, d: P.SensorDisconnection(signal="current", start=a, duration=d), "open"),
-            ("speed-bias-5pct", lambda a, d: P.SensorBias(signal="speed", bias=0.05 * span * s, start=a, duration=d), "both"),
-            ("current-bias", lambda a, d: P.SensorBias(signal="current", bias=0.03 * s, start=a, duration=d), "open"),
-            ("speed-drift", lambda a, d: P.SensorDrift(signal="speed", slope=8.0 * s, start=a, duration=d), "both"),
-            ("speed-gain", lambda a, d: P.SensorGain(signal="speed", gain=1 + 0.05 * s, start=a, duration=d), "both"),
-            ("load", lambda a, d: P.LoadDisturbance(amount=0.004 * s, start=a, duration=d), "both"),
-            ("speed-pulses", lambda a, d: P.SensorPulses(signal="speed", pulses=(
-                (a, 0.4, 70.0 * s), (a + 1.5, 0.4, -90.0 * s), (a + 3.0, 0.4, 110.0 * s))), "both"),
+            (
+                "actuator-disconnection",
+                lambda a, d: P.ActuatorDisconnection(start=a, duration=d),
+                "both",
+            ),
+            (
+                "actuator-offset",
+                lambda a, d: P.ActuatorOffset(offset=-1.0 * s, start=a, duration=d),
+                "both",
+            ),
+            (
+                "actuator-loss",
+                lambda a, d: P.ActuatorGain(gain=1 - 0.3 * s, start=a, duration=d),
+                "both",
+            ),
+            (
+                "speed-disconnection",
+                lambda a, d: P.SensorDisconnection(signal="speed", start=a, duration=d),
+                "both",
+            ),
+            (
+                "current-disconnection",
+                lambda a, d: P.SensorDisconnection(
+                    signal="current", start=a, duration=d
+                ),
+                "open",
+            ),
+            (
+                "speed-bias-5pct",
+                lambda a, d: P.SensorBias(
+                    signal="speed", bias=0.05 * span * s, start=a, duration=d
+                ),
+                "both",
+            ),
+            (
+                "current-bias",
+                lambda a, d: P.SensorBias(
+                    signal="current", bias=0.03 * s, start=a, duration=d
+                ),
+                "open",
+            ),
+            (
+                "speed-drift",
+                lambda a, d: P.SensorDrift(
+                    signal="speed", slope=8.0 * s, start=a, duration=d
+                ),
+                "both",
+            ),
+            (
+                "speed-gain",
+                lambda a, d: P.SensorGain(
+                    signal="speed", gain=1 + 0.05 * s, start=a, duration=d
+                ),
+                "both",
+            ),
+            (
+                "load",
+                lambda a, d: P.LoadDisturbance(amount=0.004 * s, start=a, duration=d),
+                "both",
+            ),
+            (
+                "speed-pulses",
+                lambda a, d: P.SensorPulses(
+                    signal="speed",
+                    pulses=(
+                        (a, 0.4, 70.0 * s),
+                        (a + 1.5, 0.4, -90.0 * s),
+                        (a + 3.0, 0.4, 110.0 * s),
+                    ),
+                ),
+                "both",
+            ),
         ]
     span = max(family.level_levels) - min(family.level_levels)
     return [
-        ("pump-disconnection", lambda a, d: P.ActuatorDisconnection(start=a, duration=d), "both"),
-        ("pump-offset", lambda a, d: P.ActuatorOffset(offset=-0.8 * s, start=a, duration=d), "both"),
-        ("pump-loss", lambda a, d: P.ActuatorGain(gain=1 - 0.3 * s, start=a, duration=d), "both"),
-        ("level-disconnection", lambda a, d: P.SensorDisconnection(signal="level", start=a, duration=d), "both"),
-        ("flow-disconnection", lambda a, d: P.SensorDisconnection(signal="flow", start=a, duration=d), "open"),
-        ("level-bias-5pct", lambda a, d: P.SensorBias(signal="level", bias=0.05 * span * s, start=a, duration=d), "both"),
-        ("flow-bias", lambda a, d: P.SensorBias(signal="flow", bias=0.25 * s, start=a, duration=d), "both"),
-        ("level-drift", lambda a, d: P.SensorDrift(signal="level", slope=0.005 * s, start=a, duration=d), "both"),
-        ("outflow-leak", lambda a, d: P.LoadDisturbance(amount=0.3 * s, start=a, duration=d), "closed"),
+        (
+            "pump-disconnection",
+            lambda a, d: P.ActuatorDisconnection(start=a, duration=d),
+            "both",
+        ),
+        (
+            "pump-offset",
+            lambda a, d: P.ActuatorOffset(offset=-0.8 * s, start=a, duration=d),
+            "both",
+        ),
+        (
+            "pump-loss",
+            lambda a, d: P.ActuatorGain(gain=1 - 0.3 * s, start=a, duration=d),
+            "both",
+        ),
+        (
+            "level-disconnection",
+            lambda a, d: P.SensorDisconnection(signal="level", start=a, duration=d),
+            "both",
+        ),
+        (
+            "flow-disconnection",
+            lambda a, d: P.SensorDisconnection(signal="flow", start=a, duration=d),
+            "open",
+        ),
+        (
+            "level-bias-5pct",
+            lambda a, d: P.SensorBias(
+                signal="level", bias=0.05 * span * s, start=a, duration=d
+            ),
+            "both",
+        ),
+        (
+            "flow-bias",
+            lambda a, d: P.SensorBias(
+                signal="flow", bias=0.25 * s, start=a, duration=d
+            ),
+            "both",
+        ),
+        (
+            "level-drift",
+            lambda a, d: P.SensorDrift(
+                signal="level", slope=0.005 * s, start=a, duration=d
+            ),
+            "both",
+        ),
+        (
+            "outflow-leak",
+            lambda a, d: P.LoadDisturbance(amount=0.3 * s, start=a, duration=d),
+            "closed",
+        ),
     ]
 
 
-def family_scenarios(family: Family, plant: str, *, quick: bool = False) -> list[Scenario]:
+def family_scenarios(
+    family: Family, plant: str, *, quick: bool = False
+) -> list[Scenario]:
     """The family's test runs of one plant: every fault type in open and closed
     loop (faults at a steady level; in the ``warm`` family also during set-point
     changes), fault-free runs with the family's profile, records that start at a
@@ -318,13 +526,30 @@ def family_scenarios(family: Family, plant: str, *, quick: bool = False) -> list
     counter = iter(range(10_000))
     out: list[Scenario] = []
 
-    def add(name, loop, profile, faults=(), noise=1.0, initial="steady", length=duration,
-            description=""):
-        out.append(Scenario(name=f"{family.name}-{plant}-{loop}-{name}", plant=plant,
-                            loop=loop, duration=length, profile=profile,
-                            faults=tuple(faults), noise_scale=noise, initial=initial,
-                            seed=family.seed * 1000 + (0 if motor else 500) + next(counter),
-                            description=description))
+    def add(
+        name,
+        loop,
+        profile,
+        faults=(),
+        noise=1.0,
+        initial="steady",
+        length=duration,
+        description="",
+    ):
+        out.append(
+            Scenario(
+                name=f"{family.name}-{plant}-{loop}-{name}",
+                plant=plant,
+                loop=loop,
+                duration=length,
+                profile=profile,
+                faults=tuple(faults),
+                noise_scale=noise,
+                initial=initial,
+                seed=family.seed * 1000 + (0 if motor else 500) + next(counter),
+                description=description,
+            )
+        )
 
     moving_faults = family.profile in ("warm", "ramps")
     for name, make, loops in _fault_makers(plant, instance, family):
@@ -334,21 +559,50 @@ def family_scenarios(family: Family, plant: str, *, quick: bool = False) -> list
             start = float(np.round(rng.uniform(t_lo, t_hi), 2))
             length = float(np.round(rng.uniform(d_lo, d_hi), 2))
             noise = float(rng.choice(family.noise))
-            profile = _profile(family, plant, loop, duration, rng,
-                               moving=moving_faults and loop == "closed")
-            add(name, loop, profile, [make(start, length)], noise,
-                description=f"{name} from {start:g} s for {length:g} s")
+            profile = _profile(
+                family,
+                plant,
+                loop,
+                duration,
+                rng,
+                moving=moving_faults and loop == "closed",
+            )
+            add(
+                name,
+                loop,
+                profile,
+                [make(start, length)],
+                noise,
+                description=f"{name} from {start:g} s for {length:g} s",
+            )
     long = 120.0 if motor else 900.0
     for loop in ("closed", "open"):
-        add("free", loop, _profile(family, plant, loop, long, rng, moving=True),
-            noise=max(family.noise), length=long, description="fault-free, moving profile")
+        add(
+            "free",
+            loop,
+            _profile(family, plant, loop, long, rng, moving=True),
+            noise=max(family.noise),
+            length=long,
+            description="fault-free, moving profile",
+        )
     levels = family.speed_levels if motor else family.level_levels
     for level in (levels[0], levels[len(levels) // 2], levels[-1]):
-        add(f"warm-{level:g}", "closed", P.constant(float(level)), noise=min(family.noise),
+        add(
+            f"warm-{level:g}",
+            "closed",
+            P.constant(float(level)),
+            noise=min(family.noise),
             length=10.0 if motor else 200.0,
-            description="record starting at a steady state (warm start)")
-    add("coldstart", "closed", P.constant(float(levels[len(levels) // 2])), initial="rest",
-        length=10.0 if motor else 200.0, description="start-up from rest")
+            description="record starting at a steady state (warm start)",
+        )
+    add(
+        "coldstart",
+        "closed",
+        P.constant(float(levels[len(levels) // 2])),
+        initial="rest",
+        length=10.0 if motor else 200.0,
+        description="start-up from rest",
+    )
     if quick:
         keep = {5, len(out) - 5, len(out) - 2}
         out = [s for i, s in enumerate(out) if i in keep]
@@ -361,8 +615,10 @@ def family_scenarios(family: Family, plant: str, *, quick: bool = False) -> list
 
 
 def _frames(runs: Sequence[P.SimulationResult]) -> list[pd.DataFrame]:
-    return [r.data.drop(columns=[c for c in ("time", "setpoint") if c in r.data.columns])
-            for r in runs]
+    return [
+        r.data.drop(columns=[c for c in ("time", "setpoint") if c in r.data.columns])
+        for r in runs
+    ]
 
 
 def _fit(detector: str, frames: list[pd.DataFrame], params: dict[str, Any]):
@@ -391,49 +647,76 @@ def summarise(rows: list[dict[str, Any]]) -> pd.DataFrame:
     """
     frame = pd.DataFrame(rows)
     tables = []
-    for (detector, training), group in frame.groupby(["detector", "training"], sort=True):
-        for family, sub in list(group.groupby("family")) + [
-                ("held-out", group[group.family != DEVELOPMENT])]:
+    for (detector, training), group in frame.groupby(
+        ["detector", "training"], sort=True
+    ):
+        held = group[group.family != DEVELOPMENT]
+        for family, sub in [*list(group.groupby("family")), ("held-out", held)]:
             if sub.empty:
                 continue
-            pooled = pooled_scores(sub.drop(columns=["detector"]).assign(detector=detector)
-                                   .to_dict("records"))
+            pooled = pooled_scores(
+                sub.drop(columns=["detector"])
+                .assign(detector=detector)
+                .to_dict("records")
+            )
             pooled.insert(0, "family", family)
             pooled.insert(0, "training", training)
             tables.append(pooled)
     table = pd.concat(tables, ignore_index=True)
-    metrics = ["far_transient", "far_elsewhere", "detection_rate", "faults_without_alarm",
-               "fragments_per_fault", "mean_delay_s"]
+    metrics = [
+        "far_transient",
+        "far_elsewhere",
+        "detection_rate",
+        "faults_without_alarm",
+        "fragments_per_fault",
+        "mean_delay_s",
+    ]
     gaps = []
-    for (detector, training, plant), group in table.groupby(["detector", "training", "plant"]):
+    for (detector, training, plant), group in table.groupby(
+        ["detector", "training", "plant"]
+    ):
         dev = group[group.family == DEVELOPMENT]
         held = group[group.family == "held-out"]
         if dev.empty or held.empty:
             continue
-        gap = {"detector": detector, "training": training, "family": "gap", "plant": plant}
+        gap = {
+            "detector": detector,
+            "training": training,
+            "family": "gap",
+            "plant": plant,
+        }
         for metric in metrics:
             a, b = dev.iloc[0][metric], held.iloc[0][metric]
-            gap[metric] = (None if a is None or b is None or
-                           (isinstance(a, float) and math.isnan(a)) else float(b) - float(a))
+            gap[metric] = (
+                None
+                if a is None or b is None or (isinstance(a, float) and math.isnan(a))
+                else float(b) - float(a)
+            )
         gaps.append(gap)
     if gaps:
         table = pd.concat([table, pd.DataFrame(gaps)], ignore_index=True)
     order = {DEVELOPMENT: 0, "held-out": 2, "gap": 3}
     table["_o"] = table.family.map(lambda f: order.get(f, 1))
     table = table.sort_values(["detector", "training", "plant", "_o", "family"]).drop(
-        columns="_o")
+        columns="_o"
+    )
     return table.reset_index(drop=True)
 
 
 def _meets(row: pd.Series) -> bool:
     delay = row.get("mean_delay_s")
-    return bool(row.far_transient <= TARGETS["far_transient"]
-                and row.far_elsewhere <= TARGETS["far_elsewhere"]
-                and row.detection_rate >= TARGETS["detection_rate"]
-                and row.faults_without_alarm == 0
-                and row.fragments_per_fault <= TARGETS["fragments_per_fault"]
-                and (delay is None or (isinstance(delay, float) and math.isnan(delay))
-                     or delay <= 0.5))
+    return bool(
+        row.far_transient <= TARGETS["far_transient"]
+        and row.far_elsewhere <= TARGETS["far_elsewhere"]
+        and row.detection_rate >= TARGETS["detection_rate"]
+        and row.faults_without_alarm == 0
+        and row.fragments_per_fault <= TARGETS["fragments_per_fault"]
+        and (
+            delay is None
+            or (isinstance(delay, float) and math.isnan(delay))
+            or delay <= 0.5
+        )
+    )
 
 
 def _chart(table: pd.DataFrame, path: Path) -> None:
@@ -443,12 +726,18 @@ def _chart(table: pd.DataFrame, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     data = table[(table.plant == "all") & table.family.isin([DEVELOPMENT, "held-out"])]
-    metrics = [("far_transient", "false alarms, transients", 0.01),
-               ("far_elsewhere", "false alarms, elsewhere", 0.005),
-               ("detection_rate", "observable fault samples detected", 0.95),
-               ("faults_without_alarm", "observable faults without alarm", 0)]
-    labels = [f"{d}\n{t}" for d, t in
-              data[["detector", "training"]].drop_duplicates().itertuples(index=False)]
+    metrics = [
+        ("far_transient", "false alarms, transients", 0.01),
+        ("far_elsewhere", "false alarms, elsewhere", 0.005),
+        ("detection_rate", "observable fault samples detected", 0.95),
+        ("faults_without_alarm", "observable faults without alarm", 0),
+    ]
+    labels = [
+        f"{d}\n{t}"
+        for d, t in data[["detector", "training"]]
+        .drop_duplicates()
+        .itertuples(index=False)
+    ]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6))
     for ax, (metric, title, target) in zip(axes, metrics, strict=True):
         for k, family in enumerate((DEVELOPMENT, "held-out")):
@@ -459,7 +748,9 @@ def _chart(table: pd.DataFrame, path: Path) -> None:
         ax.set_xticks(np.arange(len(labels)), labels, fontsize=7)
         ax.set_title(title, fontsize=9)
     axes[0].legend(fontsize=8)
-    fig.suptitle("development family vs held-out families (dashed: target)", fontsize=10)
+    fig.suptitle(
+        "development family vs held-out families (dashed: target)", fontsize=10
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -515,36 +806,70 @@ def run_families(
                     if setting == "envelope+nominal":
                         runs += training["nominal"]
                     progress(f"[{family.name}/{plant}] fitting {detector} ({setting})")
-                    models[(detector, setting)] = _fit(detector, _frames(runs),
-                                                       params.get(detector, {}))
+                    models[(detector, setting)] = _fit(
+                        detector, _frames(runs), params.get(detector, {})
+                    )
             instance = family_plant(family, plant)
             scenarios = family_scenarios(family, plant, quick=quick)
             for i, scenario in enumerate(scenarios, 1):
-                progress(f"[{family.name}/{plant}] [{i}/{len(scenarios)}] {scenario.name}")
+                progress(
+                    f"[{family.name}/{plant}] [{i}/{len(scenarios)}] {scenario.name}"
+                )
                 run = _run(instance, scenario)
                 for (detector, setting), model in models.items():
                     score = score_run(run, _alarm(model, run.data))
-                    rows.append({"run": scenario.name, "family": family.name,
-                                 "plant": plant, "loop": scenario.loop,
-                                 "detector": detector, "training": setting, **score})
+                    rows.append(
+                        {
+                            "run": scenario.name,
+                            "family": family.name,
+                            "plant": plant,
+                            "loop": scenario.loop,
+                            "detector": detector,
+                            "training": setting,
+                            **score,
+                        }
+                    )
     table = summarise(rows)
-    table["meets_targets"] = [(_meets(r) if r.family != "gap" else None)
-                              for _, r in table.iterrows()]
+    table["meets_targets"] = [
+        (_meets(r) if r.family != "gap" else None) for _, r in table.iterrows()
+    ]
     runs_frame = pd.DataFrame(rows)
-    runs_frame.assign(fragments=runs_frame.fragments.map(str),
-                      delays=runs_frame.delays.map(lambda d: ";".join(f"{x:g}" for x in d))
-                      ).to_csv(out / "families_runs.csv", index=False)
+    runs_frame.assign(
+        fragments=runs_frame.fragments.map(str),
+        delays=runs_frame.delays.map(lambda d: ";".join(f"{x:g}" for x in d)),
+    ).to_csv(out / "families_runs.csv", index=False)
     table.to_csv(out / "families.csv", index=False)
-    (out / "families.json").write_text(json.dumps(
-        {"families": [{"name": f.name, "profile": f.profile, "noise": list(f.noise),
-                       "fault_scale": f.fault_scale, "motor": f.motor, "tank": f.tank,
-                       "description": f.description} for f in families],
-         "development": DEVELOPMENT,
-         "table": json.loads(table.to_json(orient="records"))}, indent=1) + "\n")
+    (out / "families.json").write_text(
+        json.dumps(
+            {
+                "families": [
+                    {
+                        "name": f.name,
+                        "profile": f.profile,
+                        "noise": list(f.noise),
+                        "fault_scale": f.fault_scale,
+                        "motor": f.motor,
+                        "tank": f.tank,
+                        "description": f.description,
+                    }
+                    for f in families
+                ],
+                "development": DEVELOPMENT,
+                "table": json.loads(table.to_json(orient="records")),
+            },
+            indent=1,
+        )
+        + "\n"
+    )
     _chart(table, out / "families.png")
-    return {"table": table, "rows": rows, "csv": out / "families.csv",
-            "json": out / "families.json", "chart": out / "families.png",
-            "runs": out / "families_runs.csv"}
+    return {
+        "table": table,
+        "rows": rows,
+        "csv": out / "families.csv",
+        "json": out / "families.json",
+        "chart": out / "families.png",
+        "runs": out / "families_runs.csv",
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -552,18 +877,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     import argparse
     import time
 
-    parser = argparse.ArgumentParser(prog="python -m faultwatch.studies.families",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m faultwatch.studies.families",
+        description=__doc__.splitlines()[0],
+    )
     parser.add_argument("out", help="output folder")
     parser.add_argument("--detectors", default="kalman,residual")
     parser.add_argument("--trainings", default="envelope,envelope+nominal")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args(argv)
     start = time.time()
-    result = run_families(args.out, detectors=args.detectors.split(","),
-                          trainings=args.trainings.split(","), quick=args.quick,
-                          progress=lambda m: print(f"{time.time() - start:7.0f} s  {m}",
-                                                   flush=True))
+    result = run_families(
+        args.out,
+        detectors=args.detectors.split(","),
+        trainings=args.trainings.split(","),
+        quick=args.quick,
+        progress=lambda m: print(f"{time.time() - start:7.0f} s  {m}", flush=True),
+    )
     table = result["table"]
     print(table[table.plant == "all"].to_string(index=False))
     print(f"written: {result['csv']}, {result['json']}, {result['chart']}")

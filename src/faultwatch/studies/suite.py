@@ -613,6 +613,8 @@ def score_run(run: ScenarioRun, alarm: np.ndarray) -> dict[str, Any]:
 # ---------------------------------------------------------------------------
 THESIS_DETECTORS = ("Q_alpha", "T_alpha", "T_comb", "T_vsa", "T_comb_wavelet")
 RECOMMENDED = "recommended"
+#: The earlier recommended detector (ResidualMonitor), scored beside it.
+RESIDUAL = "residual"
 _MEASURED = {"motor": ["speed", "current"], "tank": ["level", "flow"]}
 
 
@@ -623,15 +625,18 @@ def _without_setpoint(frame: pd.DataFrame) -> pd.DataFrame:
 def fit_detectors(
     training: dict[str, list[P.SimulationResult]], plant: str
 ) -> dict[str, Any]:
-    """Fit the recommended detector and the thesis' PCA on a plant's envelope runs."""
+    """Fit the recommended detector (the Kalman detector, what ``faultwatch fit
+    --commands u_cmd`` gives), the earlier residual detector and the thesis' PCA
+    on a plant's envelope runs."""
+    from ..kalman import KalmanMonitor
     from ..monitor import PCAMonitor
     from ..residual import ResidualMonitor
     from ..wavelets import WaveletDenoiser
 
     envelope = training["envelope"]
-    recommended = ResidualMonitor(inputs=["u_cmd"]).fit(
-        [_without_setpoint(r.data) for r in envelope]
-    )
+    runs = [_without_setpoint(r.data) for r in envelope]
+    recommended = KalmanMonitor(inputs=["u_cmd"]).fit(runs)
+    residual = ResidualMonitor(inputs=["u_cmd"]).fit(runs)
     columns = _MEASURED[plant]
     stacked = pd.concat([r.data[columns] for r in envelope], ignore_index=True)
     pca = PCAMonitor(n_components="cpv", confidence=0.95, window=200).fit(stacked)
@@ -642,6 +647,7 @@ def fit_detectors(
     pca_wavelet = PCAMonitor(n_components="cpv", confidence=0.95, window=200).fit(clean)
     return {
         "recommended": recommended,
+        "residual": residual,
         "pca": pca,
         "pca_wavelet": pca_wavelet,
         "denoiser": denoiser,
@@ -655,7 +661,11 @@ def detector_alarms(
     """Alarm signal of every detector on one run."""
     from ..stats import adaptive_z
 
-    out = {RECOMMENDED: models["recommended"].evaluate(_without_setpoint(frame)).alarm}
+    measured = _without_setpoint(frame)
+    out = {
+        RECOMMENDED: models["recommended"].evaluate(measured).alarm,
+        RESIDUAL: models["residual"].evaluate(measured).alarm,
+    }
     columns = models["columns"]
     pca = models["pca"]
     t2, q = pca.statistics(frame[columns])
@@ -810,7 +820,7 @@ def run_suite(
         caption="Targets (issue 4)",
         index=False,
     )
-    for detector in (RECOMMENDED, *THESIS_DETECTORS):
+    for detector in (RECOMMENDED, RESIDUAL, *THESIS_DETECTORS):
         mine = runs_frame[runs_frame.detector == detector].copy()
         mine["badness"] = (
             mine.fa_elsewhere
