@@ -172,6 +172,22 @@ class Result:
         object.__setattr__(self, "limits", limits)
         object.__setattr__(self, "exceed", exceed)
 
+    @classmethod
+    def trusted(cls, **fields: Any) -> Result:
+        """Build a result from fields that are already float/bool arrays of the
+        right length (the fast paths of the online monitor); no conversion."""
+        result = object.__new__(cls)
+        defaults = {
+            "state": None,
+            "blame": None,
+            "columns": {},
+            "index": None,
+            "threshold": "fixed",
+        }
+        for name, value in {**defaults, **fields}.items():
+            object.__setattr__(result, name, value)
+        return result
+
     def __getattr__(self, name: str) -> Any:
         if name.startswith("__"):
             raise AttributeError(name)

@@ -375,14 +375,26 @@ class PCAMonitor(Detector):
     _BLOCK_ROWS = 1024
 
     def _raw_statistics(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """T² and Q of raw (unscaled) rows, block by block."""
+        """T² (3.10) and Q (3.12) of raw (unscaled) rows, block by block.
+
+        The formulas of :func:`~faultwatch.stats.hotelling_t2` and
+        :func:`~faultwatch.stats.spe`, computed in place on cache-sized blocks
+        with the retained loadings made contiguous once (tests compare the two).
+        """
+        a = self.n_components_
+        P = np.ascontiguousarray(self.loadings_[:, :a])
+        PT = np.ascontiguousarray(P.T)
+        lam = self.eigenvalues_[:a]
         n = X.shape[0]
         t2 = np.empty(n)
         q = np.empty(n)
-        for start in range(0, n, self._BLOCK_ROWS):
-            stop = min(start + self._BLOCK_ROWS, n)
-            Z = (X[start:stop] - self.mean_) / self.scale_
-            t2[start:stop], q[start:stop] = self._statistics(Z)
+        for lo in range(0, n, self._BLOCK_ROWS):
+            Z = X[lo : lo + self._BLOCK_ROWS] - self.mean_
+            Z /= self.scale_
+            scores = Z @ P
+            t2[lo : lo + self._BLOCK_ROWS] = np.einsum("ij,ij->i", scores, scores / lam)
+            Z -= scores @ PT
+            q[lo : lo + self._BLOCK_ROWS] = np.einsum("ij,ij->i", Z, Z)
         return t2, q
 
     def _statistics(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -688,12 +700,21 @@ class PCARowScorer:
             q_thr = scalar_threshold(
                 self.kind, self.q_limit, z, mean, std, count, periods
             )
-        exceed = {"t2": np.array([t2 > t2_thr]), "q": np.array([q > q_thr])}
-        return Result(
-            statistics={"t2": np.array([t2]), "q": np.array([q])},
-            limits={"t2": np.array([t2_thr]), "q": np.array([q_thr])},
-            exceed=exceed,
-            alarm=combine_alarms(exceed, self.rule),
-            rule=self.rule,
+        a_t2, a_q = t2 > t2_thr, q > q_thr
+        rule = self.rule
+        if rule == "either":
+            alarm = a_t2 or a_q
+        elif rule == "both":
+            alarm = a_t2 and a_q
+        else:
+            alarm = a_t2 if rule == "t2" else a_q
+        values = np.array((t2, q, t2_thr, q_thr))
+        flags = np.array((a_t2, a_q, alarm))
+        return Result.trusted(
+            statistics={"t2": values[0:1], "q": values[1:2]},
+            limits={"t2": values[2:3], "q": values[3:4]},
+            exceed={"t2": flags[0:1], "q": flags[1:2]},
+            alarm=flags[2:3],
+            rule=rule,
             threshold=self.kind,
         )

@@ -373,12 +373,24 @@ class OnlineMonitor:
             return check_array(
                 frame_to_array(rows), name="rows", feature_names=self._names
             )
-        array = np.asarray(rows, dtype=np.float64)
+        try:
+            array = np.asarray(rows, dtype=np.float64)
+        except (TypeError, ValueError):
+            return check_array(rows, name="rows", feature_names=self._names)
         if array.ndim == 1:
             array = array.reshape(1, -1)
-        return check_array(
-            array, name="rows", n_features=len(self._names), feature_names=self._names
-        )
+        if (
+            array.ndim != 2
+            or array.shape[1] != len(self._names)
+            or not np.isfinite(array).all()
+        ):  # the full check names the problem
+            check_array(
+                array,
+                name="rows",
+                n_features=len(self._names),
+                feature_names=self._names,
+            )
+        return array
 
     # -- scoring --------------------------------------------------------------------
 
