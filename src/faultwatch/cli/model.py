@@ -438,9 +438,9 @@ def add_parser(commands: Any) -> None:
     fit = commands.add_parser(
         "fit",
         help="learn a model of normal operation",
-        description="Fit a monitoring model on fault-free data: the "
-        "recommended residual detector when --commands names the "
-        "commanded inputs, else PCA with T2 and Q.",
+        description="Fit a monitoring model on fault-free data: the Kalman-filter "
+        "detector when --commands names the commanded inputs, else the drift-aware "
+        "detector; --method chooses any registered detector.",
     )
     fit.add_argument(
         "train",
@@ -505,8 +505,9 @@ def add_parser(commands: Any) -> None:
     fit.add_argument(
         "--commands",
         help="comma-separated commanded inputs (controller output / "
-        "open-loop input as sent, e.g. u_cmd): fits the recommended "
-        "residual detector; leave set-points out with --exclude",
+        "open-loop input as sent, e.g. u_cmd): fits the Kalman-filter "
+        "detector by default; set-points may be named too (they are recognised "
+        "and not used) or left out with --exclude",
     )
     fit.add_argument(
         "--method",
