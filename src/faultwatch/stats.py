@@ -6,6 +6,8 @@ monitor and the benchmarks all call these, so batch and streaming share one path
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy import stats
 
@@ -218,6 +220,11 @@ def adaptive_z(confidence: float) -> float:
     -------
     float
     """
-    confidence = _check_confidence(confidence)
+    return _adaptive_z(_check_confidence(confidence))
+
+
+@functools.lru_cache(maxsize=64)
+def _adaptive_z(confidence: float) -> float:
+    # a pure function of one float, asked for on every scored chunk: cached
     alpha = 1.0 - confidence
     return float(stats.norm.ppf(1.0 - alpha / 2.0))

@@ -379,11 +379,8 @@ class OnlineMonitor:
             return check_array(rows, name="rows", feature_names=self._names)
         if array.ndim == 1:
             array = array.reshape(1, -1)
-        if (
-            array.ndim != 2
-            or array.shape[1] != len(self._names)
-            or not np.isfinite(array).all()
-        ):  # the full check names the problem
+        if array.ndim != 2 or array.shape[1] != len(self._names):
+            # the full check names the problem
             check_array(
                 array,
                 name="rows",
@@ -423,6 +420,8 @@ class OnlineMonitor:
             X = np.asarray(self.denoiser.update(X))
         first = self._n_rows
         if n == 1 and self._scorer is not None:
+            if not np.isfinite(X).all():  # evaluate checks chunks; this path cannot
+                check_array(X, name="rows", feature_names=self._names)
             if not self._fast:
                 self._scorer.start(self._state)
                 self._state = None
