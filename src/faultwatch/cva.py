@@ -29,6 +29,7 @@ Only the past enters ``x_t`` and ``r_t``, so every statistic at ``t`` uses sampl
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -92,6 +93,40 @@ def _as_array(
     X: object, names: list[str] | None
 ) -> tuple[np.ndarray, pd.Index | None, list[str]]:
     return as_named_array(X, names)  # type: ignore[return-value]
+
+
+def _block_folds(
+    arrays: list[np.ndarray],
+    names: list[str],
+    folds: int,
+    gap: int,
+    lags: int,
+    n_states: int,
+) -> Iterator[tuple[CVAMonitor, list[np.ndarray], list[tuple[np.ndarray, int, int]]]]:
+    """Contiguous block cross-validation over runs, for calibrating limits.
+
+    Fold ``f`` holds out block ``f`` of every run; a CVA model with the given
+    lags and states is fitted on the rest of every run, leaving ``gap`` rows
+    out on each side of each held-out block (so no past/future pair overlaps
+    it). Yields the model, its training segments and the held-out
+    ``(run, start, stop)`` blocks.
+    """
+    splits = [np.array_split(np.arange(a.shape[0]), folds) for a in arrays]
+    for fold in range(folds):
+        segments = []
+        held_out = []
+        for array, blocks in zip(arrays, splits, strict=True):
+            n = array.shape[0]
+            block = blocks[fold]
+            if block.size == 0:
+                segments.append(array)
+                continue
+            start, stop = int(block[0]), int(block[-1]) + 1
+            segments += [array[: max(0, start - gap)], array[min(n, stop + gap) :]]
+            held_out.append((array, start, stop))
+        segments = [s for s in segments if s.shape[0] > 0]
+        model = CVAMonitor(lags=lags, n_states=n_states)._fit_segments(segments, names)
+        yield model, segments, held_out
 
 
 @dataclass(frozen=True)
@@ -705,25 +740,8 @@ class CalibratedCVAMonitor(Detector):
         gap = 2 * past + window
         held_r: list[np.ndarray] = []
         held_q: list[np.ndarray] = []
-        # fold f holds out block f of every run; the rest of every run trains
-        splits = [np.array_split(np.arange(a.shape[0]), folds) for a in arrays]
-        for fold in range(folds):
-            segments = []
-            for array, blocks in zip(arrays, splits, strict=True):
-                n = array.shape[0]
-                block = blocks[fold]
-                if block.size == 0:
-                    segments.append(array)
-                    continue
-                start, stop = int(block[0]), int(block[-1]) + 1
-                segments += [array[: max(0, start - gap)], array[min(n, stop + gap) :]]
-            segments = [s for s in segments if s.shape[0] > 0]
-            model = CVAMonitor(lags=past, n_states=k)._fit_segments(segments, names)
-            for array, blocks in zip(arrays, splits, strict=True):
-                block = blocks[fold]
-                if block.size == 0:
-                    continue
-                start, stop = int(block[0]), int(block[-1]) + 1
+        for model, _, held_out in _block_folds(arrays, names, folds, gap, past, k):
+            for array, start, stop in held_out:
                 history = max(0, start - past - window + 1)
                 _, t2r, qs, warming, _, _ = model.statistics(array[history:stop])
                 live = ~warming

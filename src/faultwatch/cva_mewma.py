@@ -33,7 +33,14 @@ import pandas as pd
 
 from ._base import Detector, Result, register_detector
 from ._validation import as_named_array, check_int, check_is_fitted
-from .cva import CVAMonitor, CVAState, _hankel, _inverse_sqrt, _runs_as_arrays
+from .cva import (
+    CVAMonitor,
+    CVAState,
+    _block_folds,
+    _hankel,
+    _inverse_sqrt,
+    _runs_as_arrays,
+)
 from .dynamic import LagExpander, LagState
 from .exceptions import DataError
 from .sequential import mewma
@@ -446,26 +453,11 @@ class CVAMEWMAMonitor(Detector):
         gap = 2 * past + int(self.warmup)
         folds = int(self.n_folds)
         held: list[np.ndarray] = []
-        # fold f holds out block f of every run; the rest of every run trains
-        splits = [np.array_split(np.arange(a.shape[0]), folds) for a in arrays]
-        for fold in range(folds):
-            segments = []
-            for array, blocks in zip(arrays, splits, strict=True):
-                n = array.shape[0]
-                block = blocks[fold]
-                if block.size == 0:
-                    segments.append(array)
-                    continue
-                start, stop = int(block[0]), int(block[-1]) + 1
-                segments += [array[: max(0, start - gap)], array[min(n, stop + gap) :]]
-            segments = [s for s in segments if s.shape[0] > 0]
-            model = CVAMonitor(lags=past, n_states=k)._fit_segments(segments, names)
+        for model, segments, held_out in _block_folds(
+            arrays, names, folds, gap, past, k
+        ):
             whitener = _error_whitener(model, segments)
-            for array, blocks in zip(arrays, splits, strict=True):
-                block = blocks[fold]
-                if block.size == 0:
-                    continue
-                start, stop = int(block[0]), int(block[-1]) + 1
+            for array, start, stop in held_out:
                 first = max(0, start - int(self.history))
                 fresh = self._new_state(model)
                 charts = self._charts(
