@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 
 import numpy as np
@@ -254,3 +255,24 @@ def test_identification_recovers_a_first_order_plant_and_refuses_bad_data():
         KalmanMonitor(inputs=["v"]).fit(frame)
     with pytest.raises(DataError, match="constant"):
         KalmanMonitor(inputs=["u"]).fit(frame.assign(y=1.0))
+
+
+def test_an_output_outside_the_training_envelope_alarms_by_itself(tank):
+    model, plant, _ = tank
+    run = _record(plant, 40.0, 11, setpoint=float(np.median(FAMILY.level_levels)))
+    data = _data(run)
+    normal = model.evaluate(data)
+    assert np.all(normal.limits["envelope"] == 1.0) and normal.rule == "either"
+    assert normal.statistics["envelope"].max() < 1.0
+    low, high = model.output_range_[:, 0]
+    # the level read 20 % of the training range above its highest value: by hand,
+    # |y - centre| / (half range + 0.1 range) = (0.5 + 0.2) / (0.5 + 0.1) = 7/6
+    shifted = data.copy()
+    shifted["level"] = high + 0.2 * (high - low)
+    result = model.evaluate(shifted)
+    np.testing.assert_allclose(result.statistics["envelope"], 7.0 / 6.0, rtol=1e-12)
+    assert result.exceed["envelope"].all() and result.alarm[50:].all()
+    off = copy.deepcopy(model).set_params(envelope_margin=None).evaluate(shifted)
+    assert "envelope" not in off.statistics and off.rule == "t2"
+    with pytest.raises(DataError, match="envelope_margin"):
+        KalmanMonitor(envelope_margin=-1.0).fit(_data(run))

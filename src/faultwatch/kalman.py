@@ -525,6 +525,13 @@ class KalmanMonitor(Detector):
     n_folds : int, default 5
         Cross-validation folds: fold ``f`` holds the ``f``-th of ``n_folds``
         contiguous blocks of every run.
+    envelope_margin : float or None, default 0.1
+        A measured output further outside the range it had in training than this
+        share of that range raises the alarm by itself (statistic ``envelope``,
+        limit 1): the identified models extrapolate there, so their innovations
+        cannot vouch for normal operation (a vessel overfilled while its level
+        sensor read zero looks self-consistent once the sensor is back). None
+        switches the check off.
 
     Attributes
     ----------
@@ -566,6 +573,7 @@ class KalmanMonitor(Detector):
         on_delay: int | None = None,
         off_delay: int | None = None,
         n_folds: int = 5,
+        envelope_margin: float | None = 0.1,
     ) -> None:
         self.inputs = inputs
         self.exclude = exclude
@@ -581,6 +589,7 @@ class KalmanMonitor(Detector):
         self.release_quantile = release_quantile
         self.on_delay = on_delay
         self.off_delay = off_delay
+        self.envelope_margin = envelope_margin
         self.n_folds = n_folds
 
     # -- columns ----------------------------------------------------------------
@@ -745,6 +754,10 @@ class KalmanMonitor(Detector):
             raise DataError("max_poles and n_knots must be >= 0.")
         if float(self.protect) <= 0:
             raise DataError(f"protect must be > 0; got {self.protect}.")
+        if self.envelope_margin is not None and not float(self.envelope_margin) >= 0:
+            raise DataError(
+                f"envelope_margin must be >= 0 or None; got {self.envelope_margin}."
+            )
 
     def _references(self, runs) -> list[int]:
         """Indices of commands that an output tracks (set-points), judged on the runs
@@ -1696,8 +1709,10 @@ class KalmanMonitor(Detector):
             self.precision_,
             np.asarray(state.z, dtype=np.float64),
         )
-        exceed = t2 > self.limit_
-        release = t2 < self.release_
+        envelope = self._envelope(y)
+        outside = envelope > 1.0
+        exceed = (t2 > self.limit_) | outside
+        release = (t2 < self.release_) & ~outside
         alarm, hyst = hysteresis(
             exceed, release, self._on_delay(), self._off_delay(), state.alarm
         )
@@ -1718,17 +1733,35 @@ class KalmanMonitor(Detector):
         columns = {
             f"innovation_{name}": innov[:, j] for j, name in enumerate(self.outputs_)
         }
+        if self.envelope_margin is None:
+            statistics, limits = {"t2": t2}, {"t2": self.limit_}
+            exceeds, rule = {"t2": exceed}, "t2"
+        else:
+            statistics = {"t2": t2, "envelope": envelope}
+            limits = {"t2": self.limit_, "envelope": 1.0}
+            exceeds = {"t2": t2 > self.limit_, "envelope": outside}
+            rule = "either"
         return Result(
-            statistics={"t2": t2},
-            limits={"t2": self.limit_},
-            exceed={"t2": exceed},
+            statistics=statistics,
+            limits=limits,
+            exceed=exceeds,
             alarm=alarm,
-            rule="t2",
+            rule=rule,
             state=new_state,
             blame=blame,
             columns=columns,
             index=index,
         )
+
+    def _envelope(self, y: np.ndarray) -> np.ndarray:
+        """Largest ``|y - centre| / (half range + margin x range)`` over the outputs,
+        with the training range of each output: above 1 outside the envelope."""
+        if self.envelope_margin is None:
+            return np.zeros(y.shape[0])
+        low, high = self.output_range_
+        span = np.maximum(high - low, 1e-12)
+        half = 0.5 * span + float(self.envelope_margin) * span
+        return np.max(np.abs(y - 0.5 * (low + high)) / half, axis=1, initial=0.0)
 
     def summary(self) -> str:
         """One line describing the fitted model."""

@@ -310,7 +310,9 @@ def _run(plant: P.Plant, scenario: Scenario) -> ScenarioRun:
         return ScenarioRun(scenario, run, None, np.zeros(len(run.data), dtype=bool), [])
     twin = run.fault_free()
     observable = observable_mask(run, twin, _noise(plant, scenario.noise_scale))
-    return ScenarioRun(scenario, run, twin, observable, _regions(run, observable))
+    return ScenarioRun(
+        scenario, run, twin, observable, _regions(run, observable, scenario.plant)
+    )
 
 
 def family_training(

@@ -47,6 +47,10 @@ __all__ = [
 ]
 
 TRANSIENT_SECONDS = {"motor": 1.0, "tank": 25.0}
+#: a fault's after-effect may start a moment after its end (the plant's fastest lag:
+#: the motor's electrical time constant, the tank's 0.5 s pump lag), or flicker below
+#: the 3-sigma line while it fades: gaps up to this long are bridged (seconds)
+AFTER_EFFECT_GAP_SECONDS = {"motor": 0.05, "tank": 0.5}
 SPEED_LEVELS = (600.0, 800.0, 1000.0, 1112.0, 1300.0, 1440.0)  # rpm, closed loop
 VOLT_LEVELS = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0)  # V, open loop motor
 LEVEL_LEVELS = (4.0, 5.0, 6.0, 7.5, 9.0, 10.0)  # cm, closed loop tank
@@ -123,10 +127,18 @@ def observable_mask(
     return mask
 
 
-def _regions(run: P.SimulationResult, observable: np.ndarray) -> list[tuple[int, int]]:
-    """Each fault interval, extended by the observable samples right after it."""
+def _regions(
+    run: P.SimulationResult, observable: np.ndarray, plant: str | None = None
+) -> list[tuple[int, int]]:
+    """Each fault interval, extended by its after-effect: the observable samples
+    right after it, bridging gaps of up to ``AFTER_EFFECT_GAP_SECONDS`` (a plant's
+    response starts a moment after the fault ends, and a fading difference flickers
+    around the 3-sigma line)."""
     time = run.data["time"].to_numpy()
     n = time.size
+    name = plant or run.plant.name
+    step = float(time[1] - time[0]) if n > 1 else 1.0
+    gap = round(AFTER_EFFECT_GAP_SECONDS.get(name, 0.0) / step)
     regions = []
     for fault in run.labels["faults"]:
         spans = fault.get("intervals") or [(fault["start"], fault["end"])]
@@ -134,8 +146,11 @@ def _regions(run: P.SimulationResult, observable: np.ndarray) -> list[tuple[int,
             end = time[-1] + 1 if end is None else end
             i0 = int(np.searchsorted(time, start - 1e-9))
             i1 = int(np.searchsorted(time, end - 1e-9))
-            while i1 < n and observable[i1]:
-                i1 += 1
+            while i1 < n:
+                ahead = np.flatnonzero(observable[i1 : i1 + gap + 1])
+                if not ahead.size:
+                    break
+                i1 += int(ahead[0]) + 1
             if i1 > i0:
                 regions.append((i0, i1))
     return merge_intervals(regions)
@@ -149,7 +164,9 @@ def run_scenario(scenario: Scenario) -> ScenarioRun:
         return ScenarioRun(scenario, run, None, np.zeros(len(run.data), dtype=bool), [])
     twin = run.fault_free()
     observable = observable_mask(run, twin, _noise(plant, scenario.noise_scale))
-    return ScenarioRun(scenario, run, twin, observable, _regions(run, observable))
+    return ScenarioRun(
+        scenario, run, twin, observable, _regions(run, observable, scenario.plant)
+    )
 
 
 def _steps(
