@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= out/thesis
 
-.PHONY: venv demo test bench tep suite skab clean
+.PHONY: venv demo test bench tep suite skab clean live test-live
 
 $(VENV)/.installed: requirements/lock.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -52,3 +52,28 @@ skab: venv
 
 clean:
 	rm -rf $(VENV) out
+
+## Live operations (docs/live.md): a simulated motor served over OPC UA, `watch`
+## reading it, the dashboard on http://127.0.0.1:8050/ (Ctrl-C stops all three).
+LIVE := out/live
+FW   := $(VENV)/bin/faultwatch
+$(LIVE)/model.json: | venv
+	mkdir -p $(LIVE)
+	$(FW) simulate motor -o $(LIVE)/train1.csv --setpoint 1112 --duration 20 --seed 1
+	$(FW) simulate motor -o $(LIVE)/train2.csv --setpoint 0:900,8:1300,14:1000 --duration 20 --seed 2
+	$(FW) simulate motor -o $(LIVE)/train3.csv --setpoint 0:1200,6:700,12:1440 --duration 20 --seed 3
+	$(FW) fit $(LIVE)/train1.csv $(LIVE)/train2.csv $(LIVE)/train3.csv --commands u_cmd --exclude setpoint -o $@
+
+live: venv $(LIVE)/model.json
+	@bash -c 'trap "kill \$$(jobs -p) 2>/dev/null" EXIT; \
+	  $(FW) simulate motor --serve opcua --port 4840 --duration 600 \
+	    --fault sensor-bias:speed@60+20=50 --fault actuator-gain@240+30=0.7 & \
+	  $(FW) watch $(LIVE)/model.json --input opc.tcp://127.0.0.1:4840 \
+	    --alarms $(LIVE)/alarms.sqlite --reset & \
+	  $(FW) serve --alarms $(LIVE)/alarms.sqlite --port 8050 & \
+	  sleep 3; echo; echo "live dashboard: http://127.0.0.1:8050/  (faults at 60 s and 240 s; Ctrl-C stops)"; \
+	  wait'
+
+## The live tests alone, with the 60 s load test of the issue (make test runs 12 s).
+test-live: venv
+	FAULTWATCH_LOAD_SECONDS=60 $(PY) -m pytest -q -p no:cacheprovider tests/test_live_api.py tests/test_live_e2e.py tests/test_live_mqtt.py tests/test_live_load.py

@@ -616,6 +616,10 @@ def to_markdown(r: dict) -> str:
         "(see the two bare-matmul figures).",
         "",
     ]
+    if r.get("scale_out"):
+        import scale
+
+        lines.append(scale.wrap_markdown(scale.to_markdown(r["scale_out"])))
     return "\n".join(lines)
 
 
@@ -623,6 +627,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small smoke run")
     parser.add_argument("--out-dir", default=str(HERE), help="where results go")
+    parser.add_argument(
+        "--scale-rows",
+        default=None,
+        help="comma-separated row counts of the scale-out section (default "
+        "2000000,10000000; benchmarks/scale.py runs that section alone)",
+    )
+    parser.add_argument(
+        "--skip-scale", action="store_true", help="leave the scale-out section out"
+    )
     args = parser.parse_args(argv)
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -662,6 +675,27 @@ def main(argv: list[str] | None = None) -> int:
         ),
         ("online", lambda: bench_online(sizes["online"])),
     ]
+    if not args.skip_scale:
+        import scale
+
+        scale_rows = [
+            int(v)
+            for v in (
+                args.scale_rows or ("100000,200000" if quick else "2000000,10000000")
+            ).split(",")
+        ]
+        steps.append(
+            (
+                "scale_out",
+                lambda: scale.run(
+                    rows=scale_rows,
+                    assets=20 if quick else 1000,
+                    asset_rows=1000 if quick else 10_000,
+                    score_rows=20_000 if quick else 200_000,
+                    work=work,
+                ),
+            )
+        )
     for name, step in steps:
         start = time.perf_counter()
         results[name] = step()

@@ -67,6 +67,13 @@ def test_fit_monitor_contributions_flow(files, capsys):
         "alarm_t2",
         "alarm_q",
         "alarm",
+        "n_missing",
+        "status",
+        "dq_frozen",
+        "dq_range",
+        "dq_status",
+        "dq_gap",
+        "quality",
     ]
     assert len(results) == 600
     assert set(np.unique(results["alarm"])) <= {0, 1}
@@ -133,9 +140,10 @@ def test_parquet_output_and_denoise(files):
         == 0
     )
     early = pd.read_csv(folder / "head_out.csv")
+    text = ["time", "status", "quality"]
     np.testing.assert_allclose(
-        early.drop(columns="time").to_numpy(dtype=float),
-        full.drop(columns="time").to_numpy(dtype=float)[:300],
+        early.drop(columns=text).to_numpy(dtype=float),
+        full.drop(columns=text).to_numpy(dtype=float)[:300],
         rtol=1e-10,
         atol=1e-12,
     )
@@ -171,8 +179,12 @@ def test_bad_inputs_through_the_cli(files, capsys, tmp_path):
     for name, (data, message) in cases.items():
         path = tmp_path / f"{name}.csv"
         write_table(data, path)
+        # the earlier defaults, now explicit (monitor scores missing values and
+        # reads status words as missing by default: tests/test_plant_data.py)
+        strict = ["--nan-policy", "error", "--non-numeric", "error"]
         err = _run_error(
-            ["monitor", str(model), str(path), "-o", str(tmp_path / "o.csv")], capsys
+            ["monitor", str(model), str(path), "-o", str(tmp_path / "o.csv"), *strict],
+            capsys,
         )
         assert message in err, name
     empty = tmp_path / "empty.csv"
@@ -292,6 +304,7 @@ def test_command_driven_detectors_through_the_cli(method, kind, tmp_path, capsys
     assert results["alarm"][:900].mean() < 0.01
     assert results["alarm"][1000:].mean() > 0.95
     assert main(["contributions", str(model), str(data), "--rows", "1000:2000"]) == 0
+    capsys.readouterr()  # monitor's stderr note (what it read as fitted)
     assert f"do not apply to a {kind}" in _run_error(
         ["monitor", str(model), str(data), "-o", str(out), "--threshold", "vsa"], capsys
     )

@@ -379,3 +379,26 @@ def test_constant_training_variable_is_refused(method):
     bad[column] = 1.0
     with pytest.raises(DataError, match=rf"{column}"):
         cls(**params).fit(bad)
+
+
+# -- rows with missing values: every row gets an output row (issue 12) ---------------
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_row_is_scored_or_marked(method):
+    from faultwatch.quality import score_rows
+
+    detector = _fitted(method)
+    _, _, _, test, column = _case(method)
+    holes = test.copy()
+    holes.loc[[40, 41], column] = np.nan
+    result = score_rows(detector, holes)
+    frame = result.to_frame()
+    assert len(frame) == len(test)
+    assert frame["n_missing"].tolist() == [int(i in (40, 41)) for i in range(len(test))]
+    assert frame.loc[40, "status"] != "ok" and frame.loc[39, "status"] == "ok"
+    if detector.supports_missing:
+        assert frame.loc[40, "status"] == f"missing: {column}"
+    else:  # not scored: an empty alarm, never a silent drop
+        assert frame.loc[[40, 41], "alarm"].isna().all()
+        assert frame["alarm"].notna().sum() == len(test) - 2

@@ -57,7 +57,7 @@ def test_empty_file(tmp_path):
 def test_missing_file_and_unknown_type(tmp_path):
     with pytest.raises(DataError, match="no such file"):
         read_table(tmp_path / "absent.csv")
-    path = tmp_path / "data.xlsx"
+    path = tmp_path / "data.ods"
     path.write_text("x")
     with pytest.raises(DataError, match="unknown file type"):
         read_table(path)

@@ -206,7 +206,7 @@ def test_save_load_identical_statistics(tmp_path):
     text = path.read_text()
     assert "pickle" not in text
     document = json.loads(text)
-    assert document["format_version"] == 1
+    assert document["format_version"] == 2
 
 
 def test_corrupt_and_wrong_version_model_files(tmp_path):

@@ -152,7 +152,7 @@ def test_the_three_readers_name_the_same_bad_cell(tmp_path, model, case):
         assert message in text, text
         assert f"row {BAD_ROW}" in text, text
         assert f"'{column}'" in text or case == "time backwards", text
-    values, _, bad = _watch_rows(model, path, tmp_path)
+    values, _, bad = _watch_rows(model, path, tmp_path, "--nan-policy", "error")
     assert [(line, why) for line, why, _ in bad] == [(BAD_ROW + 2, reason)]
     assert values.shape == (39, 3)
     if case in ("text", "nan"):  # the rows watch keeps are the rows read_table keeps
@@ -169,7 +169,7 @@ def test_watch_bad_row_reasons_are_unchanged(tmp_path, model):
     lines[19] = "later," + lines[19].split(",", 1)[1]
     path = tmp_path / "bad.csv"
     path.write_text("\n".join(lines) + "\n")
-    _, _, bad = _watch_rows(model, path, tmp_path)
+    _, _, bad = _watch_rows(model, path, tmp_path, "--nan-policy", "error")
     assert [(line, why) for line, why, _ in bad] == [
         (7, "3 fields, expected 4"),
         (11, "non-numeric value in 'b'"),

@@ -156,6 +156,8 @@ def test_watch_matches_batch_monitor(tmp_path, model_file):
         "alarm_t2",
         "alarm_q",
         "alarm",
+        "n_missing",
+        "status",
     ]
     np.testing.assert_allclose(results["t2"], batch.t2, rtol=1e-12)
     np.testing.assert_allclose(results["q_limit"], batch.q_limit, rtol=1e-12)
@@ -190,7 +192,13 @@ def test_bad_rows_are_logged_and_stored(tmp_path, model_file, capsys):
     data = tmp_path / "bad.csv"
     data.write_text("".join(lines))
     db = tmp_path / "alarms.sqlite"
-    assert watch_main([str(model_path), "--input", str(data), "--alarms", str(db)]) == 0
+    strict = ["--nan-policy", "error"]  # missing values as bad rows
+    assert (
+        watch_main(
+            [str(model_path), "--input", str(data), "--alarms", str(db), *strict]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert "line 6" in err and "fields" in err
     with sqlite3.connect(db) as con:

@@ -143,6 +143,11 @@ class Result:
         The input's index when a DataFrame was given.
     threshold : str
         The threshold kind (``fixed`` unless a time-varying threshold was used).
+    scored : ndarray of bool, shape (n,), or None
+        Which rows were scored; None means every row. A row that could not be
+        scored (too few variables present, see :func:`faultwatch.quality.score_rows`)
+        has NaN statistics, ``exceed``/``alarm`` False, and an empty (NA)
+        ``alarm`` in :meth:`to_frame`.
 
     Every entry is also an attribute: ``result.t2``, ``result.t2_limit``,
     ``result.alarm_t2`` and ``result.warming_up`` work as in earlier versions.
@@ -158,6 +163,7 @@ class Result:
     columns: Mapping[str, np.ndarray] = field(default_factory=dict)
     index: pd.Index | None = None
     threshold: str = "fixed"
+    scored: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         alarm = np.asarray(self.alarm, dtype=bool)
@@ -171,6 +177,11 @@ class Result:
         object.__setattr__(self, "statistics", stats)
         object.__setattr__(self, "limits", limits)
         object.__setattr__(self, "exceed", exceed)
+        if self.scored is not None:
+            scored = np.asarray(self.scored, dtype=bool)
+            if scored.shape != (n,):
+                raise ValueError(f"scored has shape {scored.shape}; expected ({n},).")
+            object.__setattr__(self, "scored", scored)
 
     @classmethod
     def trusted(cls, **fields: Any) -> Result:
@@ -183,6 +194,7 @@ class Result:
             "columns": {},
             "index": None,
             "threshold": "fixed",
+            "scored": None,
         }
         for name, value in {**defaults, **fields}.items():
             object.__setattr__(result, name, value)
@@ -226,14 +238,22 @@ class Result:
     def to_frame(self) -> pd.DataFrame:
         """One row per sample: each statistic and its limit, each statistic's
         ``alarm_<name>`` (0/1), ``alarm``, further columns, then ``blame_<variable>``.
+
+        Rows not scored (``scored`` False) have empty (NA) alarm columns.
         """
-        data: dict[str, np.ndarray] = {}
+        data: dict[str, Any] = {}
         for name, values in self.statistics.items():
             data[name] = values
             data[f"{name}_limit"] = self.limits[name]
+
+        def flags(values: np.ndarray) -> Any:
+            if self.scored is None or self.scored.all():
+                return values.astype(np.int8)
+            return pd.arrays.IntegerArray(values.astype(np.int8), ~self.scored)
+
         for name in self.statistics:
-            data[f"alarm_{name}"] = self.exceed[name].astype(np.int8)
-        data["alarm"] = self.alarm.astype(np.int8)
+            data[f"alarm_{name}"] = flags(self.exceed[name])
+        data["alarm"] = flags(self.alarm)
         for name, values in self.columns.items():
             values = np.asarray(values)
             data[name] = values.astype(np.int8) if values.dtype == bool else values
@@ -301,6 +321,14 @@ class Detector(ParamsMixin, ABC):
         An attribute that exists once fitted.
     blame_methods : tuple of str
         Names :meth:`blame` accepts as ``method`` (empty: only its default).
+    supports_missing : bool
+        True if ``evaluate(X, state=..., missing="score")`` accepts NaN cells
+        (never inf) and scores each row with the variables present, returning a
+        :class:`Result` with one row per input row and ``scored`` False where a
+        row cannot be scored. ``evaluate`` without ``missing`` still refuses
+        NaN. Detectors without it are scored on their complete rows by
+        :func:`faultwatch.quality.score_rows`, which gives the other rows an
+        empty alarm and a status.
     """
 
     method: ClassVar[str] = ""
@@ -308,6 +336,7 @@ class Detector(ParamsMixin, ABC):
     needs_commands: ClassVar[bool] = False
     fitted_attribute: ClassVar[str] = ""
     blame_methods: ClassVar[tuple[str, ...]] = ()
+    supports_missing: ClassVar[bool] = False
 
     @abstractmethod
     def fit(self, X: object, y: object = None) -> Detector:

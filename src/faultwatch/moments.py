@@ -7,8 +7,18 @@ pass in constant memory (:func:`fit_table_out_of_core`, via
 :func:`iter_table_batches`), ending in :meth:`PCAMonitor.fit_moments`. The merge
 is associative, so the same moments can be tree-reduced across processes.
 
+The dynamic detectors need moments of lagged vectors too: :class:`RunMoments`
+holds the moments of the rows and of the windows of consecutive rows that dynamic
+PCA (the lag vectors of eq. 3.1) and CVA (the stacked past and future vectors)
+are fitted on, accumulated run by run with :class:`RunMomentsAccumulator` (a
+window never spans two runs, and a run may arrive in batches), merged with
+:func:`merge_run_moments` and turned into a fitted detector by
+:func:`fit_from_moments`. :mod:`faultwatch.dask` computes them per partition and
+tree-reduces them.
+
 May import: NumPy, pandas, pyarrow, :mod:`faultwatch.io` (the column resolution
-and the cell checks every table reader shares) and :mod:`faultwatch.monitor`.
+and the cell checks every table reader shares), :mod:`faultwatch.monitor`,
+:mod:`faultwatch.dynamic`, :mod:`faultwatch.cva` and :mod:`faultwatch.stats`.
 """
 
 from __future__ import annotations
@@ -16,6 +26,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -26,12 +37,18 @@ from .io import TimeMark, check_block, csv_separator, resolve_columns, table_hea
 from .monitor import PCAMonitor
 
 __all__ = [
+    "MOMENT_KINDS",
     "Moments",
+    "RunMoments",
+    "RunMomentsAccumulator",
     "batch_moments",
     "fit_from_batches",
+    "fit_from_moments",
     "fit_table_out_of_core",
     "iter_table_batches",
     "merge_moments",
+    "merge_run_moments",
+    "moments_plan",
     "table_columns",
 ]
 
@@ -407,3 +424,350 @@ def fit_table_out_of_core(
         total = merge_moments(total, batch_moments(values))
     monitor = PCAMonitor() if monitor is None else monitor
     return monitor.fit_moments(total.mean, total.scatter, total.n, feature_names=names)
+
+
+# ---------------------------------------------------------------------------
+# moments of runs for the static and the dynamic detectors
+# ---------------------------------------------------------------------------
+
+#: What :class:`RunMoments` accumulates besides the rows: nothing (PCA), the lag
+#: vectors ``[x(t), x(t-1), ..., x(t-L)]`` of dynamic PCA (eq. 3.1, variable
+#: order), or the stacked past/future vectors ``[x(t-1) .. x(t-h), x(t) ..
+#: x(t+h_f-1)]`` of CVA (time-major, raw: the autoscaling is applied at the end).
+MOMENT_KINDS = ("rows", "lags", "pairs")
+
+
+def _empty_moments() -> Moments:
+    return Moments(0, np.zeros(0), np.zeros((0, 0)))
+
+
+@dataclass(frozen=True)
+class RunMoments:
+    """Mergeable moments of training runs, for :func:`fit_from_moments`.
+
+    Attributes
+    ----------
+    kind : {"rows", "lags", "pairs"}
+        See :data:`MOMENT_KINDS`.
+    past, future : int
+        Window: ``past`` lags (``"lags"``) or the past and future horizons of
+        CVA (``"pairs"``); 0 for ``"rows"``.
+    rows : Moments
+        Moments of every row.
+    windows : Moments
+        Moments of the window vectors inside the runs (``n = 0`` for ``"rows"``).
+    n_runs : int
+        Runs merged.
+    names : tuple of str
+        Variable names.
+    """
+
+    kind: str
+    past: int
+    future: int
+    rows: Moments
+    windows: Moments
+    n_runs: int
+    names: tuple[str, ...]
+
+
+def _window_vectors(block: np.ndarray, kind: str, past: int, future: int) -> np.ndarray:
+    """The window vectors of ``block`` that lie completely inside it."""
+    from .cva import _hankel
+    from .dynamic import lag_matrix
+
+    if kind == "lags":
+        return lag_matrix(block, past)
+    P, F = _hankel(block, past, future)
+    return np.hstack([P, F])
+
+
+class RunMomentsAccumulator:
+    """Moments of one run that arrives in consecutive batches of rows.
+
+    The window vectors are formed across batch boundaries (the last
+    ``width - 1`` rows are carried), never across runs: one accumulator per
+    run. The result equals :func:`batch_moments` of the run's rows and of its
+    window vectors, to rounding.
+
+    Parameters
+    ----------
+    kind : {"rows", "lags", "pairs"}
+    names : sequence of str
+        Variable names.
+    past, future : int
+        Lags (``"lags"``) or CVA horizons (``"pairs"``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> X = np.random.default_rng(0).normal(size=(50, 2))
+    >>> acc = RunMomentsAccumulator("lags", ["a", "b"], past=1)
+    >>> acc.update(X[:20]); acc.update(X[20:])
+    >>> whole = batch_moments(np.hstack([X[1:, :1], X[:-1, :1], X[1:, 1:], X[:-1, 1:]]))
+    >>> bool(np.allclose(acc.finish().windows.scatter, whole.scatter))
+    True
+    """
+
+    def __init__(
+        self, kind: str, names: Sequence[str], *, past: int = 0, future: int = 0
+    ) -> None:
+        if kind not in MOMENT_KINDS:
+            raise DataError(f"kind must be one of {MOMENT_KINDS}; got {kind!r}.")
+        self.kind = kind
+        self.names = tuple(str(v) for v in names)
+        self.past = int(past)
+        self.future = int(future)
+        self.width = {"rows": 1, "lags": self.past + 1, "pairs": past + future}[kind]
+        self._rows = _empty_moments()
+        self._windows = _empty_moments()
+        self._tail = np.empty((0, len(self.names)))
+
+    def update(self, X: object) -> None:
+        """Add the next rows of the run (array of shape (n, m), finite)."""
+        array = check_array(X, name="batch", min_samples=0)
+        if array.shape[1] != len(self.names):
+            raise DataError(
+                f"A batch has {array.shape[1]} variables; expected {len(self.names)}."
+            )
+        if array.shape[0] == 0:
+            return
+        self._rows = merge_moments(self._rows, batch_moments(array))
+        if self.kind == "rows":
+            return
+        block = np.vstack([self._tail, array]) if self._tail.size else array
+        if block.shape[0] >= self.width:
+            vectors = _window_vectors(block, self.kind, self.past, self.future)
+            self._windows = merge_moments(self._windows, batch_moments(vectors))
+        keep = self.width - 1
+        self._tail = block[block.shape[0] - keep :].copy() if keep else self._tail
+
+    def finish(self) -> RunMoments:
+        """The moments of the run so far."""
+        return RunMoments(
+            self.kind,
+            self.past,
+            self.future,
+            self._rows,
+            self._windows,
+            1 if self._rows.n else 0,
+            self.names,
+        )
+
+
+def merge_run_moments(a: RunMoments, b: RunMoments) -> RunMoments:
+    """Merge the moments of two disjoint sets of runs (associative).
+
+    Raises
+    ------
+    DataError
+        Moments of different kinds, windows or variables.
+    """
+    if a.n_runs == 0:
+        return b
+    if b.n_runs == 0:
+        return a
+    if (a.kind, a.past, a.future) != (b.kind, b.past, b.future):
+        raise DataError(
+            f"Cannot merge moments of kind {a.kind!r} ({a.past}, {a.future}) with "
+            f"{b.kind!r} ({b.past}, {b.future})."
+        )
+    if a.names != b.names:
+        raise DataError(
+            f"Partitions have different variables: {list(b.names)} and {list(a.names)}."
+        )
+    return RunMoments(
+        a.kind,
+        a.past,
+        a.future,
+        merge_moments(a.rows, b.rows),
+        merge_moments(a.windows, b.windows),
+        a.n_runs + b.n_runs,
+        a.names,
+    )
+
+
+def moments_plan(detector: object) -> tuple[str, int, int]:
+    """Which moments fit ``detector`` (unfitted): ``(kind, past, future)``.
+
+    Parameters
+    ----------
+    detector : PCAMonitor, DynamicPCAMonitor or CVAMonitor
+        With an explicit number of lags (the Ku et al. rule needs the data).
+
+    Raises
+    ------
+    DataError
+        Another detector (its fit needs the data itself), or ``lags="ku"``.
+    """
+    method = getattr(detector, "method", None)
+    if method == "pca":
+        return "rows", 0, 0
+    if method not in ("dpca", "cva"):
+        raise DataError(
+            f"--method {method} cannot be fitted from merged moments (its fit needs "
+            "the data in one place); choose pca, dpca or cva, or fit one model per "
+            "asset with 'faultwatch fleet fit'."
+        )
+    lags = detector.lags  # type: ignore[attr-defined]
+    if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
+        raise DataError(
+            f"lags={lags!r} chooses the lags from the data in one place; give an "
+            "explicit number to fit from moments (e.g. --param lags=2)."
+        )
+    lags = int(lags)
+    if method == "dpca":
+        if lags < 0:
+            raise DataError(f"lags must be a non-negative integer; got {lags}.")
+        return "lags", lags, 0
+    if lags < 1:
+        raise DataError(f"lags must be at least 1 for CVA; got {lags}.")
+    future = detector.future_lags  # type: ignore[attr-defined]
+    future = lags if future is None else int(future)
+    if future < 1:
+        raise DataError(f"future_lags must be at least 1; got {future}.")
+    return "pairs", lags, future
+
+
+def fit_from_moments(detector: Any, moments: RunMoments) -> Any:
+    """Fit an unfitted PCA, dynamic PCA or CVA detector from merged moments.
+
+    The model equals the detector's ``fit`` on the list of runs the moments were
+    accumulated from, to rounding (``tests/test_dask.py`` checks 1e-10): PCA
+    through :meth:`PCAMonitor.fit_moments`; dynamic PCA as PCA of the lag
+    vectors; CVA from the covariances of the autoscaled past/future vectors
+    (the output matrix ``C`` by the normal equations, which equal the least
+    squares of the in-memory fit since the states are white).
+
+    Parameters
+    ----------
+    detector : PCAMonitor, DynamicPCAMonitor or CVAMonitor
+        Unfitted, carrying the parameters; :func:`moments_plan` must give the
+        kind of ``moments``.
+    moments : RunMoments
+
+    Returns
+    -------
+    The fitted detector.
+
+    Raises
+    ------
+    DataError
+        No rows, too few windows, constant variables, bad parameters.
+    """
+    plan = moments_plan(detector)
+    if plan != (moments.kind, moments.past, moments.future):
+        raise DataError(
+            f"The moments ({moments.kind}, {moments.past}, {moments.future}) do not "
+            f"fit this detector, which needs {plan}."
+        )
+    if moments.rows.n == 0:
+        raise DataError("No training rows: every partition was empty.")
+    names = list(moments.names)
+    if moments.kind == "rows":
+        rows = moments.rows
+        return detector.fit_moments(
+            rows.mean, rows.scatter, rows.n, feature_names=names
+        )
+    if moments.kind == "lags":
+        return _fit_dynamic_pca(detector, moments, names)
+    return _fit_cva(detector, moments, names)
+
+
+def _fit_dynamic_pca(detector: Any, moments: RunMoments, names: list[str]) -> Any:
+    from .dynamic import lag_names
+
+    lags = moments.past
+    windows = moments.windows
+    if windows.n == 0:
+        raise DataError(f"No run is longer than the {lags} lag(s).")
+    pca = PCAMonitor(
+        n_components=detector.n_components,
+        cpv_target=detector.cpv_target,
+        confidence=detector.confidence,
+        q_limit_method=detector.q_limit_method,
+        alarm_rule=detector.alarm_rule,
+    )
+    pca.fit_moments(
+        windows.mean, windows.scatter, windows.n, feature_names=lag_names(names, lags)
+    )
+    detector.lag_selection_ = None
+    detector.lags_ = lags
+    detector.pca_ = pca
+    detector.feature_names_in_ = list(names)
+    detector.n_features_in_ = len(names)
+    return detector
+
+
+def _fit_cva(detector: Any, moments: RunMoments, names: list[str]) -> Any:
+    from .cva import _CVA_RULES, CVA_ALARM_RULES, _inverse_sqrt
+    from .stats import spe_limit, t2_limit
+
+    if detector.alarm_rule not in _CVA_RULES:
+        raise DataError(
+            f"Unknown alarm rule {detector.alarm_rule!r}; expected one of "
+            f"{CVA_ALARM_RULES}."
+        )
+    rows, windows = moments.rows, moments.windows
+    past, future = moments.past, moments.future
+    m = rows.mean.size
+    mean = rows.mean
+    scale = (
+        np.sqrt(np.maximum(np.diag(rows.scatter), 0.0) / (rows.n - 1))
+        if rows.n > 1
+        else np.zeros(m)
+    )
+    constant = scale <= 1e-12 * np.maximum(1.0, np.abs(mean))
+    if constant.any():
+        bad = [names[i] for i in np.flatnonzero(constant)]
+        raise DataError(
+            f"Variable(s) {bad} are constant in the training data, so they cannot "
+            "be autoscaled. Remove them."
+        )
+    n_pairs = windows.n
+    dim = past * m
+    if n_pairs <= dim + 1:
+        raise DataError(
+            f"CVA with {past} past lag(s) of {m} variables needs more than "
+            f"{dim + 1} past/future pairs; the data give {n_pairs}. Use more "
+            "data or fewer lags."
+        )
+    # Σ over pairs of (w - μ)(w - μ)ᵀ about the rows' mean, then autoscaled
+    tiled_mean = np.tile(mean, past + future)
+    tiled_scale = np.tile(scale, past + future)
+    offset = windows.mean - tiled_mean
+    products = windows.scatter + np.outer(offset, offset) * n_pairs
+    covariance = products / np.outer(tiled_scale, tiled_scale) / (n_pairs - 1)
+    s_pp = covariance[:dim, :dim]
+    s_ff = covariance[dim:, dim:]
+    s_fp = covariance[dim:, :dim]
+    w_p = _inverse_sqrt(s_pp)
+    w_f = _inverse_sqrt(s_ff)
+    _, correlations, vt = np.linalg.svd(w_f @ s_fp @ w_p)
+    v = vt.T
+    k = detector._choose_states(correlations, dim)
+    J = v[:, :k].T @ w_p
+    L = v[:, k:].T @ w_p
+    gram = J @ s_pp @ J.T  # covariance of the states
+    cross = J @ s_fp[:m].T  # states x current sample
+    C = np.linalg.solve(gram, cross)
+    errors = s_ff[:m, :m] - cross.T @ C
+    error_eigenvalues = np.linalg.eigvalsh((errors + errors.T) / 2)
+    detector.mean_ = mean
+    detector.scale_ = scale
+    detector.lag_selection_ = None
+    detector.lags_ = past
+    detector.future_lags_ = future
+    detector.n_states_ = k
+    detector.canonical_correlations_ = correlations
+    detector.state_matrix_ = J
+    detector.residual_matrix_ = L
+    detector.output_matrix_ = C
+    detector.n_samples_ = int(rows.n)
+    detector.n_pairs_ = int(n_pairs)
+    detector.n_features_in_ = m
+    detector.feature_names_in_ = list(names)
+    detector.t2_states_limit_ = t2_limit(k, n_pairs, detector.confidence)
+    detector.t2_residual_limit_ = t2_limit(dim - k, n_pairs, detector.confidence)
+    detector.q_limit_ = spe_limit(error_eigenvalues[::-1], detector.confidence)
+    return detector

@@ -34,8 +34,16 @@ is not a time or goes backwards) is recorded with its reason and skipped. The
 field separator is sniffed from the header (``,``, ``;`` or tab) unless ``--sep``
 gives it.
 
+Live sources and the dashboard. ``--input opc.tcp://...`` or ``mqtt://...``
+reads from :mod:`faultwatch.live.sources` (the same lines, never re-read on
+resume; outages become ``data-quality`` events), and every commit also stores
+the ``samples`` table (one row per ``sample_rows`` rows: statistics, limits,
+alarm, variable means; the newest ``keep_samples`` kept) that ``faultwatch
+serve`` draws (``docs/live.md``).
+
 May import: the standard library, numpy, pandas, :mod:`faultwatch.exceptions`,
-:mod:`faultwatch.io`, :mod:`faultwatch.streaming`, :mod:`faultwatch.wavelets`;
+:mod:`faultwatch.io`, :mod:`faultwatch.streaming`, :mod:`faultwatch.wavelets`,
+:mod:`faultwatch.live.sources` (inside the method that opens a live input);
 never :mod:`faultwatch.cli` (except the deprecated aliases above, on first use).
 """
 
@@ -58,7 +66,13 @@ import numpy as np
 import pandas as pd
 
 from .exceptions import DataError
-from .io import TimeMark, check_block, resolve_columns, sniff_separator
+from .io import (
+    TimeMark,
+    check_block,
+    comma_decimals,
+    resolve_columns,
+    sniff_separator,
+)
 
 if TYPE_CHECKING:
     import argparse
@@ -85,6 +99,19 @@ CREATE TABLE IF NOT EXISTS bad_rows (
     reason TEXT NOT NULL,
     text TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS samples (
+    "row" INTEGER PRIMARY KEY,
+    time TEXT,
+    n_rows INTEGER NOT NULL,
+    statistics TEXT NOT NULL,
+    limits TEXT NOT NULL,
+    alarm INTEGER NOT NULL,
+    "values" TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS watch_info (
+    key TEXT PRIMARY KEY,
+    value TEXT NOT NULL
+);
 CREATE TABLE IF NOT EXISTS watch_state (
     id INTEGER PRIMARY KEY CHECK (id = 1),
     rows_scored INTEGER NOT NULL,
@@ -96,6 +123,32 @@ CREATE TABLE IF NOT EXISTS watch_state (
     updated_at TEXT NOT NULL
 );
 """
+
+
+#: Data-quality state of the watcher (frozen-run lengths, last time), committed
+#: with the checkpoint (see :mod:`faultwatch.quality`).
+_QUALITY_SCHEMA = """
+CREATE TABLE IF NOT EXISTS quality_state (
+    id INTEGER PRIMARY KEY CHECK (id = 1),
+    state TEXT NOT NULL
+);
+"""
+
+
+class _Cell(str):
+    """A text cell of ``--out``; ``repr`` gives it as a CSV field (the row writer
+    joins ``repr`` of each value)."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        text = str(self)
+        if any(c in text for c in ',"\n\r'):
+            return '"' + text.replace('"', '""') + '"'
+        return text
+
+
+_EMPTY = _Cell("")
 
 
 def _log(message: str) -> None:
@@ -160,6 +213,11 @@ class Watcher:
         self.args = args
         saved = load_model(args.model)
         self.excluded = set((saved.metadata or {}).get("excluded_columns", []))
+        # what fit read and decided (model format 2): used unless given here
+        self.reading = saved.reading or {}
+        self.excluded |= set(self.reading.get("excluded_columns", []))
+        self.excluded |= set(self.reading.get("dropped_constant", []))
+        self.excluded |= set((saved.metadata or {}).get("dropped_constant", []))
         from .wavelets import CausalWaveletDenoiser
 
         denoiser = None
@@ -184,6 +242,14 @@ class Watcher:
             denoiser = CausalWaveletDenoiser.from_dict(document)
         self.model = saved.monitor
         self.names = [str(v) for v in self.model.feature_names_in_]
+        self.model_card = {  # for the dashboard (table watch_info)
+            "model": str(args.model),
+            "kind": type(self.model).__name__,
+            "summary": self.model.summary(),
+            "variables": self.names,
+            "metadata": saved.metadata or {},
+            "input": str(args.input),
+        }
         self.monitor = OnlineMonitor(
             self.model,
             threshold=args.threshold,
@@ -203,10 +269,17 @@ class Watcher:
         self.db.executescript(_SCHEMA)
         self.pending_events: list[dict[str, Any]] = []
         self.pending_bad: list[tuple[int, str, str]] = []
+        self.pending_samples: list[tuple] = []
+        self.sample_rows = max(1, int(getattr(args, "sample_rows", 10)))
+        self.keep_samples = max(1, int(getattr(args, "keep_samples", 200_000)))
+        self.source: Any = None
+        if getattr(args, "checkpoint_seconds", None) is None:  # live: 1 s, else 5 s
+            args.checkpoint_seconds = 1.0 if "://" in args.input else 5.0
         self.rows_since_commit = 0
         self.last_commit = _time.monotonic()
         self.n_events = 0
         self.n_bad = 0
+        self._init_quality()
 
     # -- checkpoint ----------------------------------------------------------------
 
@@ -264,6 +337,8 @@ class Watcher:
                 "INSERT INTO bad_rows (line, reason, text) VALUES (?, ?, ?)",
                 self.pending_bad,
             )
+            self._insert_samples_and_outages(db)
+            self._insert_quality(db)
             db.execute(
                 "INSERT OR REPLACE INTO watch_state (id, rows_scored, lines_consumed, "
                 "input_offset, out_offset, last_time, monitor_state, updated_at) "
@@ -312,6 +387,8 @@ class Watcher:
 
     def _open_input(self, resume: dict[str, Any] | None) -> _LineSource:
         args = self.args
+        if "://" in args.input:
+            return self._open_live_input(resume)
         if args.input == "-":
             fd = sys.stdin.fileno()
             regular = False
@@ -368,13 +445,22 @@ class Watcher:
     def _set_columns(self, header: str) -> None:
         """Resolve the header's columns (:func:`faultwatch.io.resolve_columns`)."""
         header = header.strip("\r\n").lstrip("\ufeff")
-        self.sep = getattr(self.args, "sep", None) or sniff_separator([header])
+        remembered = self.reading.get("sep")
+        if remembered and len(next(csv.reader([header], delimiter=remembered))) < 2:
+            remembered = None  # the model's separator does not split this header
+        self.sep = (
+            getattr(self.args, "sep", None) or remembered or sniff_separator([header])
+        )
         self.columns = [
             c.strip() for c in next(csv.reader([header], delimiter=self.sep))
         ]
+        time_column = self.args.time_column
+        fitted_time = self.reading.get("time_column")
+        if time_column == "auto" and fitted_time in self.columns:
+            time_column = fitted_time
         resolved = resolve_columns(
             self.columns,
-            time_column=self.args.time_column,
+            time_column=time_column,
             exclude=[c for c in self.columns if c in self.excluded],
             variables=self.names,
             source=self.input_name,
@@ -424,7 +510,10 @@ class Watcher:
             ],
             dtype=None if self.time_name is None else {self.time_name: str},
             skip_blank_lines=False,
+            decimal=self.decimal,
         )
+        if self.decimal == ",":
+            frame = comma_decimals(frame, skip=[self.time_name])
         if self.time_name is not None:
             frame[self.time_name] = frame[self.time_name].str.strip()
         last = (
@@ -432,12 +521,16 @@ class Watcher:
             if self.last_time is None
             else TimeMark(self.last_time, self.last_token)
         )
+        scoring = self.nan_policy == "score"
         check = check_block(
             frame,
             self.names,
             time_name=self.time_name,
             source=self.input_name,
             last_time=last,
+            non_numeric="status" if scoring else "error",
+            nan_policy="score" if scoring else "error",
+            time_format=self.reading.get("time_format"),
         )
         for row, problem in check.row_problems().items():
             self._bad(numbers[row], check.reason(problem), texts[row])
@@ -445,6 +538,10 @@ class Watcher:
         if check.last_time is not None:
             self.last_time, self.last_token = check.last_time
         times = [] if self.time_name is None else frame[self.time_name][good].tolist()
+        # for the data-quality checks of the same rows (_score_batch)
+        self._parsed_lines = [n for n, ok in zip(numbers, good, strict=True) if ok]
+        self._parsed_status = None if check.status is None else check.status[good]
+        self._parsed_stamps = None if check.stamps is None else check.stamps[good]
         return check.values[good], times
 
     def _bad(self, line_no: int, reason: str, text: str) -> None:
@@ -452,13 +549,302 @@ class Watcher:
         _log(f"{self.input_name}: line {line_no}: bad row ({reason}): {text[:200]}")
         self.pending_bad.append((line_no, reason, text))
 
+    # -- rows with missing values and data-quality events (docs/data-quality.md) -----
+
+    def _init_quality(self) -> None:
+        """Missing-value scoring and the data-quality reference of the model."""
+        from .quality import QualityReference
+
+        self.nan_policy = getattr(self.args, "nan_policy", None) or "score"
+        self.decimal = self.reading.get("decimal") or "."
+        if getattr(self.args, "decimal", None):
+            self.decimal = self.args.decimal
+        self._parsed_lines: list[int] = []
+        self._parsed_status: np.ndarray | None = None
+        self._parsed_stamps: np.ndarray | None = None
+        self.pending_quality: list[dict[str, Any]] = []
+        self.quality_counts: dict[tuple[str, str | None], int] = {}
+        self.quality_reference = None
+        self.quality_positions: list[int] = []
+        stored = self.reading.get("quality")
+        if stored:
+            reference = QualityReference.from_dict(stored)
+            if getattr(self.args, "max_gap", None) is not None:
+                reference.max_gap = self.args.max_gap
+            if all(name in self.names for name in reference.names):
+                self.quality_reference = reference
+                self.quality_positions = [self.names.index(n) for n in reference.names]
+        self.db.executescript(_QUALITY_SCHEMA)
+        columns = {row[1] for row in self.db.execute("PRAGMA table_info(events)")}
+        if "kind" not in columns:  # 'fault' | 'data-quality'
+            self.db.execute(
+                "ALTER TABLE events ADD COLUMN kind TEXT NOT NULL DEFAULT 'fault'"
+            )
+        self.quality_state = None
+        row = self.db.execute("SELECT state FROM quality_state WHERE id = 1").fetchone()
+        if row is not None and not getattr(self.args, "reset", False):
+            from .quality import QualityState
+
+            self.quality_state = QualityState.from_dict(json.loads(row[0]))
+
+    def _quality_columns(self, X: np.ndarray) -> dict[str, list] | None:
+        """Data-quality flags of the parsed rows; their events are kept for the
+        next commit (``kind`` ``'data-quality'``, rows as input line numbers)."""
+        from .quality import check_quality, quality_events
+
+        if self.quality_reference is None:
+            return None
+        status = self._parsed_status
+        check = check_quality(
+            X[:, self.quality_positions],
+            self.quality_reference,
+            status=None if status is None else status[:, self.quality_positions],
+            stamps=self._parsed_stamps,
+            state=self.quality_state,
+        )
+        self.quality_state = check.state
+        lines = self._parsed_lines
+        for event in quality_events(check):
+            start, end = lines[event["start"]], lines[event["end"] - 1] + 1
+            previous = next(
+                (
+                    e
+                    for e in reversed(self.pending_quality)
+                    if e["kind"] == event["kind"] and e["tag"] == event["tag"]
+                ),
+                None,
+            )
+            if previous is not None and previous["end"] == start:
+                previous["end"] = end  # the same run, continued
+                previous["n_rows"] += event["n_rows"]
+                continue
+            self.pending_quality.append({**event, "start": start, "end": end})
+            key = (event["kind"], event["tag"])
+            self.quality_counts[key] = self.quality_counts.get(key, 0) + 1
+            if self.quality_counts[key] == 1:  # the first of each kind and tag
+                _log(
+                    f"{self.input_name}: line {start}: data quality: {event['kind']}"
+                    + (f" '{event['tag']}'" if event["tag"] else "")
+                    + " (further ones go to the events table only)"
+                )
+        return {
+            name: [_Cell(v) if v else _EMPTY for v in values]
+            if values.dtype == object
+            else values.tolist()
+            for name, values in check.columns().items()
+        }
+
+    def _score_batch(self, X: np.ndarray, times: list[str]) -> None:
+        """Score parsed rows: complete runs through the online monitor, rows with
+        missing values with the variables present (:func:`~faultwatch.quality.
+        score_rows`), in input order; every row goes to ``--out``."""
+        quality = self._quality_columns(X)
+        absent = np.isnan(X).any(axis=1)
+        cuts = np.flatnonzero(np.diff(absent.astype(np.int8))) + 1
+        for rows in np.split(np.arange(X.shape[0]), cuts):
+            part_times = [times[i] for i in rows] if times else []
+            part_quality = (
+                None
+                if quality is None
+                else {k: [v[i] for i in rows] for k, v in quality.items()}
+            )
+            if absent[rows[0]]:
+                self._score_incomplete(X[rows], part_times, part_quality)
+            else:
+                self._score_complete(X[rows], part_times, part_quality)
+
+    def _score_complete(
+        self, X: np.ndarray, times: list[str], quality: dict[str, list] | None
+    ) -> None:
+        result = self.monitor.update(
+            X, time=times if self.time_index is not None else None
+        )
+        self.pending_events.extend(result.closed_events)
+        self._keep_samples(result, X, times)
+        if self.out is not None:
+            n = X.shape[0]
+            extra = {"n_missing": [0] * n, "status": [_Cell("ok")] * n}
+            self._write_out(result, times, {**extra, **(quality or {})})
+        self.rows_since_commit += X.shape[0]
+
+    def _score_incomplete(
+        self, X: np.ndarray, times: list[str], quality: dict[str, list] | None
+    ) -> None:
+        """Rows with a missing value: scored by the detector's missing-value
+        method with fixed limits when it has one, else given an empty alarm;
+        they do not enter the online monitor's state or its fault events."""
+        from .quality import score_rows
+
+        result = score_rows(self.model, X)
+        if self.out is not None:
+            extra = {
+                "n_missing": result.columns["n_missing"].tolist(),
+                "status": [_Cell(v) for v in result.columns["status"]],
+            }
+            self._write_out(
+                result, times, {**extra, **(quality or {})}, scored=result.scored
+            )
+        self.rows_since_commit += X.shape[0]
+
+    def _insert_quality(self, db: sqlite3.Connection) -> None:
+        """Inside :meth:`_commit`'s transaction: data-quality events and state."""
+        for event in self.pending_quality:
+            db.execute(
+                'INSERT INTO events (start, "end", start_time, end_time, statistic, '
+                "peak, peak_row, n_rows, blame, top_variables, kind) "
+                "VALUES (?, ?, NULL, NULL, ?, ?, NULL, ?, NULL, ?, 'data-quality')",
+                (
+                    event["start"],
+                    event["end"],
+                    event["kind"],
+                    event.get("length"),
+                    event["n_rows"],
+                    json.dumps([] if event["tag"] is None else [[event["tag"], None]]),
+                ),
+            )
+        self.n_events += len(self.pending_quality)
+        self.pending_quality = []
+        if self.quality_state is not None:
+            db.execute(
+                "INSERT OR REPLACE INTO quality_state (id, state) VALUES (1, ?)",
+                (json.dumps(self.quality_state.to_dict(), allow_nan=False),),
+            )
+
+    # -- live sources and the dashboard's samples (docs/live.md) ----------------------
+
+    def _open_live_input(self, resume: dict[str, Any] | None) -> Any:
+        """An OPC UA or MQTT source (:mod:`faultwatch.live.sources`).
+
+        A live source is never re-read: on resume the detector goes on from its
+        checkpoint with the rows that arrive from now on.
+        """
+        from .live.sources import is_live_input, open_source
+
+        args = self.args
+        if not is_live_input(args.input):
+            raise DataError(
+                f"{args.input}: unknown kind of input; give a file, - (stdin), "
+                "opc.tcp://HOST:PORT or mqtt://HOST:PORT/TOPIC."
+            )
+        self.input_name = args.input
+        columns = {row[1] for row in self.db.execute("PRAGMA table_info(events)")}
+        if "kind" not in columns:  # outages are data-quality events
+            self.db.execute(
+                "ALTER TABLE events ADD COLUMN kind TEXT NOT NULL DEFAULT 'fault'"
+            )
+        source = open_source(
+            args.input, self.names, map_path=getattr(args, "map", None), poll=args.poll
+        )
+        header_line = self._read_header(source)
+        self.header_bytes = len(header_line)
+        self._set_columns(header_line.decode("utf-8"))
+        self.input_offset = self.header_bytes
+        self.lines_consumed = 0
+        if resume is not None:
+            self.input_offset = resume["input_offset"]
+            self.lines_consumed = resume["lines_consumed"]
+        return source
+
+    def _keep_samples(self, result: Any, X: np.ndarray, times: list[str]) -> None:
+        """One stored sample per ``sample_rows`` stream rows, for the dashboard.
+
+        Each sample keeps, per statistic, the statistic and limit of the bucket's
+        row closest to (or furthest over) its limit, whether any row alarmed,
+        and the mean of each variable.
+        """
+        n = X.shape[0]
+        first = self.monitor.n_rows - n
+        buckets = (first + np.arange(n)) // self.sample_rows
+        cuts = np.flatnonzero(np.diff(buckets)) + 1
+        statistics = {
+            k: np.asarray(v, dtype=float) for k, v in result.statistics.items()
+        }
+        limits = {k: np.asarray(result.limits[k], dtype=float) for k in statistics}
+        alarm = np.asarray(result.alarm, dtype=bool)
+
+        def number(value: float) -> float | None:
+            return float(value) if np.isfinite(value) else None
+
+        for rows in np.split(np.arange(n), cuts):
+            stats: dict[str, float | None] = {}
+            lims: dict[str, float | None] = {}
+            for name, values in statistics.items():
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    ratio = values[rows] / limits[name][rows]
+                ratio = np.where(np.isfinite(ratio), ratio, -np.inf)
+                k = (
+                    rows[int(np.argmax(ratio))]
+                    if np.isfinite(ratio).any()
+                    else rows[-1]
+                )
+                stats[name] = number(values[k])
+                lims[name] = number(limits[name][k])
+            with np.errstate(invalid="ignore"):
+                means = np.nanmean(X[rows], axis=0) if rows.size else []
+            self.pending_samples.append(
+                (
+                    first + int(rows[-1]),
+                    times[int(rows[-1])] if times else None,
+                    int(rows.size),
+                    json.dumps(stats),
+                    json.dumps(lims),
+                    int(alarm[rows].any()),
+                    json.dumps(
+                        {v: number(m) for v, m in zip(self.names, means, strict=True)}
+                    ),
+                )
+            )
+
+    def _insert_samples_and_outages(self, db: sqlite3.Connection) -> None:
+        """Inside :meth:`_commit`'s transaction: samples (bounded), outages and,
+        once per run, the model card."""
+        if self.model_card is not None:
+            card = {**self.model_card, "started_at": datetime.now().isoformat()}
+            db.execute(
+                "INSERT OR REPLACE INTO watch_info (key, value) VALUES (?, ?)",
+                ("model_card", json.dumps(card, default=str)),
+            )
+            self.model_card = None
+        if self.pending_samples:
+            db.executemany(
+                'INSERT OR REPLACE INTO samples ("row", time, n_rows, statistics, '
+                'limits, alarm, "values") VALUES (?, ?, ?, ?, ?, ?, ?)',
+                self.pending_samples,
+            )
+            db.execute(
+                'DELETE FROM samples WHERE "row" < (SELECT "row" FROM samples '
+                'ORDER BY "row" DESC LIMIT 1 OFFSET ?)',
+                (self.keep_samples - 1,),
+            )
+            self.pending_samples = []
+        take = getattr(self.source, "take_outages", None)
+        for outage in take() if take is not None else []:
+            _log(
+                f"{self.input_name}: outage from {outage['start_time']} to "
+                f"{outage['end_time']} ({outage['seconds']:.1f} s): {outage['reason']}"
+            )
+            db.execute(
+                'INSERT INTO events (start, "end", start_time, end_time, statistic, '
+                "peak, peak_row, n_rows, blame, top_variables, kind) "
+                "VALUES (?, ?, ?, ?, 'outage', ?, NULL, 0, NULL, ?, 'data-quality')",
+                (
+                    self.monitor.n_rows,
+                    self.monitor.n_rows,
+                    outage["start_time"],
+                    outage["end_time"],
+                    outage["seconds"],
+                    json.dumps([[name, None] for name in self.names]),
+                ),
+            )
+            self.n_events += 1
+
     # -- main loop --------------------------------------------------------------------
 
     def run(self) -> int:
         args = self.args
         if args.reset:
             self.db.execute("BEGIN IMMEDIATE")
-            for table in ("events", "bad_rows", "watch_state"):
+            for table in ("events", "bad_rows", "watch_state", "samples"):
                 self.db.execute(f"DELETE FROM {table}")
             self.db.execute("COMMIT")
         resume = self._load()
@@ -471,6 +857,7 @@ class Watcher:
                 f"({resume['lines_consumed']} line(s) read)"
             )
         source = self._open_input(resume)
+        self.source = source
         self.out = None
         self.out_header_pending = False
         if args.out:
@@ -495,13 +882,7 @@ class Watcher:
             self.lines_consumed += len(lines)
             self.input_offset += sum(len(line) for line in lines)
             if X.shape[0]:
-                result = self.monitor.update(
-                    X, time=times if self.time_index is not None else None
-                )
-                self.pending_events.extend(result.closed_events)
-                if self.out is not None:
-                    self._write_out(result, times)
-                self.rows_since_commit += X.shape[0]
+                self._score_batch(X, times)
             if self.out is not None:
                 self.out.flush()
             if (
@@ -510,6 +891,8 @@ class Watcher:
                 or _time.monotonic() - self.last_commit >= args.checkpoint_seconds
             ):
                 self._commit()
+        if getattr(source, "live", False):
+            source.close()  # an outage still going on goes into the last commit
         self._commit()
         still_open = self.monitor.open_event
         _log(
@@ -545,8 +928,16 @@ class Watcher:
         self.out.truncate(resume["out_offset"])
         self.out.seek(resume["out_offset"])
 
-    def _write_out(self, result: Any, times: list[str]) -> None:
-        """Append the rows' statistics, limits and alarms (after delays) to --out."""
+    def _write_out(
+        self,
+        result: Any,
+        times: list[str],
+        extra: dict[str, list] | None = None,
+        scored: np.ndarray | None = None,
+    ) -> None:
+        """Append the rows' statistics, limits and alarms (after delays) to --out,
+        then ``extra`` columns (``n_missing``, ``status``, data quality); rows
+        not ``scored`` get an empty alarm."""
         columns: dict[str, list] = {}
         for name, values in result.statistics.items():
             columns[name] = values.tolist()
@@ -554,6 +945,13 @@ class Watcher:
         for name, flags in result.exceed.items():
             columns[f"alarm_{name}"] = flags.astype(np.int8).tolist()
         columns["alarm"] = np.asarray(result.alarm).astype(np.int8).tolist()
+        if scored is not None and not scored.all():
+            for name in [c for c in columns if c.startswith("alarm")]:
+                columns[name] = [
+                    v if ok else _EMPTY
+                    for v, ok in zip(columns[name], scored, strict=True)
+                ]
+        columns.update(extra or {})
         if self.out_header_pending:
             header = ([self.time_name] if self.time_index is not None else []) + list(
                 columns

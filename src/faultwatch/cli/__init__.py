@@ -10,6 +10,8 @@ traceback instead. Commands are registered explicitly, one module per group:
 - :mod:`faultwatch.cli.watch`     ``watch``
 - :mod:`faultwatch.cli.lab`       ``simulate``, ``experiment``, ``demo``
 - :mod:`faultwatch.cli.benchmark` ``benchmark tep`` (and ``benchmark skab``)
+- :mod:`faultwatch.cli.serve`     ``serve`` (the live dashboard)
+- :mod:`faultwatch.cli.fleet`     ``fleet fit``, ``fleet monitor`` (one model per asset)
 
 Each module's ``add_parser(subparsers)`` adds its commands and sets ``handler``,
 a function ``(args) -> int``.
@@ -28,7 +30,7 @@ import sys
 from collections.abc import Sequence
 
 from ..exceptions import FaultwatchError
-from . import benchmark, lab, model, watch
+from . import benchmark, fleet, lab, model, serve, watch
 
 __all__ = ["build_parser", "main"]
 
@@ -51,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     watch.add_parser(commands)  # watch
     lab.add_parser(commands)  # simulate, experiment, demo
     benchmark.add_parser(commands)  # benchmark tep (skab)
+    serve.add_parser(commands)  # serve (the live dashboard)
+    fleet.add_parser(commands)  # fleet fit, fleet monitor
     return parser
 
 

@@ -1,9 +1,11 @@
 """Option helpers shared by the ``faultwatch`` commands.
 
 Holds the table options every command that reads data takes (``--time-column``,
-``--sep``, ``--non-numeric``, ``--nan-policy``) and :func:`_read`, which applies
-them; the argument types ``_parse_components`` and ``_parse_rows``; ``_split_names`` for
-comma-separated column lists; and :func:`save_figure`.
+``--time-format``, ``--sep``, ``--decimal``, ``--layout``, ``--sheet``,
+``--non-numeric``, ``--nan-policy``, ``--max-gap``), :func:`_resolve_reading`
+(options left out are taken from the model file) and :func:`_read`, which
+applies them; the argument types ``_parse_components`` and ``_parse_rows``;
+``_split_names`` for comma-separated column lists; and :func:`save_figure`.
 
 May import: the standard library at module level; faultwatch library modules,
 numpy, pandas and matplotlib only inside functions (so that ``faultwatch --help``
@@ -17,11 +19,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 __all__ = [
+    "SCORING_DEFAULTS",
     "_add_sep_option",
     "_add_table_options",
     "_parse_components",
     "_parse_rows",
     "_read",
+    "_resolve_reading",
     "_split_names",
     "save_figure",
 ]
@@ -86,32 +90,153 @@ def _add_sep_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_table_options(parser: argparse.ArgumentParser) -> None:
+def _parse_gap(text: str) -> float:
+    """``--max-gap``: a number (the time column's units; seconds for date-times)
+    or a duration such as ``15min``, ``2h``, ``90s``."""
+    try:
+        value = float(text)
+    except ValueError:
+        import pandas as pd
+
+        try:
+            value = pd.Timedelta(text).total_seconds()
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a number or a duration such as 15min or 2h; got {text!r}"
+            ) from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive gap; got {text!r}")
+    return value
+
+
+def _parse_decimal(text: str) -> str | None:
+    names = {"auto": None, "comma": ",", "point": ".", "dot": ".", ",": ",", ".": "."}
+    if text.lower() not in names:
+        raise argparse.ArgumentTypeError(
+            f"expected auto, comma (,) or point (.); got {text!r}"
+        )
+    return names[text.lower()]
+
+
+def _add_table_options(
+    parser: argparse.ArgumentParser, *, scoring: bool = False
+) -> None:
+    """The reading options; with ``scoring`` (monitor, contributions) their
+    defaults come from the model file (what ``fit`` read), then from
+    :data:`SCORING_DEFAULTS`."""
+    remembered = " (default: as the model was fitted)" if scoring else ""
     parser.add_argument(
         "--time-column",
-        default="auto",
-        help="time column name; 'auto' (default) takes 'time', 'timestamp' or "
-        "'datetime' if present; 'none' for no time column",
+        default=None if scoring else "auto",
+        help="time column name; 'auto' (default) takes 'time', 'timestamp', "
+        "'datetime' or 'date' (with 'date' and 'time' joined) if present; 'none' "
+        "for no time column" + remembered,
+    )
+    parser.add_argument(
+        "--time-format",
+        default=None,
+        help="date-time format of the time column, e.g. '%%d.%%m.%%Y %%H:%%M:%%S' or "
+        "ISO8601; default: sniffed" + remembered,
     )
     _add_sep_option(parser)
     parser.add_argument(
+        "--decimal",
+        type=_parse_decimal,
+        default=None,
+        help="CSV decimal mark: comma or point; 'auto' (default) sniffs '1,5' "
+        "in ';'- or tab-separated files" + remembered,
+    )
+    parser.add_argument(
+        "--layout",
+        choices=("auto", "wide", "long"),
+        default=None if scoring else "auto",
+        help="'long': rows of (tag, time, value[, status, unit]) pivoted to one "
+        "column per tag; 'auto' (default) detects it" + remembered,
+    )
+    parser.add_argument(
+        "--sheet", default=None, help="Excel: the sheet to read (default: the first)"
+    )
+    parser.add_argument(
         "--non-numeric",
-        choices=("error", "missing"),
-        default="error",
-        help="text in a variable column (e.g. 'I/O Timeout'): stop (default) or "
-        "treat as missing",
+        choices=("error", "missing", "status"),
+        default=None if scoring else "error",
+        help="text in a variable column (e.g. 'I/O Timeout'): stop, treat any text "
+        "as missing, or 'status': treat historian status words (Bad, I/O Timeout, "
+        "Comm Fail, Shutdown, ...) as missing and stop at other text; default "
+        + ("status" if scoring else "error"),
     )
     parser.add_argument(
         "--nan-policy",
-        choices=("error", "drop", "ffill"),
-        default="error",
-        help="missing values: stop (default), drop the rows, or carry forward",
+        choices=("error", "drop", "ffill", "score")
+        if scoring
+        else ("error", "drop", "ffill"),
+        default=None if scoring else "error",
+        help="missing values: stop, drop the rows, carry forward"
+        + (
+            ", or 'score' (default): score each row with the variables present "
+            "(columns n_missing, status; a row that cannot be scored gets an "
+            "empty alarm)"
+            if scoring
+            else " (default: stop)"
+        ),
+    )
+    parser.add_argument(
+        "--max-gap",
+        type=_parse_gap,
+        default=None,
+        help="a step in time longer than this (a number in the time column's "
+        "units, or 15min, 2h) is a gap: reported, a data-quality event, and dynamic "
+        "detectors restart after it; default 5 x the training's sampling step",
     )
 
 
-def _read(path: str, args: argparse.Namespace, exclude: Sequence[str] = ()):
+#: What ``monitor`` and ``contributions`` use when neither the command line nor
+#: the model file says.
+SCORING_DEFAULTS = {
+    "time_column": "auto",
+    "non_numeric": "status",
+    "nan_policy": "score",
+    "layout": "auto",
+}
+
+#: Reading options the model file remembers: option attribute -> ``reading`` key.
+_REMEMBERED = {
+    "time_column": "time_column",
+    "time_format": "time_format",
+    "sep": "sep",
+    "decimal": "decimal",
+    "layout": "layout",
+}
+
+
+def _resolve_reading(args: argparse.Namespace, reading: dict | None) -> list[str]:
+    """Fill reading options left out from the model's ``reading``, then the
+    scoring defaults; returns a note for each option taken from the model."""
+    notes = []
+    reading = reading or {}
+    for option, key in _REMEMBERED.items():
+        if getattr(args, option, None) is None and reading.get(key) is not None:
+            setattr(args, option, reading[key])
+            notes.append(f"{option.replace('_', '-')} {reading[key]!r}")
+    for option, value in SCORING_DEFAULTS.items():
+        if getattr(args, option, None) is None:
+            setattr(args, option, value)
+    return notes
+
+
+def _read(
+    path: str,
+    args: argparse.Namespace,
+    exclude: Sequence[str] = (),
+    *,
+    ignore: Sequence[str] = (),
+    keep: Sequence[str] | None = None,
+):
     from ..io import read_table
 
+    sheet = getattr(args, "sheet", None)
+    if isinstance(sheet, str) and sheet.isdigit():
+        sheet = int(sheet)
     return read_table(
         path,
         time_column=args.time_column,
@@ -119,6 +244,13 @@ def _read(path: str, args: argparse.Namespace, exclude: Sequence[str] = ()):
         non_numeric=args.non_numeric,
         nan_policy=args.nan_policy,
         sep=getattr(args, "sep", None),
+        decimal=getattr(args, "decimal", None),
+        time_format=getattr(args, "time_format", None),
+        layout=getattr(args, "layout", None) or "auto",
+        sheet=sheet,
+        max_gap=getattr(args, "max_gap", None),
+        ignore=ignore,
+        keep=keep,
     )
 
 

@@ -8,7 +8,8 @@ Holds the parsers and handlers of the lab commands, :func:`parse_fault` (the
 
 May import: the standard library at module level; :mod:`faultwatch.plants`,
 :mod:`faultwatch.studies.thesis` and :mod:`faultwatch.studies.suite` only inside
-the handlers. Nothing in the library imports this module.
+the handlers (and :mod:`faultwatch.live.plant` for ``simulate --serve opcua``).
+Nothing in the library imports this module.
 """
 
 from __future__ import annotations
@@ -84,6 +85,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .. import plants
 
     plant = plants.DCMotor() if args.plant == "motor" else plants.TankProcess()
+    if args.serve and args.setpoint is None and args.input is None:
+        # a live plant runs closed loop at the thesis' nominal point by default
+        args.setpoint = "1112" if args.plant == "motor" else "5"
     if (args.setpoint is None) == (args.input is None):
         raise DataError(
             "Give exactly one of --setpoint (closed loop) and --input (open loop)."
@@ -97,6 +101,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             return plants.breakpoints(points)
         return plants.constant(float(text))
 
+    if (args.output is None) == (args.serve is None):
+        raise DataError("Give exactly one of -o/--output (a file) and --serve opcua.")
+    if not args.speed > 0:
+        raise DataError(f"--speed must be positive; got {args.speed:g}.")
+    duration = args.duration
+    if duration is None:
+        duration = 600.0 if args.serve else 10.0
     faults = [parse_fault(item) for item in args.fault or []]
     loop = (
         {"setpoint": profile(args.setpoint)}
@@ -104,13 +115,39 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         else {"u": profile(args.input)}
     )
     result = plants.simulate(
-        plant, args.duration, faults=faults, rng=args.seed, initial=args.initial, **loop
+        plant, duration, faults=faults, rng=args.seed, initial=args.initial, **loop
     )
+    if args.serve:
+        return _serve_opcua(args, result.data, duration, len(faults))
     csv_path, labels_path = result.write(args.output, args.labels)
     print(
-        f"simulated {args.plant} for {args.duration:g} s ({len(result.data)} samples, "
+        f"simulated {args.plant} for {duration:g} s ({len(result.data)} samples, "
         f"{len(faults)} fault(s)); data {csv_path}, labels {labels_path}"
     )
+    return 0
+
+
+def _serve_opcua(args: argparse.Namespace, data, duration: float, n_faults: int) -> int:
+    """``simulate --serve opcua``: publish the run in (scaled) real time."""
+    from ..live.plant import serve_plant
+
+    def ready(endpoint: str) -> None:
+        print(
+            f"simulated {args.plant}: OPC UA server on {endpoint} ({duration:g} s, "
+            f"{len(data)} samples, {n_faults} fault(s), speed x{args.speed:g}); "
+            "stop with Ctrl-C",
+            flush=True,
+        )
+
+    published = serve_plant(
+        data,
+        name=args.plant,
+        host=args.host,
+        port=args.port,
+        speed=args.speed,
+        ready=ready,
+    )
+    print(f"simulated {args.plant}: {published} of {len(data)} samples published")
     return 0
 
 
@@ -184,16 +221,20 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "actuator-disconnection@21.75+2, sensor-drift:level@30+end=0.05.",
     )
     simulate.add_argument("plant", choices=("motor", "tank"))
-    simulate.add_argument("-o", "--output", required=True, help="CSV file to write")
+    simulate.add_argument("-o", "--output", help="CSV file to write")
     simulate.add_argument(
         "--labels", help="labels JSON (default: <output>.labels.json)"
     )
     simulate.add_argument(
-        "--duration", type=float, default=10.0, help="seconds (default 10)"
+        "--duration",
+        type=float,
+        default=None,
+        help="seconds (default 10; 600 with --serve)",
     )
     simulate.add_argument(
         "--setpoint",
-        help="closed loop: set-point (rpm or cm), a number or breakpoints t:v,t:v,...",
+        help="closed loop: set-point (rpm or cm), a number or breakpoints t:v,t:v,... "
+        "(--serve: default 1112 rpm / 5 cm, the thesis' nominal points)",
     )
     simulate.add_argument(
         "--input", help="open loop: input voltage, a number or t:v,..."
@@ -201,6 +242,24 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     simulate.add_argument("--fault", action="append", help="a fault (repeatable)")
     simulate.add_argument("--initial", choices=("rest", "steady"), default="steady")
     simulate.add_argument("--seed", type=int, default=0)
+    simulate.add_argument(
+        "--serve",
+        choices=("opcua",),
+        help="instead of -o: run the plant live as an OPC UA server "
+        "(nodes ns=2;s=PLANT.SIGNAL, browse names = the signals)",
+    )
+    simulate.add_argument(
+        "--host", default="127.0.0.1", help="--serve: address (default 127.0.0.1)"
+    )
+    simulate.add_argument(
+        "--port", type=int, default=4840, help="--serve: port (default 4840)"
+    )
+    simulate.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="--serve: simulated seconds per second (default 1: real time)",
+    )
     simulate.set_defaults(handler=_cmd_simulate)
 
     experiment = commands.add_parser(

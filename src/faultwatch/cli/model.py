@@ -27,6 +27,7 @@ from ._common import (
     _split_names,
     save_figure,
 )
+from .scale import add_engine_options, check_engine_options
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -102,6 +103,11 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from .._base import detector_for_method
     from ..io import save_model
 
+    check_engine_options(args)
+    if args.engine == "dask":
+        from .scale import fit_with_dask
+
+        return fit_with_dask(args)
     commands = _split_names(args.commands)
     default = (
         DEFAULT_METHOD_WITH_COMMANDS if commands else DEFAULT_METHOD_WITHOUT_COMMANDS
@@ -123,6 +129,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         dropped = _constant_columns(runs)
         runs = [run.drop(columns=dropped) for run in runs]
     denoiser = None
+    quality_runs = list(runs)
     if args.denoise:
         from ..wavelets import CausalWaveletDenoiser, WaveletDenoiser
 
@@ -132,6 +139,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         runs = [denoiser.transform(run) for run in runs]
     detector = cls(**params).fit(runs if len(runs) > 1 else runs[0])
     n_rows = int(sum(len(run) for run in runs))
+    reading = _training_reading(args, tables, quality_runs, excluded, dropped)
     save_model(
         args.output,
         detector,
@@ -145,7 +153,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             "excluded_columns": excluded,
             "dropped_nan_rows": sum(t.dropped_rows for t in tables),
         },
+        reading=reading,
     )
+    _print_report_lines(tables)
     print(
         f"fitted {method} on {len(runs)} run(s), {n_rows} samples: {detector.summary()}"
     )
@@ -167,6 +177,57 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         print(f"dropped {dropped_rows} row(s) with missing values")
     print(f"model written to {args.output}")
     return 0
+
+
+def _training_reading(
+    args: argparse.Namespace,
+    tables: list,
+    runs: list,
+    excluded: list[str],
+    dropped: list[str],
+) -> dict[str, Any]:
+    """What ``fit`` read and decided, for the model file's ``reading``."""
+    import numpy as np
+
+    from ..quality import QualityReference
+
+    reports = [t.report for t in tables if t.report is not None]
+    first = reports[0] if reports else None
+    steps = [r.step for r in reports if r.step is not None]
+    step = float(np.median(steps)) if steps else None
+    units: dict[str, str] = {}
+    for report in reports:
+        units.update(report.units)
+    reference = QualityReference.from_training(
+        runs, step=step, max_gap=getattr(args, "max_gap", None)
+    )
+    return {
+        "time_column": tables[0].time_name or "none",
+        "time_format": None if first is None else first.time_format,
+        "timezone": None if first is None else first.timezone,
+        "sep": None if first is None else first.sep,
+        "decimal": None if first is None else first.decimal,
+        "layout": "wide" if first is None else first.layout,
+        "non_numeric": args.non_numeric,
+        "excluded_columns": list(excluded),
+        "dropped_constant": list(dropped),
+        "units": {k: v for k, v in units.items() if k in reference.names},
+        "step": step,
+        "train_first_time": None if first is None else first.first_time,
+        "train_last_time": None if not reports else reports[-1].last_time,
+        "train_rows": int(sum(r.rows for r in reports)),
+        "quality": reference.to_dict(),
+    }
+
+
+def _print_report_lines(tables: list) -> None:
+    """Print what the readers found (gaps, duplicated times, status words)."""
+    import sys
+
+    for table in tables:
+        if table.report is not None:
+            for line in table.report.lines():
+                print(f"data quality: {line}", file=sys.stderr)
 
 
 def _pooled(runs: list) -> pd.DataFrame:
@@ -214,8 +275,11 @@ def _read_runs(args: argparse.Namespace, excluded: list[str]) -> list:
             path,
             time_column=args.time_column,
             sep=args.sep,
+            decimal=getattr(args, "decimal", None),
+            time_format=getattr(args, "time_format", None),
+            layout=getattr(args, "layout", None) or "auto",
             non_numeric="missing",
-            nan_policy="drop",
+            nan_policy="score",
         )
         present = [c for c in excluded if c in probe.data.columns]
         seen.update(present)
@@ -279,10 +343,23 @@ def _fit_out_of_core(
     return 0
 
 
-def _prepare_monitor_data(saved, table, ignore_extra: bool) -> pd.DataFrame:
+def _prepare_monitor_data(
+    saved, table, ignore_extra: bool, notes: list[str] | None = None
+) -> pd.DataFrame:
+    """The model's variables of a table; columns the model left out at ``fit``
+    (excluded, constant, labels) are ignored, each named in ``notes``."""
+    from ..io import LABEL_COLUMN_CANDIDATES
+
     expected = list(saved.monitor.feature_names_in_)
-    excluded = set((saved.metadata or {}).get("excluded_columns", []))
-    columns = [c for c in table.data.columns if c not in excluded]
+    reading = saved.reading or {}
+    metadata = saved.metadata or {}
+    excluded = set(metadata.get("excluded_columns", [])) | set(
+        reading.get("excluded_columns", [])
+    )
+    constant = set(metadata.get("dropped_constant", [])) | set(
+        reading.get("dropped_constant", [])
+    )
+    columns = [c for c in table.data.columns if c not in excluded | constant]
     optional = set(saved.monitor.optional_variables_)
     missing = [c for c in expected if c not in columns and c not in optional]
     if missing:
@@ -296,47 +373,221 @@ def _prepare_monitor_data(saved, table, ignore_extra: bool) -> pd.DataFrame:
             f"{table.source}: column(s) {extra} are not in the model. Remove them, or "
             "pass --ignore-extra (or --exclude) to leave them out."
         )
+    if notes is not None:
+        present = list(table.data.columns)
+        if table.report is not None:
+            present += table.report.ignored
+            extra = extra or [
+                c for c in table.report.ignored if c not in excluded | constant
+            ]
+        left = [c for c in present if c in excluded]
+        flat = [c for c in present if c in constant]
+        labels = (
+            [
+                c
+                for c in table.report.ignored
+                if c not in excluded | constant and c.lower() in LABEL_COLUMN_CANDIDATES
+            ]
+            if table.report is not None
+            else []
+        )
+        if labels:
+            notes.append(f"label column(s): {', '.join(labels)}")
+            extra = [c for c in extra if c not in labels]
+        if left:
+            notes.append(f"excluded at fit: {', '.join(left)}")
+        if flat:
+            notes.append(f"constant at fit: {', '.join(flat)}")
+        if extra:
+            notes.append(f"not in the model (--ignore-extra): {', '.join(extra)}")
     data = table.data[[c for c in expected if c in columns]]
     if saved.denoiser is not None:
+        if data.isna().to_numpy().any():
+            raise DataError(
+                f"{table.source}: the model de-noises its input, which needs every "
+                "value; choose --nan-policy ffill or drop for this model."
+            )
         data = saved.denoiser.transform(data)
     return data
 
 
+#: Remembered reading options not worth a note (the plain CSV defaults).
+_PLAIN_READING = {
+    "sep ','",
+    "decimal '.'",
+    "layout 'wide'",
+    "layout 'auto'",
+    "time-column 'none'",
+}
+
+
+def _left_out_at_fit(saved: Any) -> set[str]:
+    """Columns ``fit`` left out (excluded, labels, constant): ignored when read."""
+    reading = saved.reading or {}
+    metadata = saved.metadata or {}
+    names: set[str] = set()
+    for source in (reading, metadata):
+        names |= set(source.get("excluded_columns", []))
+        names |= set(source.get("dropped_constant", []))
+    return names
+
+
+def _read_for_model(args: argparse.Namespace, saved: Any):
+    """Read data to score: the model's left-out columns are not read; with
+    ``--ignore-extra`` only the model's variables are."""
+    from ..io import LABEL_COLUMN_CANDIDATES
+
+    wanted = [*saved.monitor.feature_names_in_, *saved.monitor.optional_variables_]
+    keep = wanted if args.ignore_extra else None
+    # label columns (anomaly, changepoint, ...) are not measurements: fit leaves
+    # them out by default, so monitoring does too unless the model uses them
+    labels = {
+        variant
+        for name in LABEL_COLUMN_CANDIDATES
+        for variant in (name, name.title(), name.upper())
+    }
+    ignore = (_left_out_at_fit(saved) | labels) - set(wanted)
+    return _read(
+        args.data,
+        args,
+        exclude=_split_names(args.exclude),
+        ignore=sorted(ignore),
+        keep=keep,
+    )
+
+
+def _scoring_defaults(args: argparse.Namespace, saved: Any) -> list[str]:
+    """Reading options from the model file where the command line gives none."""
+    from ._common import _resolve_reading
+
+    reading = dict(saved.reading or {})
+    if saved.time_column and "time_column" not in reading:
+        reading["time_column"] = saved.time_column
+    return _resolve_reading(args, reading)
+
+
 def _cmd_monitor(args: argparse.Namespace) -> int:
+    import sys
+
     import numpy as np
 
     from ..alarms import alarm_events
-    from ..io import load_model, write_table
+    from ..io import load_model, time_stamps, write_table
+    from ..quality import (
+        QualityReference,
+        check_quality,
+        gap_breaks,
+        quality_events,
+        score_rows,
+    )
 
+    check_engine_options(args)
+    if args.engine == "dask":
+        for option, value in (
+            ("time_column", "auto"),
+            ("non_numeric", "error"),
+            ("nan_policy", "error"),
+            ("layout", "auto"),
+        ):
+            if getattr(args, option, None) is None:
+                setattr(args, option, value)
+        from .scale import monitor_with_dask
+
+        return monitor_with_dask(args)
     saved = load_model(args.model)
-    if args.time_column == "auto" and saved.time_column:
-        args.time_column = "auto"
-    table = _read(args.data, args, exclude=_split_names(args.exclude))
-    data = _prepare_monitor_data(saved, table, args.ignore_extra)
+    used = _scoring_defaults(args, saved)
+    table = _read_for_model(args, saved)
+    notes: list[str] = []
+    data = _prepare_monitor_data(saved, table, args.ignore_extra, notes)
     detector = saved.monitor.with_params(
         threshold=args.threshold,
         window=args.window,
         adaptive_confidence=args.adaptive_confidence,
         alarm_rule=args.statistic,
     )
-    result = detector.evaluate(data)
+    used = [u for u in used if u not in _PLAIN_READING]
+    stamps = None if table.time is None else time_stamps(table.time)
+    reference = None
+    stored = (saved.reading or {}).get("quality")
+    if stored:
+        reference = QualityReference.from_dict(stored)
+        if args.max_gap is not None:
+            reference.max_gap = args.max_gap
+    max_gap = args.max_gap if reference is None else reference.max_gap
+    if max_gap is None and table.report is not None:
+        max_gap = table.report.max_gap
+    breaks = gap_breaks(stamps, max_gap)
+    result = score_rows(detector, data, breaks=breaks)
     out = result.to_frame().reset_index(drop=True)
+    events_dq: list[dict[str, Any]] = []
+    if reference is not None and all(c in data.columns for c in reference.names):
+        status = None
+        if table.status is not None:
+            positions = [list(table.data.columns).index(c) for c in reference.names]
+            status = table.status[:, positions]
+        check = check_quality(
+            data[reference.names].to_numpy(dtype=np.float64),
+            reference,
+            status=status,
+            stamps=stamps,
+        )
+        for name, values in check.columns().items():
+            out[name] = values
+        events_dq = quality_events(check)
     if table.time is not None:
-        out.insert(0, table.time_name, table.time.to_numpy())
+        out.insert(0, table.time_name, table.time.reset_index(drop=True))
     write_table(out, args.output)
-    events = alarm_events(result.alarm, result.severity, name=result.rule)
-    n = result.alarm.size
+    if used or notes:
+        print(
+            "faultwatch monitor: "
+            + "; ".join(
+                ([f"read as fitted: {', '.join(used)}"] if used else [])
+                + ([f"ignored: {'; '.join(notes)}"] if notes else [])
+            ),
+            file=sys.stderr,
+        )
+    if table.report is not None:
+        for line in table.report.lines():
+            print(f"data quality: {line}", file=sys.stderr)
+    events = alarm_events(
+        result.alarm, np.nan_to_num(result.severity, nan=0.0), name=result.rule
+    )
+    n = len(result)
+    scored = np.ones(n, dtype=bool) if result.scored is None else result.scored
     shares = ", ".join(
         f"{name} {100 * flags.mean():.2f} %" for name, flags in result.exceed.items()
     )
+    with_missing = int((np.asarray(result.columns["n_missing"]) > 0).sum())
     print(
         f"{n} samples; alarm on {100 * result.alarm.mean():.2f} % ({shares}); "
         f"{len(events)} alarm event(s); {detector.kind}, threshold {result.threshold}"
     )
+    if with_missing or not scored.all():
+        print(
+            f"  {with_missing} row(s) with missing values; {int((~scored).sum())} "
+            "not scored (alarm empty, see the status column)"
+        )
+    if breaks:
+        print(f"  detector restarted after {len(breaks)} gap(s) in time")
     for event in events[:5]:
         print(f"  event rows {event.start}-{event.end - 1}, peak {event.peak:.4g}")
     if len(events) > 5:
         print(f"  ... {len(events) - 5} more")
+    if events_dq:
+        kinds: dict[str, int] = {}
+        for event in events_dq:
+            kinds[event["kind"]] = kinds.get(event["kind"], 0) + 1
+        print(
+            f"  {len(events_dq)} data-quality event(s) (the quality column): "
+            + ", ".join(f"{kind} {count}" for kind, count in kinds.items())
+        )
+        longest = sorted(events_dq, key=lambda e: -e["n_rows"])[:5]
+        for event in sorted(longest, key=lambda e: e["start"]):
+            tag = f" '{event['tag']}'" if event["tag"] else ""
+            print(
+                f"  data quality: {event['kind']}{tag} rows {event['start']}-"
+                f"{event['end'] - 1}"
+            )
     if args.chart:
         from ..plotting import monitoring_grid
 
@@ -370,8 +621,15 @@ def _cmd_contributions(args: argparse.Namespace) -> int:
     from ..io import load_model
 
     saved = load_model(args.model)
-    table = _read(args.data, args, exclude=_split_names(args.exclude))
+    _scoring_defaults(args, saved)
+    table = _read_for_model(args, saved)
     data = _prepare_monitor_data(saved, table, args.ignore_extra)
+    if data.isna().to_numpy().any():
+        raise DataError(
+            f"{table.source}: contributions need complete rows; the data miss "
+            f"values in {int(data.isna().any(axis=1).sum())} row(s). Choose "
+            "--nan-policy drop or ffill."
+        )
     n = data.shape[0]
     rows = args.rows
     selected = range(n)[rows]
@@ -544,6 +802,7 @@ def add_parser(commands: Any) -> None:
         help="drop constant columns instead of stopping",
     )
     _add_table_options(fit)
+    add_engine_options(fit)
     fit.set_defaults(handler=_cmd_fit)
 
     monitor = commands.add_parser(
@@ -587,7 +846,8 @@ def add_parser(commands: Any) -> None:
         help="ignore columns that are not in the model",
     )
     monitor.add_argument("--chart", help="also write a monitoring chart (.png)")
-    _add_table_options(monitor)
+    _add_table_options(monitor, scoring=True)
+    add_engine_options(monitor)
     monitor.set_defaults(handler=_cmd_monitor)
 
     contributions = commands.add_parser(
@@ -621,5 +881,5 @@ def add_parser(commands: Any) -> None:
         action="store_true",
         help="ignore columns that are not in the model",
     )
-    _add_table_options(contributions)
+    _add_table_options(contributions, scoring=True)
     contributions.set_defaults(handler=_cmd_contributions)

@@ -18,7 +18,7 @@ import argparse
 import signal
 from typing import Any
 
-from ._common import _add_sep_option
+from ._common import _add_sep_option, _parse_gap
 
 __all__ = ["add_parser", "run_watch"]
 
@@ -37,7 +37,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """
     parser = subparsers.add_parser(
         "watch",
-        help="monitor rows as they arrive (a growing CSV or stdin)",
+        help="monitor rows as they arrive (a growing CSV, stdin, OPC UA or MQTT)",
         description="Score rows as they arrive; alarm events go to SQLite. Restart "
         "with the same arguments to resume after a crash.",
     )
@@ -50,7 +50,13 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--input",
         required=True,
-        help="CSV file with a header line, or - for standard input",
+        help="CSV file with a header line, - for standard input, an OPC UA server "
+        "opc.tcp://HOST:PORT or an MQTT topic mqtt://HOST:PORT/TOPIC (JSON payloads)",
+    )
+    parser.add_argument(
+        "--map",
+        help="opc.tcp/mqtt: YAML or JSON map of model variable -> node id (or "
+        "payload key); default: browse names (keys) equal to the variable names",
     )
     parser.add_argument(
         "--alarms",
@@ -116,6 +122,28 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     )
     _add_sep_option(parser)
     parser.add_argument(
+        "--nan-policy",
+        choices=("score", "error"),
+        default="score",
+        help="a line with an empty cell or a status word (Bad, I/O Timeout, ...): "
+        "'score' (default) scores it with the variables present (PCA) or gives it "
+        "an empty alarm, and records a data-quality event for a status word; "
+        "'error' records it as a bad row and skips it",
+    )
+    parser.add_argument(
+        "--decimal",
+        choices=(".", ","),
+        default=None,
+        help="decimal mark of the input (default: as the model was fitted, else '.')",
+    )
+    parser.add_argument(
+        "--max-gap",
+        type=_parse_gap,
+        default=None,
+        help="a step in time longer than this (15min, 2h, or a number) is a "
+        "data-quality gap event (default 5 x the training's sampling step)",
+    )
+    parser.add_argument(
         "--ignore-extra",
         action="store_true",
         help="ignore columns that are not in the model",
@@ -144,8 +172,20 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--checkpoint-seconds",
         type=float,
-        default=5.0,
-        help="... or every S seconds (default 5)",
+        default=None,
+        help="... or every S seconds (default 5; 1 for opc.tcp/mqtt inputs)",
+    )
+    parser.add_argument(
+        "--sample-rows",
+        type=int,
+        default=10,
+        help="rows per stored dashboard sample (table 'samples'; default 10)",
+    )
+    parser.add_argument(
+        "--keep-samples",
+        type=int,
+        default=200_000,
+        help="newest dashboard samples kept (default 200000)",
     )
     parser.add_argument(
         "--poll",

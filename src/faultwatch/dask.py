@@ -1,0 +1,1087 @@
+"""Scale-out on Dask: fit from partitioned data, score partitions in parallel.
+
+The same code runs on a laptop (a ``distributed.LocalCluster``), on a cluster
+started with ``dask scheduler`` / ``dask worker`` (or dask-kubernetes, or any
+scheduler address), and on Dask's local schedulers:
+
+- :func:`find_partitions` lists the partitions of a directory (Hive layout
+  ``key=value/`` welcome), a glob or a file: every ``.parquet``/``.csv`` file is
+  one partition, and the partitions in natural path order form one series.
+- :func:`fit_partitions` computes :class:`~faultwatch.moments.RunMoments` per
+  partition (count, mean, scatter; the lag vectors of dynamic PCA or the
+  past/future vectors of CVA inside each partition, never across a partition's
+  start), tree-reduces them and fits PCA, dynamic PCA or CVA; the model equals
+  the in-memory fit on the list of partitions to rounding.
+- :func:`score_partitions` scores every partition with a saved model and writes
+  one Parquet file per partition. Statistics with memory carry their state
+  across partitions: PCA computes T² and Q of all partitions in parallel, then
+  the moving-window thresholds with the window state rebuilt at each partition's
+  start from the previous statistics; any other detector runs a sequential
+  state pass (``evaluate(X, state=...)`` partition after partition, which the
+  detector protocol makes equal to one call). The output is written into a
+  temporary directory and renamed when complete, so a failed job leaves no
+  output that looks complete.
+- :func:`fit_dask` and :func:`evaluate_dask` take dask arrays and dask
+  DataFrames (each block/partition is one run, or one piece of the series).
+- :func:`open_client` starts a ``LocalCluster`` or connects to a scheduler.
+
+Every function takes ``client=None``: a ``distributed.Client`` (or any Dask
+scheduler accepted by ``dask.compute``); None uses Dask's current default.
+
+May import: dask and distributed (only this module and
+:mod:`faultwatch.fleet`'s Dask path do, and ``import faultwatch`` never imports
+either), NumPy, pandas, pyarrow and the faultwatch library below the CLI
+(``io``, ``moments``, ``monitor``, ``alarms``, ``thresholds``, ``_base``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import glob
+import json
+import os
+import re
+import shutil
+import uuid
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import dask
+import numpy as np
+import pandas as pd
+
+from .exceptions import DataError, FaultwatchError
+from .moments import (
+    RunMoments,
+    RunMomentsAccumulator,
+    fit_from_moments,
+    iter_table_batches,
+    merge_run_moments,
+    moments_plan,
+)
+
+__all__ = [
+    "Partition",
+    "ScoreReport",
+    "evaluate_dask",
+    "find_partitions",
+    "fit_dask",
+    "fit_partitions",
+    "open_client",
+    "partition_moments",
+    "score_partitions",
+]
+
+#: File types read as partitions.
+TABLE_SUFFIXES = (".parquet", ".csv", ".txt")
+
+#: The manifest a complete output directory holds (written last).
+MANIFEST = "_manifest.json"
+
+
+# ---------------------------------------------------------------------------
+# partitions and clients
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Partition:
+    """One partition: a file, and the Hive keys of its directories.
+
+    Attributes
+    ----------
+    path : str
+    keys : dict of str to str
+        ``{"asset": "P7"}`` for ``.../asset=P7/part-0.parquet``.
+    """
+
+    path: str
+    keys: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        """The file name without its suffix."""
+        return Path(self.path).stem
+
+
+def _natural_key(text: str) -> list[object]:
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text)]
+
+
+def _hive_keys(relative: Path) -> dict[str, str]:
+    keys: dict[str, str] = {}
+    for part in relative.parent.parts:
+        key, sep, value = part.partition("=")
+        if sep and key:
+            keys[key] = value
+    return keys
+
+
+def find_partitions(source: str | Path | Sequence[str | Path]) -> list[Partition]:
+    """The partitions of a directory, a glob, a file, or a list of them.
+
+    A directory is searched recursively for ``.parquet``, ``.csv`` and ``.txt``
+    files (names starting with ``_`` or ``.`` are skipped, as Dask and Spark
+    write them); ``key=value`` directories give each partition its Hive keys.
+    The partitions are in natural path order (``part-2`` before ``part-10``):
+    the order of the series.
+
+    Parameters
+    ----------
+    source : str, Path or sequence of them
+
+    Returns
+    -------
+    list of Partition
+
+    Raises
+    ------
+    DataError
+        Nothing found.
+
+    Examples
+    --------
+    >>> find_partitions("no/such/dir")
+    Traceback (most recent call last):
+    ...
+    faultwatch.exceptions.DataError: no/such/dir: no such file, directory or glob match.
+    """
+    if isinstance(source, str | Path):
+        sources: list[str | Path] = [source]
+    else:
+        sources = list(source)
+    found: list[Partition] = []
+    for item in sources:
+        text = str(item)
+        path = Path(text)
+        if path.is_dir():
+            files = [
+                f
+                for f in path.rglob("*")
+                if f.is_file()
+                and f.suffix.lower() in TABLE_SUFFIXES
+                and not any(p.startswith(("_", ".")) for p in f.relative_to(path).parts)
+            ]
+            files.sort(key=lambda f: _natural_key(str(f.relative_to(path))))
+            found += [Partition(str(f), _hive_keys(f.relative_to(path))) for f in files]
+        elif path.is_file():
+            found.append(Partition(text))
+        elif glob.has_magic(text):
+            matches = sorted(glob.glob(text, recursive=True), key=_natural_key)
+            found += [
+                Partition(m)
+                for m in matches
+                if Path(m).is_file() and Path(m).suffix.lower() in TABLE_SUFFIXES
+            ]
+        else:
+            raise DataError(f"{text}: no such file, directory or glob match.")
+    if not found:
+        shown = ", ".join(str(s) for s in sources)
+        raise DataError(f"{shown}: no .parquet or .csv partitions found.")
+    return found
+
+
+@contextlib.contextmanager
+def open_client(
+    workers: int | None = None,
+    scheduler: str | None = None,
+    *,
+    memory_limit: str | float | None = "auto",
+) -> Iterator[Any]:
+    """A ``distributed.Client``: on a new ``LocalCluster``, or on a scheduler.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Worker processes of the local cluster (one thread each; default: the
+        number of CPUs). Not with ``scheduler``.
+    scheduler : str, optional
+        Address of a running scheduler (``tcp://host:8786``, as printed by
+        ``dask scheduler``).
+    memory_limit : str or float, optional
+        Per local worker (Dask's ``"auto"`` by default).
+
+    Yields
+    ------
+    distributed.Client
+        Closed on exit (and the local cluster shut down).
+
+    Raises
+    ------
+    DataError
+        Both ``workers`` and ``scheduler``, or a bad worker count.
+    FaultwatchError
+        distributed is not installed, or the scheduler cannot be reached.
+    """
+    try:
+        import logging
+
+        from distributed import Client, LocalCluster
+    except ImportError as exc:  # pragma: no cover - the extra is installed in CI
+        raise FaultwatchError(
+            "--engine dask needs Dask's distributed scheduler: "
+            "pip install 'faultwatch[dask]'."
+        ) from exc
+    if workers is not None and scheduler is not None:
+        raise DataError("Give either --workers (a local cluster) or --scheduler.")
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise FaultwatchError(
+                f"cannot reach the Dask scheduler at {scheduler} ({exc})."
+            ) from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = (os.cpu_count() or 1) if workers is None else int(workers)
+    if n < 1:
+        raise DataError(f"--workers must be at least 1; got {n}.")
+    cluster = LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        # None would still serve HTTP on the default port 8787 (a UserWarning,
+        # an error under pytest, when another cluster holds it): a free port
+        dashboard_address=":0",
+        host="127.0.0.1",
+        memory_limit=memory_limit,
+        silence_logs=logging.ERROR,
+    )
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def _compute(*graphs: Any, client: Any = None) -> tuple[Any, ...]:
+    """``dask.compute`` on ``client`` (None: Dask's default), with Dask's own
+    failures (a task's worker died too often) turned into one clear error."""
+    try:
+        if client is None:
+            return dask.compute(*graphs)
+        return dask.compute(*graphs, scheduler=client)
+    except FaultwatchError:
+        raise
+    except Exception as exc:
+        name = type(exc).__name__
+        if name in (
+            "KilledWorker",
+            "CancelledError",
+            "CommClosedError",
+            "FutureCancelledError",
+        ):
+            raise FaultwatchError(
+                f"the Dask job failed: {name} ({exc}); workers died or the "
+                "scheduler went away. No output was written."
+            ) from exc
+        raise
+
+
+def _tree_reduce(items: list[Any], merge: Any) -> Any:
+    """Pairwise tree of ``merge`` over delayed ``items`` (depth log2 n)."""
+    level = list(items)
+    while len(level) > 1:
+        level = [
+            merge(level[i], level[i + 1]) if i + 1 < len(level) else level[i]
+            for i in range(0, len(level), 2)
+        ]
+    return level[0]
+
+
+# ---------------------------------------------------------------------------
+# fitting
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _ReadOptions:
+    time_column: str | None = "auto"
+    exclude: tuple[str, ...] = ()
+    nan_policy: str = "error"
+    non_numeric: str = "error"
+    sep: str | None = None
+    batch_rows: int = 32768
+
+
+def partition_moments(
+    path: str,
+    kind: str,
+    past: int,
+    future: int,
+    options: _ReadOptions | None = None,
+) -> RunMoments:
+    """The :class:`~faultwatch.moments.RunMoments` of one partition file.
+
+    Read in batches (:func:`faultwatch.moments.iter_table_batches`), so memory
+    is one batch whatever the file's size; the partition is one run.
+
+    Parameters
+    ----------
+    path : str
+    kind, past, future
+        From :func:`faultwatch.moments.moments_plan`.
+    options : _ReadOptions, optional
+        Time column, excluded columns, NaN policy, separator, batch rows.
+
+    Returns
+    -------
+    RunMoments
+    """
+    options = _ReadOptions() if options is None else options
+    accumulator: RunMomentsAccumulator | None = None
+    for names, values in iter_table_batches(
+        path,
+        batch_rows=options.batch_rows,
+        time_column=options.time_column,
+        exclude=options.exclude,
+        nan_policy=options.nan_policy,
+        sep=options.sep,
+    ):
+        if accumulator is None:
+            accumulator = RunMomentsAccumulator(kind, names, past=past, future=future)
+        accumulator.update(values)
+    assert accumulator is not None  # iter_table_batches raises on no rows
+    return accumulator.finish()
+
+
+def _merge_checked(a: RunMoments, b: RunMoments, source_b: str) -> RunMoments:
+    try:
+        return merge_run_moments(a, b)
+    except DataError as exc:
+        raise DataError(f"{source_b}: {exc}") from None
+
+
+def _merge_pair(a: tuple[RunMoments, str], b: tuple[RunMoments, str]) -> tuple:
+    return _merge_checked(a[0], b[0], b[1]), a[1]
+
+
+def fit_partitions(
+    source: str | Path | Sequence[str | Path] | Sequence[Partition],
+    detector: Any,
+    *,
+    client: Any = None,
+    time_column: str | None = "auto",
+    exclude: Sequence[str] = (),
+    nan_policy: str = "error",
+    sep: str | None = None,
+    batch_rows: int = 32768,
+) -> Any:
+    """Fit PCA, dynamic PCA or CVA from partitioned data, one task per partition.
+
+    Parameters
+    ----------
+    source : path, glob, directory, or a list of them (or of Partition)
+        See :func:`find_partitions`. Each partition is one run: the lag and
+        past/future windows of the dynamic detectors never span two.
+    detector : PCAMonitor, DynamicPCAMonitor or CVAMonitor
+        Unfitted, with the wanted parameters (explicit ``lags``).
+    client : distributed.Client, optional
+    time_column, exclude, nan_policy, sep, batch_rows
+        As :func:`faultwatch.moments.iter_table_batches`.
+
+    Returns
+    -------
+    The fitted detector; equal to ``detector.fit([partition tables])`` (PCA:
+    to the fit on the concatenated rows) to rounding.
+
+    Raises
+    ------
+    DataError
+        A detector that cannot be fitted from moments, bad cells (named by
+        partition, column and row), partitions with different variables.
+    """
+    kind, past, future = moments_plan(detector)
+    parts = _as_partitions(source)
+    options = _ReadOptions(
+        time_column=time_column,
+        exclude=tuple(exclude),
+        nan_policy=nan_policy,
+        sep=sep,
+        batch_rows=batch_rows,
+    )
+    task = dask.delayed(_labelled_moments, pure=True)
+    pieces = [task(p.path, kind, past, future, options) for p in parts]
+    total = _tree_reduce(pieces, dask.delayed(_merge_pair, pure=True))
+    ((moments, _),) = _compute(total, client=client)
+    return fit_from_moments(detector, moments)
+
+
+def _labelled_moments(
+    path: str, kind: str, past: int, future: int, options: _ReadOptions
+) -> tuple[RunMoments, str]:
+    return partition_moments(path, kind, past, future, options), path
+
+
+def _as_partitions(source: Any) -> list[Partition]:
+    if (
+        isinstance(source, list | tuple)
+        and source
+        and all(isinstance(p, Partition) for p in source)
+    ):
+        return list(source)
+    return find_partitions(source)
+
+
+def _block_moments(
+    block: Any, kind: str, past: int, future: int, names: tuple[str, ...]
+) -> RunMoments:
+    values = (
+        block.to_numpy(dtype=np.float64) if isinstance(block, pd.DataFrame) else block
+    )
+    accumulator = RunMomentsAccumulator(kind, names, past=past, future=future)
+    accumulator.update(np.asarray(values, dtype=np.float64))
+    return accumulator.finish()
+
+
+def fit_dask(
+    X: Any,
+    detector: Any,
+    *,
+    feature_names: Sequence[str] | None = None,
+    client: Any = None,
+) -> Any:
+    """Fit PCA, dynamic PCA or CVA on a dask array or dask DataFrame.
+
+    Each row block of the array (each partition of the DataFrame) is one run:
+    its moments are computed where it lives and tree-reduced.
+
+    Parameters
+    ----------
+    X : dask.array.Array of shape (n, m) or dask.dataframe.DataFrame
+        Numeric, finite.
+    detector : PCAMonitor, DynamicPCAMonitor or CVAMonitor
+        Unfitted.
+    feature_names : sequence of str, optional
+        Variable names (default: the DataFrame's columns, or ``x0..``).
+    client : distributed.Client, optional
+
+    Returns
+    -------
+    The fitted detector.
+
+    Examples
+    --------
+    >>> import dask.array as da
+    >>> import numpy as np
+    >>> from faultwatch import PCAMonitor
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.normal(size=(3000, 3)) @ [[1, 0.5, 0], [0, 1, 0.3], [0, 0, 1]]
+    >>> blocks = da.from_array(X, chunks=(700, 3))
+    >>> parallel = fit_dask(blocks, PCAMonitor(n_components=1))
+    >>> single = PCAMonitor(n_components=1).fit(X)
+    >>> bool(np.allclose(parallel.eigenvalues_, single.eigenvalues_, rtol=1e-12))
+    True
+    """
+    kind, past, future = moments_plan(detector)
+    if hasattr(X, "to_delayed") and hasattr(X, "columns"):  # dask DataFrame
+        names = tuple(str(c) for c in (feature_names or X.columns))
+        blocks = list(X.to_delayed())
+    elif hasattr(X, "to_delayed") and getattr(X, "ndim", 0) == 2:  # dask array
+        X = X.rechunk({1: -1})
+        m = X.shape[1]
+        names = tuple(str(v) for v in (feature_names or [f"x{i}" for i in range(m)]))
+        blocks = list(X.to_delayed().ravel())
+    else:
+        raise DataError(
+            "fit_dask takes a 2-D dask array or a dask DataFrame; got "
+            f"{type(X).__name__} (fit in-memory data with detector.fit)."
+        )
+    task = dask.delayed(_block_moments, pure=True)
+    pieces = [task(b, kind, past, future, names) for b in blocks]
+    total = _tree_reduce(pieces, dask.delayed(merge_run_moments, pure=True))
+    (moments,) = _compute(total, client=client)
+    return fit_from_moments(detector, moments)
+
+
+# ---------------------------------------------------------------------------
+# scoring
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ScoreReport:
+    """What :func:`score_partitions` wrote.
+
+    Attributes
+    ----------
+    output : Path
+        The output directory (complete: it holds ``_manifest.json``).
+    rows : int
+    alarms : int
+        Alarmed rows.
+    exceed : dict of str to int
+        Rows beyond each statistic's limit.
+    events : DataFrame
+        One row per alarm event over the whole series (events crossing a
+        partition boundary are joined): ``start``, ``end`` (half-open rows),
+        ``start_time``, ``end_time``, ``peak``, ``peak_row``.
+    parts : list of dict
+        Per partition: ``source``, ``file``, ``rows``, ``first_row``.
+    rule, threshold : str
+    """
+
+    output: Path
+    rows: int
+    alarms: int
+    exceed: dict[str, int]
+    events: pd.DataFrame
+    parts: list[dict[str, Any]]
+    rule: str
+    threshold: str
+
+
+@dataclass(frozen=True)
+class _PartOutcome:
+    """A scored partition's summary (small: it travels to the client)."""
+
+    rows: int
+    alarms: int
+    exceed: dict[str, int]
+    runs: list[tuple[int, int, float, int]]  # start, end, peak, peak row (local)
+    first_time: Any
+    last_time: Any
+    times: list[Any]  # time at each run's start and end - 1
+    rule: str
+    threshold: str
+
+
+def _model_data(
+    detector: Any, metadata: dict, table: Any, ignore_extra: bool
+) -> pd.DataFrame:
+    """The model's variables of one partition (as ``faultwatch monitor`` takes
+    them): excluded columns left out, missing ones refused, extra ones refused
+    unless ``ignore_extra``."""
+    expected = list(detector.variables_)
+    excluded = set(metadata.get("excluded_columns", []))
+    columns = [c for c in table.data.columns if c not in excluded]
+    optional = set(getattr(detector, "optional_variables_", ()))
+    missing = [c for c in expected if c not in columns and c not in optional]
+    if missing:
+        raise DataError(
+            f"{table.source}: variable(s) {missing} of the model are missing from the "
+            f"data (its columns: {columns})."
+        )
+    extra = [c for c in columns if c not in expected]
+    if extra and not ignore_extra:
+        raise DataError(
+            f"{table.source}: column(s) {extra} are not in the model. Remove them, or "
+            "pass --ignore-extra (or --exclude) to leave them out."
+        )
+    return table.data[[c for c in expected if c in columns]]
+
+
+def _read_partition(path: str, options: _ReadOptions) -> Any:
+    from .io import read_table
+
+    return read_table(
+        path,
+        time_column=options.time_column,
+        exclude=options.exclude,
+        non_numeric=options.non_numeric,
+        nan_policy=options.nan_policy,
+        sep=options.sep,
+    )
+
+
+def _write_atomic(frame: pd.DataFrame, path: Path) -> None:
+    """Write a Parquet file under a temporary name, then rename it: a task that
+    is re-run after its worker died overwrites a whole file, never half of one."""
+    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
+    frame.to_parquet(temporary, index=False)
+    os.replace(temporary, path)
+
+
+def _outcome(result: Any, time: Any) -> _PartOutcome:
+    from .alarms import alarm_events
+
+    events = alarm_events(result.alarm, result.severity, name=result.rule)
+    runs = [
+        (int(e.start), int(e.end), float(e.peak), int(e.peak_index)) for e in events
+    ]
+    times: list[Any] = []
+    first = last = None
+    if time is not None and len(time):
+        values = time.to_numpy()
+        first, last = values[0], values[-1]
+        for start, end, _, _ in runs:
+            times += [values[start], values[end - 1]]
+    return _PartOutcome(
+        rows=int(result.alarm.size),
+        alarms=int(result.alarm.sum()),
+        exceed={k: int(v.sum()) for k, v in result.exceed.items()},
+        runs=runs,
+        first_time=first,
+        last_time=last,
+        times=times,
+        rule=str(result.rule),
+        threshold=str(result.threshold),
+    )
+
+
+def _frame(result: Any, table: Any) -> pd.DataFrame:
+    out = result.to_frame().reset_index(drop=True)
+    if table.time is not None:
+        out.insert(0, table.time_name, table.time.to_numpy())
+    return out
+
+
+def _score_chained(
+    path: str,
+    detector: Any,
+    metadata: dict,
+    state: Any,
+    target: str,
+    options: _ReadOptions,
+    ignore_extra: bool,
+) -> tuple[Any, _PartOutcome]:
+    """Score one partition continuing ``state``; write it; return the new state."""
+    table = _read_partition(path, options)
+    data = _model_data(detector, metadata, table, ignore_extra)
+    result = detector.evaluate(data, state=state)
+    _write_atomic(_frame(result, table), Path(target))
+    return result.state, _outcome(result, table.time)
+
+
+def _pca_statistics(
+    path: str,
+    detector: Any,
+    metadata: dict,
+    scratch: str,
+    options: _ReadOptions,
+    ignore_extra: bool,
+    tail: int,
+) -> tuple[int, np.ndarray, np.ndarray]:
+    """PCA phase 1: T² and Q of one partition, kept in a scratch file; returns
+    the row count and the last ``tail`` statistics (for the window state)."""
+    table = _read_partition(path, options)
+    data = _model_data(detector, metadata, table, ignore_extra)
+    t2, q = detector.statistics(data)
+    columns = {"t2": t2, "q": q}
+    frame = pd.DataFrame(columns)
+    if table.time is not None:
+        frame.insert(0, table.time_name, table.time.to_numpy())
+    _write_atomic(frame, Path(scratch))
+    return (
+        t2.size,
+        t2[max(0, t2.size - tail) :].copy(),
+        q[max(0, q.size - tail) :].copy(),
+    )
+
+
+def _pca_thresholds(
+    scratch: str, detector: Any, state: Any, target: str, time_name: str | None
+) -> _PartOutcome:
+    """PCA phase 2: thresholds and alarms of one partition from its statistics."""
+    stats = pd.read_parquet(scratch)
+    t2 = stats["t2"].to_numpy()
+    q = stats["q"].to_numpy()
+    result = detector.evaluate_statistics(t2, q, state=state)
+    out = result.to_frame().reset_index(drop=True)
+    time = None
+    if time_name is not None and time_name in stats.columns:
+        time = stats[time_name]
+        out.insert(0, time_name, time.to_numpy())
+    _write_atomic(out, Path(target))
+    # the scratch file stays until the job is done: a re-run of this task
+    # (its worker died before reporting) reads it again
+    return _outcome(result, time)
+
+
+def _window_state_at(history: np.ndarray, n_seen: int, window: int) -> Any:
+    """The moving-window state after ``n_seen`` values whose last ones are
+    ``history`` (at least ``n_seen % window + window`` of them, or all)."""
+    from .thresholds import WindowState
+
+    in_block = n_seen % window
+    block = history[history.size - in_block :] if in_block else np.empty(0)
+    previous = np.empty(0)
+    if n_seen >= window:
+        stop = history.size - in_block
+        previous = history[stop - window : stop]
+    return WindowState(
+        window=window, n_seen=n_seen, block=block.copy(), previous_block=previous.copy()
+    )
+
+
+def _pca_states(
+    detector: Any, counts: list[int], tails: list[tuple[np.ndarray, np.ndarray]]
+) -> list[Any]:
+    """The PCA stream state at the start of each partition (the thesis'
+    moving windows, rebuilt from the statistics before it)."""
+    from .monitor import MonitorState
+
+    if detector.threshold == "fixed":
+        return [None] * len(counts)
+    window = int(detector.window)
+    need = 2 * window
+    states: list[Any] = [None]
+    n_seen = 0
+    hist_t2 = np.empty(0)
+    hist_q = np.empty(0)
+    for k in range(len(counts) - 1):
+        n_seen += counts[k]
+        hist_t2 = np.concatenate([hist_t2, tails[k][0]])[-need:]
+        hist_q = np.concatenate([hist_q, tails[k][1]])[-need:]
+        states.append(
+            MonitorState(
+                t2=_window_state_at(hist_t2, n_seen, window),
+                q=_window_state_at(hist_q, n_seen, window),
+            )
+        )
+    return states
+
+
+def _join_events(outcomes: list[_PartOutcome], offsets: list[int]) -> pd.DataFrame:
+    """Alarm runs of all partitions as one event table (runs that meet at a
+    partition boundary are one event)."""
+    rows: list[dict[str, Any]] = []
+    for outcome, offset in zip(outcomes, offsets, strict=True):
+        for i, (start, end, peak, peak_row) in enumerate(outcome.runs):
+            start_time = outcome.times[2 * i] if outcome.times else None
+            end_time = outcome.times[2 * i + 1] if outcome.times else None
+            event = {
+                "start": start + offset,
+                "end": end + offset,
+                "start_time": start_time,
+                "end_time": end_time,
+                "peak": peak,
+                "peak_row": peak_row + offset,
+            }
+            if rows and rows[-1]["end"] == event["start"]:
+                last = rows[-1]
+                last["end"] = event["end"]
+                last["end_time"] = event["end_time"]
+                if event["peak"] > last["peak"]:
+                    last["peak"], last["peak_row"] = event["peak"], event["peak_row"]
+            else:
+                rows.append(event)
+    columns = ["start", "end", "start_time", "end_time", "peak", "peak_row"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def _prepare_output(output: Path) -> Path:
+    if output.exists():
+        if not output.is_dir() or (
+            any(output.iterdir()) and not (output / MANIFEST).exists()
+        ):
+            raise DataError(
+                f"{output} exists and is not an earlier faultwatch output directory; "
+                "remove it or choose another -o."
+            )
+    output.parent.mkdir(parents=True, exist_ok=True)
+    temporary = output.with_name(f".{output.name}.incomplete-{uuid.uuid4().hex[:8]}")
+    temporary.mkdir()
+    return temporary
+
+
+def _finish_output(temporary: Path, output: Path) -> None:
+    if output.exists():
+        shutil.rmtree(output)
+    os.replace(temporary, output)
+
+
+def _check_time_order(parts: list[Partition], outcomes: list[_PartOutcome]) -> None:
+    previous: Any = None
+    for part, outcome in zip(parts, outcomes, strict=True):
+        if outcome.first_time is None:
+            continue
+        try:
+            backwards = previous is not None and outcome.first_time <= previous
+        except TypeError:
+            return  # not comparable (e.g. text): nothing to check
+        if backwards:
+            raise DataError(
+                f"{part.path}: time goes backwards at the start of this partition "
+                f"({outcome.first_time} after {previous}); the partitions in path "
+                "order must form one series."
+            )
+        previous = outcome.last_time
+
+
+def score_partitions(
+    model: Any,
+    source: str | Path | Sequence[str | Path] | Sequence[Partition],
+    output: str | Path,
+    *,
+    client: Any = None,
+    threshold: str | None = None,
+    window: int | None = None,
+    adaptive_confidence: float | None = None,
+    alarm_rule: str | None = None,
+    time_column: str | None = "auto",
+    exclude: Sequence[str] = (),
+    nan_policy: str = "error",
+    non_numeric: str = "error",
+    sep: str | None = None,
+    ignore_extra: bool = False,
+) -> ScoreReport:
+    """Score partitioned data with a saved model; one Parquet file per partition.
+
+    The partitions (in :func:`find_partitions` order) are one series: the
+    output equals ``faultwatch monitor`` on their concatenation (the same rows
+    and columns; the numbers to the chunked-equals-batch tolerance of the
+    detectors, 1e-12).
+
+    Parameters
+    ----------
+    model : SavedModel, Detector, or a path to a model file
+    source : path, glob, directory, or a list of them
+    output : str or Path
+        Directory to write: ``part-00000.parquet``, ... (one per partition, in
+        order), ``events.csv`` and ``_manifest.json``. It appears only when
+        complete (written as a hidden temporary directory, then renamed); an
+        earlier output directory there is replaced.
+    client : distributed.Client, optional
+    threshold, window, adaptive_confidence, alarm_rule
+        Scoring-time parameters of the detector (as ``faultwatch monitor``).
+    time_column, exclude, nan_policy, non_numeric, sep, ignore_extra
+        How each partition is read (:func:`faultwatch.io.read_table`);
+        ``nan_policy="ffill"`` would fill across partition starts differently
+        from one process and is refused.
+
+    Returns
+    -------
+    ScoreReport
+
+    Raises
+    ------
+    DataError
+        Bad data (named by partition, column and row), a model with de-noising,
+        time going backwards between partitions.
+    FaultwatchError
+        The Dask job failed (workers died too often); nothing is left at
+        ``output``.
+    """
+    from .io import SavedModel, load_model
+
+    if isinstance(model, str | Path):
+        model = load_model(model)
+    saved = model if isinstance(model, SavedModel) else SavedModel(monitor=model)
+    if saved.denoiser is not None:
+        raise DataError(
+            "Models with wavelet de-noising are scored in one process (the causal "
+            "de-noiser's buffer is not carried across partitions); run "
+            "'faultwatch monitor' without --engine dask."
+        )
+    if nan_policy == "ffill":
+        raise DataError(
+            "--nan-policy ffill fills across partition starts; with --engine dask "
+            "use error or drop."
+        )
+    detector = saved.monitor.with_params(
+        threshold=threshold,
+        window=window,
+        adaptive_confidence=adaptive_confidence,
+        alarm_rule=alarm_rule,
+    )
+    metadata = saved.metadata or {}
+    parts = _as_partitions(source)
+    options = _ReadOptions(
+        time_column=time_column,
+        exclude=tuple(exclude),
+        nan_policy=nan_policy,
+        non_numeric=non_numeric,
+        sep=sep,
+    )
+    output = Path(output)
+    temporary = _prepare_output(output)
+    targets = [str(temporary / f"part-{k:05d}.parquet") for k in range(len(parts))]
+    try:
+        from .monitor import PCAMonitor
+
+        if isinstance(detector, PCAMonitor):
+            outcomes = _score_pca(
+                parts,
+                detector,
+                metadata,
+                temporary,
+                targets,
+                options,
+                ignore_extra,
+                client,
+            )
+        else:
+            outcomes = _score_sequential(
+                parts, detector, metadata, targets, options, ignore_extra, client
+            )
+        for scratch in temporary.glob(".*"):  # scratch and half-written files
+            scratch.unlink()
+        _check_time_order(parts, outcomes)
+        offsets = list(np.cumsum([0] + [o.rows for o in outcomes[:-1]]))
+        events = _join_events(outcomes, [int(o) for o in offsets])
+        events.to_csv(temporary / "events.csv", index=False)
+        part_rows = [
+            {
+                "source": p.path,
+                "file": Path(t).name,
+                "rows": o.rows,
+                "first_row": int(off),
+            }
+            for p, t, o, off in zip(parts, targets, outcomes, offsets, strict=True)
+        ]
+        report = ScoreReport(
+            output=output,
+            rows=int(sum(o.rows for o in outcomes)),
+            alarms=int(sum(o.alarms for o in outcomes)),
+            exceed={
+                k: int(sum(o.exceed[k] for o in outcomes)) for k in outcomes[0].exceed
+            },
+            events=events,
+            parts=part_rows,
+            rule=outcomes[0].rule,
+            threshold=outcomes[0].threshold,
+        )
+        manifest = {
+            "format": "faultwatch-scores",
+            "model": detector.kind,
+            "fingerprint": detector.fingerprint(),
+            "rows": report.rows,
+            "alarms": report.alarms,
+            "exceed": report.exceed,
+            "events": len(events),
+            "rule": report.rule,
+            "threshold": report.threshold,
+            "parts": part_rows,
+        }
+        (temporary / MANIFEST).write_text(json.dumps(manifest, indent=1))
+        _finish_output(temporary, output)
+    except BaseException:
+        shutil.rmtree(temporary, ignore_errors=True)
+        raise
+    return report
+
+
+def _score_sequential(
+    parts: list[Partition],
+    detector: Any,
+    metadata: dict,
+    targets: list[str],
+    options: _ReadOptions,
+    ignore_extra: bool,
+    client: Any,
+) -> list[_PartOutcome]:
+    """The sequential state pass: partition k continues partition k-1's state."""
+    task = dask.delayed(_score_chained, nout=2, pure=False)
+    model = dask.delayed(detector, pure=True)
+    state: Any = None
+    outcomes = []
+    for part, target in zip(parts, targets, strict=True):
+        state, outcome = task(
+            part.path, model, metadata, state, target, options, ignore_extra
+        )
+        outcomes.append(outcome)
+    return list(_compute(*outcomes, client=client))
+
+
+def _score_pca(
+    parts: list[Partition],
+    detector: Any,
+    metadata: dict,
+    temporary: Path,
+    targets: list[str],
+    options: _ReadOptions,
+    ignore_extra: bool,
+    client: Any,
+) -> list[_PartOutcome]:
+    """PCA in two parallel phases: statistics, then thresholds with the window
+    states rebuilt on the client from each partition's last statistics."""
+    model = dask.delayed(detector, pure=True)
+    tail = 2 * int(detector.window)
+    scratch = [str(temporary / f".stats-{k:05d}.parquet") for k in range(len(parts))]
+    first = dask.delayed(_pca_statistics, nout=3, pure=False)
+    phase1 = [
+        first(p.path, model, metadata, s, options, ignore_extra, tail)
+        for p, s in zip(parts, scratch, strict=True)
+    ]
+    summaries = _compute(*phase1, client=client)
+    counts = [int(s[0]) for s in summaries]
+    tails = [(s[1], s[2]) for s in summaries]
+    states = _pca_states(detector, counts, tails)
+    time_name = _time_name(parts[0], options)
+    second = dask.delayed(_pca_thresholds, pure=False)
+    phase2 = [
+        second(s, model, state, t, time_name)
+        for s, state, t in zip(scratch, states, targets, strict=True)
+    ]
+    return list(_compute(*phase2, client=client))
+
+
+def _time_name(part: Partition, options: _ReadOptions) -> str | None:
+    from .moments import table_columns
+
+    time_name, _ = table_columns(
+        part.path, time_column=options.time_column, exclude=(), sep=options.sep
+    )
+    return time_name
+
+
+def evaluate_dask(detector: Any, X: Any, *, client: Any = None) -> Any:
+    """Score a dask DataFrame (or a 2-D dask array) partition after partition.
+
+    The partitions are one series: partition ``k`` continues the detector state
+    of partition ``k - 1`` (a chain of tasks), so the result equals
+    ``detector.evaluate`` on the whole series.
+
+    Parameters
+    ----------
+    detector : Detector
+        Fitted.
+    X : dask.dataframe.DataFrame or dask.array.Array
+        The model's variables.
+    client : distributed.Client, optional
+        Unused until computed (kept for symmetry); the result is lazy.
+
+    Returns
+    -------
+    dask.dataframe.DataFrame
+        ``Result.to_frame()`` of each partition, lazily.
+    """
+    import dask.dataframe as dd
+
+    detector.check_fitted()
+    names = list(detector.variables_)
+    if hasattr(X, "columns"):
+        blocks = list(X.to_delayed())
+    elif getattr(X, "ndim", 0) == 2:
+        blocks = list(X.rechunk({1: -1}).to_delayed().ravel())
+    else:
+        raise DataError(
+            f"evaluate_dask takes a dask DataFrame or 2-D dask array; got "
+            f"{type(X).__name__}."
+        )
+    task = dask.delayed(_evaluate_block, nout=2, pure=True)
+    model = dask.delayed(detector, pure=True)
+    state: Any = None
+    frames = []
+    for block in blocks:
+        frame, state = task(block, model, names, state)
+        frames.append(frame)
+    return dd.from_delayed(frames, meta=_meta(detector, names), verify_meta=False)
+
+
+def _meta(detector: Any, names: list[str]) -> pd.DataFrame | None:
+    """The empty output frame (None: Dask computes the first partition for it)."""
+    try:
+        empty = pd.DataFrame(np.zeros((0, len(names))), columns=names)
+        return detector.evaluate(empty).to_frame()
+    except FaultwatchError:
+        return None
+
+
+def _evaluate_block(
+    block: Any, detector: Any, names: list[str], state: Any
+) -> tuple[pd.DataFrame, Any]:
+    data = (
+        block if isinstance(block, pd.DataFrame) else pd.DataFrame(block, columns=names)
+    )
+    result = detector.evaluate(data[names], state=state)
+    frame = result.to_frame()
+    frame.index = data.index
+    return frame, result.state

@@ -1,0 +1,438 @@
+"""What the dashboard reads from (and the one thing it writes to) the alarms file.
+
+``faultwatch watch`` writes an SQLite file (:mod:`faultwatch.watch`): ``events``
+(fault and data-quality events; the ``kind`` column where present),
+``samples`` (the statistics, limits, alarm and variable means, one row per few
+stream rows), ``watch_state`` (the checkpoint, with the open event) and
+``watch_info`` (the model card). :class:`AlarmStore` reads them through
+short-lived read-only connections, and writes only the ``acknowledgements``
+table (``event_id``, ``who``, ``comment``, ``at``), which it creates.
+
+Every function returns plain JSON-able values; nothing here renders HTML.
+
+May import: the standard library and :mod:`faultwatch.exceptions`; never
+:mod:`faultwatch.cli`.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from ..exceptions import DataError
+
+__all__ = ["AlarmStore"]
+
+_ACK_SCHEMA = """
+CREATE TABLE IF NOT EXISTS acknowledgements (
+    id INTEGER PRIMARY KEY,
+    event_id INTEGER NOT NULL,
+    who TEXT NOT NULL,
+    comment TEXT NOT NULL,
+    at TEXT NOT NULL
+);
+"""
+
+#: Longest accepted acknowledgement fields (characters).
+MAX_WHO = 80
+MAX_COMMENT = 2000
+
+
+def _epoch(text: str | None) -> float | None:
+    """Seconds since 1970 (UTC) of an ISO-8601 time, or the number it holds."""
+    if text is None:
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        pass
+    try:
+        moment = datetime.fromisoformat(str(text))
+    except ValueError:
+        return None
+    if moment.tzinfo is None:
+        moment = moment.replace(tzinfo=UTC)
+    return moment.timestamp()
+
+
+class AlarmStore:
+    """Read access to a ``watch`` alarms file, plus acknowledgements.
+
+    Parameters
+    ----------
+    path : str or Path
+        The SQLite file of ``faultwatch watch --alarms``. It need not exist yet
+        (the dashboard then shows that no watcher has written to it).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    # -- connections ------------------------------------------------------------------
+    def _read(self) -> sqlite3.Connection | None:
+        if not self.path.exists():
+            return None
+        con = sqlite3.connect(
+            f"file:{self.path}?mode=ro", uri=True, timeout=5, check_same_thread=False
+        )
+        con.row_factory = sqlite3.Row
+        return con
+
+    def _tables(self, con: sqlite3.Connection) -> set[str]:
+        return {
+            row[0]
+            for row in con.execute("SELECT name FROM sqlite_master WHERE type='table'")
+        }
+
+    def version(self) -> tuple[int, int, int, int]:
+        """A cheap fingerprint that changes when ``watch`` commits or an ack lands.
+
+        Returns
+        -------
+        tuple of int
+            (rows scored, last event id, last acknowledgement id, last sample row).
+        """
+        con = self._read()
+        if con is None:
+            return (-1, -1, -1, -1)
+        try:
+            tables = self._tables(con)
+            rows = events = acks = sample = -1
+            if "watch_state" in tables:
+                got = con.execute("SELECT rows_scored FROM watch_state").fetchone()
+                rows = -1 if got is None else int(got[0])
+            if "events" in tables:
+                events = con.execute(
+                    "SELECT COALESCE(MAX(id), 0) FROM events"
+                ).fetchone()[0]
+            if "acknowledgements" in tables:
+                acks = con.execute(
+                    "SELECT COALESCE(MAX(id), 0) FROM acknowledgements"
+                ).fetchone()[0]
+            if "samples" in tables:
+                sample = con.execute(
+                    'SELECT COALESCE(MAX("row"), -1) FROM samples'
+                ).fetchone()[0]
+            return (rows, int(events), int(acks), int(sample))
+        finally:
+            con.close()
+
+    # -- reads ------------------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        """The watcher's progress, the open event and the model card."""
+        con = self._read()
+        if con is None:
+            return {"ready": False, "rows_scored": 0, "open_event": None, "card": None}
+        try:
+            tables = self._tables(con)
+            out: dict[str, Any] = {"ready": "watch_state" in tables}
+            state = None
+            if "watch_state" in tables:
+                state = con.execute(
+                    "SELECT rows_scored, updated_at, monitor_state FROM watch_state"
+                ).fetchone()
+            out["rows_scored"] = 0 if state is None else int(state["rows_scored"])
+            out["updated_at"] = None if state is None else state["updated_at"]
+            open_event = None
+            if state is not None:
+                try:
+                    open_event = json.loads(state["monitor_state"]).get("open_event")
+                except (ValueError, AttributeError):
+                    open_event = None
+            out["open_event"] = _open_event(open_event)
+            card = None
+            if "watch_info" in tables:
+                got = con.execute(
+                    "SELECT value FROM watch_info WHERE key = 'model_card'"
+                ).fetchone()
+                card = None if got is None else json.loads(got[0])
+            if card is not None and "samples" in tables:
+                last = con.execute(
+                    'SELECT limits FROM samples ORDER BY "row" DESC LIMIT 1'
+                ).fetchone()
+                card["limits"] = None if last is None else json.loads(last[0])
+            if card is not None and "events" in tables:
+                card["events"] = self._counts(con)
+            out["card"] = card
+            return out
+        finally:
+            con.close()
+
+    def _counts(self, con: sqlite3.Connection) -> dict[str, int]:
+        kind = "kind" if "kind" in self._columns(con, "events") else "'fault'"
+        return {
+            str(k): int(n)
+            for k, n in con.execute(f"SELECT {kind}, COUNT(*) FROM events GROUP BY 1")
+        }
+
+    @staticmethod
+    def _columns(con: sqlite3.Connection, table: str) -> set[str]:
+        return {row[1] for row in con.execute(f"PRAGMA table_info({table})")}
+
+    def samples(
+        self,
+        *,
+        since_row: int | None = None,
+        seconds: float | None = 3600.0,
+        limit: int = 20000,
+    ) -> dict[str, Any]:
+        """Stored samples as columns, oldest first.
+
+        Parameters
+        ----------
+        since_row : int, optional
+            Only samples after this stream row (for incremental updates).
+        seconds : float, optional
+            Only the last ``seconds`` of data time before the newest sample
+            (None: no time window).
+        limit : int
+            At most this many (the newest).
+
+        Returns
+        -------
+        dict
+            ``row``, ``time`` (epoch seconds or None), ``alarm``, and for each
+            statistic ``<name>`` and ``<name>_limit`` (lists), ``statistics``
+            (their names).
+        """
+        con = self._read()
+        empty: dict[str, Any] = {"row": [], "time": [], "alarm": [], "statistics": []}
+        if con is None:
+            return empty
+        try:
+            if "samples" not in self._tables(con):
+                return empty
+            query = 'SELECT "row", time, statistics, limits, alarm FROM samples'
+            params: list[Any] = []
+            if since_row is not None:
+                query += ' WHERE "row" > ?'
+                params.append(int(since_row))
+            query += ' ORDER BY "row" DESC LIMIT ?'
+            params.append(max(1, min(int(limit), 200_000)))
+            rows = con.execute(query, params).fetchall()[::-1]
+        finally:
+            con.close()
+        times = [_epoch(r["time"]) for r in rows]
+        if seconds is not None and times and times[-1] is not None:
+            cut = times[-1] - float(seconds)
+            keep = [k for k, t in enumerate(times) if t is None or t >= cut]
+            rows = [rows[k] for k in keep]
+            times = [times[k] for k in keep]
+        out = dict(empty)
+        out["row"] = [int(r["row"]) for r in rows]
+        out["time"] = times
+        out["alarm"] = [int(r["alarm"]) for r in rows]
+        names: list[str] = []
+        stats = [json.loads(r["statistics"]) for r in rows]
+        limits = [json.loads(r["limits"]) for r in rows]
+        for entry in stats:
+            names.extend(n for n in entry if n not in names)
+        for name in names:
+            out[name] = [entry.get(name) for entry in stats]
+            out[f"{name}_limit"] = [entry.get(name) for entry in limits]
+        out["statistics"] = names
+        return out
+
+    def events(self, *, limit: int = 500) -> list[dict[str, Any]]:
+        """The newest events first, with their acknowledgements."""
+        con = self._read()
+        if con is None:
+            return []
+        try:
+            tables = self._tables(con)
+            if "events" not in tables:
+                return []
+            kind = "kind" if "kind" in self._columns(con, "events") else "'fault'"
+            rows = con.execute(
+                f'SELECT id, start, "end", start_time, end_time, statistic, peak, '
+                f"peak_row, n_rows, top_variables, {kind} AS kind, "
+                f"{_asset(con, self)} AS asset FROM events ORDER BY id DESC LIMIT ?",
+                (max(1, min(int(limit), 10_000)),),
+            ).fetchall()
+            acks = self._acks(con, tables, [r["id"] for r in rows])
+        finally:
+            con.close()
+        return [_event(r, acks.get(r["id"], [])) for r in rows]
+
+    def event(
+        self, event_id: int, *, margin: int | None = None
+    ) -> dict[str, Any] | None:
+        """One event, its blame bars and the raw signals around it.
+
+        Parameters
+        ----------
+        event_id : int
+        margin : int, optional
+            Stream rows shown before and after the event (default: its length,
+            at least 200).
+
+        Returns
+        -------
+        dict or None
+            The event (as in :meth:`events`) plus ``signals``: ``row``, ``time``
+            and one list per variable (means of the stored samples).
+        """
+        con = self._read()
+        if con is None:
+            return None
+        try:
+            tables = self._tables(con)
+            if "events" not in tables:
+                return None
+            kind = "kind" if "kind" in self._columns(con, "events") else "'fault'"
+            row = con.execute(
+                f'SELECT id, start, "end", start_time, end_time, statistic, peak, '
+                f"peak_row, n_rows, top_variables, {kind} AS kind, "
+                f"{_asset(con, self)} AS asset FROM events WHERE id = ?",
+                (int(event_id),),
+            ).fetchone()
+            if row is None:
+                return None
+            acks = self._acks(con, tables, [row["id"]])
+            event = _event(row, acks.get(row["id"], []))
+            span = max(200, int(row["end"]) - int(row["start"]))
+            span = span if margin is None else int(margin)
+            signals: dict[str, Any] = {"row": [], "time": [], "variables": []}
+            if "samples" in tables:
+                got = con.execute(
+                    'SELECT "row", time, "values" FROM samples WHERE "row" >= ? AND '
+                    '"row" <= ? ORDER BY "row" LIMIT 20000',
+                    (int(row["start"]) - span, int(row["end"]) + span),
+                ).fetchall()
+                values = [json.loads(g["values"]) for g in got]
+                names: list[str] = []
+                for entry in values:
+                    names.extend(n for n in entry if n not in names)
+                signals = {
+                    "row": [int(g["row"]) for g in got],
+                    "time": [_epoch(g["time"]) for g in got],
+                    "variables": names,
+                    **{n: [entry.get(n) for entry in values] for n in names},
+                }
+            event["signals"] = signals
+            return event
+        finally:
+            con.close()
+
+    def _acks(
+        self, con: sqlite3.Connection, tables: set[str], ids: list[int]
+    ) -> dict[int, list[dict[str, str]]]:
+        if "acknowledgements" not in tables or not ids:
+            return {}
+        marks = ",".join("?" * len(ids))
+        out: dict[int, list[dict[str, str]]] = {}
+        for r in con.execute(
+            f"SELECT event_id, who, comment, at FROM acknowledgements "
+            f"WHERE event_id IN ({marks}) ORDER BY id",
+            ids,
+        ):
+            out.setdefault(int(r["event_id"]), []).append(
+                {"who": r["who"], "comment": r["comment"], "at": r["at"]}
+            )
+        return out
+
+    # -- the one write ----------------------------------------------------------------
+    def acknowledge(self, event_id: int, who: str, comment: str) -> dict[str, str]:
+        """Store an acknowledgement of event ``event_id``.
+
+        Parameters
+        ----------
+        event_id : int
+        who : str
+            The operator's name (1-80 characters).
+        comment : str
+            Free text (up to 2000 characters; may be empty).
+
+        Returns
+        -------
+        dict
+            ``who``, ``comment``, ``at`` (ISO-8601, UTC).
+
+        Raises
+        ------
+        DataError
+            For an unknown event or fields that are empty or too long.
+        """
+        who = str(who).strip()
+        comment = str(comment).strip()
+        if not who or len(who) > MAX_WHO:
+            raise DataError(f"'who' must have 1 to {MAX_WHO} characters.")
+        if len(comment) > MAX_COMMENT:
+            raise DataError(f"'comment' may have at most {MAX_COMMENT} characters.")
+        if not self.path.exists():
+            raise DataError(f"event {event_id} does not exist.")
+        at = datetime.now(UTC).replace(tzinfo=None).isoformat(timespec="seconds")
+        con = sqlite3.connect(self.path, timeout=10, isolation_level=None)
+        try:
+            con.executescript(_ACK_SCHEMA)
+            con.execute("BEGIN IMMEDIATE")
+            try:
+                found = con.execute(
+                    "SELECT 1 FROM events WHERE id = ?", (int(event_id),)
+                ).fetchone()
+                if found is None:
+                    raise DataError(f"event {event_id} does not exist.")
+                con.execute(
+                    "INSERT INTO acknowledgements (event_id, who, comment, at) "
+                    "VALUES (?, ?, ?, ?)",
+                    (int(event_id), who, comment, at),
+                )
+                con.execute("COMMIT")
+            except BaseException:
+                con.execute("ROLLBACK")
+                raise
+        except sqlite3.OperationalError as exc:
+            raise DataError(
+                f"{self.path}: cannot store the acknowledgement ({exc})."
+            ) from None
+        finally:
+            con.close()
+        return {"who": who, "comment": comment, "at": at}
+
+
+def _asset(con: sqlite3.Connection, store: AlarmStore) -> str:
+    """The events' asset column for fleets, where the file has one."""
+    return "asset" if "asset" in store._columns(con, "events") else "NULL"
+
+
+def _open_event(event: dict[str, Any] | None) -> dict[str, Any] | None:
+    if not event:
+        return None
+    return {
+        "start": event.get("start"),
+        "start_time": None
+        if event.get("start_time") is None
+        else str(event.get("start_time")),
+        "statistic": event.get("statistic"),
+        "peak": event.get("peak"),
+    }
+
+
+def _event(row: sqlite3.Row, acks: list[dict[str, str]]) -> dict[str, Any]:
+    try:
+        top = json.loads(row["top_variables"]) if row["top_variables"] else []
+    except ValueError:
+        top = []
+    top = top if isinstance(top, list) else []
+    return {
+        "id": int(row["id"]),
+        "kind": row["kind"] or "fault",
+        "asset": row["asset"],
+        "start": int(row["start"]),
+        "end": int(row["end"]),
+        "start_time": row["start_time"],
+        "end_time": row["end_time"],
+        "statistic": row["statistic"],
+        "peak": row["peak"],
+        "peak_row": row["peak_row"],
+        "n_rows": int(row["n_rows"]),
+        "blame": [
+            [str(item[0]), item[1]]
+            for item in top
+            if isinstance(item, list | tuple) and len(item) == 2
+        ],
+        "acknowledgements": acks,
+    }
