@@ -276,3 +276,44 @@ def test_an_output_outside_the_training_envelope_alarms_by_itself(tank):
     assert "envelope" not in off.statistics and off.rule == "t2"
     with pytest.raises(DataError, match="envelope_margin"):
         KalmanMonitor(envelope_margin=-1.0).fit(_data(run))
+
+
+def test_missing_values_are_scored_by_prediction_alone_and_chunk_exactly(tank):
+    model, plant, _ = tank
+    run = _record(plant, 60.0, 13, setpoint=float(np.median(FAMILY.level_levels)))
+    data = _data(run)
+    complete = model.evaluate(data)
+    # no hole: the same numbers as without missing="score"
+    same = model.evaluate(data, missing="score")
+    np.testing.assert_array_equal(same.t2, complete.t2)
+    assert same.scored.all()
+    holes = data.copy()
+    holes.loc[3000:3099, "level"] = np.nan  # a level sensor gap of 0.5 s
+    holes.loc[5000:5004, "u_cmd"] = np.nan  # five commands lost: held
+    holes.loc[6000:6009, ["level", "flow"]] = np.nan  # nothing measured
+    result = model.evaluate(holes, missing="score")
+    assert len(result.alarm) == len(data) and not result.alarm.any()
+    assert np.isnan(result.columns["innovation_level"][3000:3100]).all()
+    assert np.isfinite(result.columns["innovation_flow"][3000:3100]).all()
+    assert result.scored[3000:3100].all() and not result.scored[6000:6010].any()
+    assert np.isnan(result.t2[6000:6010]).all() and np.isfinite(result.t2[:6000]).all()
+    # predict-only: before the first hole the numbers are the complete ones
+    np.testing.assert_array_equal(result.t2[:3000], complete.t2[:3000])
+    # a held command is the previous one: the same as writing it in
+    held = data.copy()
+    held.loc[5000:5004, "u_cmd"] = data.loc[4999, "u_cmd"]
+    np.testing.assert_array_equal(
+        model.evaluate(holes.iloc[4000:5900], missing="score").t2,
+        model.evaluate(held.iloc[4000:5900], missing="score").t2,
+    )
+    # chunks give the batch numbers, holes included
+    state, parts = None, []
+    for a, b in [(0, 2999), (2999, 3050), (3050, 5002), (5002, 6005), (6005, 12000)]:
+        part = model.evaluate(holes.iloc[a:b], state=state, missing="score")
+        state = part.state
+        parts.append(part.t2)
+    np.testing.assert_array_equal(np.concatenate(parts), result.t2)
+    with pytest.raises(DataError, match="NaN"):
+        model.evaluate(holes)
+    with pytest.raises(DataError, match="missing must be"):
+        model.evaluate(data, missing="drop")

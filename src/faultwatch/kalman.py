@@ -119,6 +119,7 @@ class KalmanState:
     aux: list[list[float]] = field(default_factory=list)
     loop: list[float] = field(default_factory=list)
     z_hist: list[list[float]] = field(default_factory=list)
+    last: list[float] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -132,6 +133,7 @@ class KalmanState:
             "aux": [list(map(float, a)) for a in self.aux],
             "loop": list(map(float, self.loop)),
             "z_hist": [list(map(float, r)) for r in self.z_hist],
+            "last": [None if math.isnan(v) else float(v) for v in self.last],
         }
 
     @classmethod
@@ -148,6 +150,9 @@ class KalmanState:
                 aux=[list(map(float, a)) for a in data["aux"]],
                 loop=list(map(float, data["loop"])),
                 z_hist=[list(map(float, r)) for r in data["z_hist"]],
+                last=[
+                    math.nan if v is None else float(v) for v in data.get("last", [])
+                ],
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"Corrupt KalmanMonitor state: {exc!r}.") from None
@@ -264,15 +269,22 @@ def _kalman_loop(
     protect: float,
     x: list[float],
     P: list[list[float]],
+    skip: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[float], list[list[float]]]:
     """Time-varying Kalman filter of one output's model (pure Python, per sample).
 
     ``y`` (n,) measurements, ``base`` (n,) known part of the prediction, ``drive``
-    (n, nf) input to each state at each sample. Returns the whitened innovations,
+    (n, nf) input to each state at each sample, ``skip`` (n,) samples whose
+    measurement is missing (predict only). Returns the whitened innovations,
     the innovations and the final predicted state and covariance.
     """
     n = y.size
     nf = len(poles)
+    # per-sample protection level; a missing measurement (skip) gets -1, which no
+    # innovation passes: predict only
+    pl = (
+        np.where(skip, -1.0, protect) if skip is not None else np.full(n, protect)
+    ).tolist()
     eps = np.empty(n)
     innov = np.empty(n)
     yl = y.tolist()
@@ -297,7 +309,7 @@ def _kalman_loop(
             w = e / sqrt(S)
             innov[k] = e
             eps[k] = w
-            if -protect <= w <= protect:
+            if -pl[k] <= w <= pl[k]:
                 g = P11 / S
                 x1 += g * e
                 P11 -= g * P11
@@ -317,7 +329,7 @@ def _kalman_loop(
             w = e / sqrt(S)
             innov[k] = e
             eps[k] = w
-            if -protect <= w <= protect:
+            if -pl[k] <= w <= pl[k]:
                 g1 = c1 / S
                 g2 = c2 / S
                 x1 += g1 * e
@@ -340,7 +352,7 @@ def _kalman_loop(
         w = e / sqrt(S)
         innov[k] = e
         eps[k] = w
-        if -protect <= w <= protect:
+        if -pl[k] <= w <= pl[k]:
             g = [ci / S for ci in c]
             x = [x[i] + g[i] * e for i in rng]
             P = [[P[i][j] - g[i] * c[j] for j in rng] for i in rng]
@@ -366,6 +378,7 @@ def _ekf_loop(
     anchor: np.ndarray | None = None,
     need: int = 1,
     count: int = 0,
+    skip: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, float, int]:
     """Extended Kalman filter of a physics-shaped output (pure Python, per sample).
 
@@ -374,7 +387,8 @@ def _ekf_loop(
     square root is taken at ``max(x, floor)``. When the innovation has been beyond
     ``protect`` (update skipped) with ``anchor`` True for ``need`` samples in a row
     (the plant found consistent again by a memoryless check), the state is
-    re-anchored at the measurement. ``count`` carries that run length.
+    re-anchored at the measurement. ``count`` carries that run length. A sample in
+    ``skip`` (missing measurement) is predicted only and leaves ``count`` as it is.
     """
     a, b, c = theta
     n = y.size
@@ -383,6 +397,7 @@ def _ekf_loop(
     yl = y.tolist()
     vl = v.tolist()
     al = anchor.tolist() if anchor is not None else [False] * n
+    sk = skip.tolist() if skip is not None else [False] * n
     sqrt = math.sqrt
     for k in range(n):
         e = yl[k] - x
@@ -390,7 +405,9 @@ def _ekf_loop(
         w = e / sqrt(S)
         innov[k] = e
         eps[k] = w
-        if -protect <= w <= protect:
+        if sk[k]:
+            pass
+        elif -protect <= w <= protect:
             g = P / S
             x += g * e
             P -= g * P
@@ -553,6 +570,7 @@ class KalmanMonitor(Detector):
     method: ClassVar[str] = "kalman"
     state_type: ClassVar[type] = KalmanState
     needs_commands: ClassVar[bool] = True
+    supports_missing: ClassVar[bool] = True
     fitted_attribute: ClassVar[str] = "models_"
 
     def __init__(
@@ -603,9 +621,21 @@ class KalmanMonitor(Detector):
             raise DataError("No measured outputs left to monitor besides the commands.")
         return [c for c in inputs if c in columns], outputs
 
-    def _arrays(self, X: object) -> tuple[np.ndarray, np.ndarray, pd.Index | None]:
-        """Commands and outputs of a record in model column order."""
+    def _arrays(
+        self, X: object, *, allow_missing: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, pd.Index | None]:
+        """Commands and outputs of a record in model column order (NaN cells kept
+        when ``allow_missing``; inf and text are always refused)."""
         names = [*self.inputs_, *self.outputs_]
+
+        def check(values: np.ndarray) -> np.ndarray:
+            if not allow_missing:
+                return check_array(values, name="X", feature_names=names)
+            values = np.atleast_2d(np.asarray(values, dtype=np.float64))
+            holes = np.isnan(values)
+            check_array(np.where(holes, 0.0, values), name="X", feature_names=names)
+            return values
+
         if isinstance(X, np.ndarray):
             array = np.atleast_2d(np.asarray(X, dtype=np.float64))
             if array.ndim != 2 or array.shape[1] != len(names):
@@ -613,7 +643,7 @@ class KalmanMonitor(Detector):
                     f"X has shape {np.shape(X)}; expected (n, {len(names)}) "
                     f"columns {names}."
                 )
-            array = check_array(array, name="X", feature_names=names)
+            array = check(array)
             index = None
         elif isinstance(X, pd.DataFrame):
             columns = [str(c) for c in X.columns]
@@ -636,9 +666,7 @@ class KalmanMonitor(Detector):
                 )
             frame = X.copy()
             frame.columns = columns
-            array = check_array(
-                frame_to_array(frame[names]), name="X", feature_names=names
-            )
+            array = check(frame_to_array(frame[names]))
             index = X.index
         else:
             raise DataError(
@@ -1287,8 +1315,17 @@ class KalmanMonitor(Detector):
             z_hist=[list(z0) for _ in range(self._FIR_MAX)],
         )
 
-    def _filter(self, u: np.ndarray, y: np.ndarray, state: KalmanState):
-        """Whitened innovations of every output; the new filter part of the state."""
+    def _filter(
+        self,
+        u: np.ndarray,
+        y: np.ndarray,
+        state: KalmanState,
+        skip: np.ndarray | None = None,
+    ):
+        """Whitened innovations of every output; the new filter part of the state.
+        ``skip`` (n, outputs): measurements that are missing (predicted only; ``y``
+        holds a stand-in value there, which only the innovation reported for it
+        and the auxiliary low-passes see)."""
         phi = self._phi(u)
         lagged = np.vstack([np.asarray(state.phi_last)[None, :], phi[:-1]])
         z = self._z(u)
@@ -1346,6 +1383,7 @@ class KalmanMonitor(Detector):
                     anchor,
                     need,
                     carry,
+                    None if skip is None else skip[:, j],
                 )
                 aux[j] = [*lp, float(count)]
                 eps[:, j] = e
@@ -1371,6 +1409,7 @@ class KalmanMonitor(Detector):
                 float(self.protect),
                 state.x[j],
                 state.P[j],
+                None if skip is None else skip[:, j],
             )
             eps[:, j] = e
             innov[:, j] = r
@@ -1678,7 +1717,13 @@ class KalmanMonitor(Detector):
         return np.clip(eps, -c[None, :], c[None, :])
 
     # -- scoring ----------------------------------------------------------------
-    def evaluate(self, X: object, *, state: KalmanState | None = None) -> Result:
+    def evaluate(
+        self,
+        X: object,
+        *,
+        state: KalmanState | None = None,
+        missing: str = "error",
+    ) -> Result:
         """Innovations, T², limit and alarm of each sample (pure, causal, chunkable).
 
         Parameters
@@ -1688,6 +1733,13 @@ class KalmanMonitor(Detector):
             :attr:`feature_names_in_` in that order.
         state : KalmanState, optional
             The previous chunk's ``result.state``; None starts a new record.
+        missing : {"error", "score"}
+            ``"score"``: NaN cells are missing values. A missing output is
+            predicted only (no measurement update; its innovation is NaN and adds
+            nothing to the MEWMA, which decays); a missing command holds its last
+            value, as a PLC's zero-order hold does. A row with every output
+            missing, or a command never seen yet, is not scored (``scored``
+            False, NaN statistics).
 
         Returns
         -------
@@ -1696,23 +1748,38 @@ class KalmanMonitor(Detector):
             (``innovation_<name>``), ``blame`` per output.
         """
         self.check_fitted()
-        u, y, index = self._arrays(X)
+        if missing not in ("error", "score"):
+            raise DataError(f"missing must be 'error' or 'score'; got {missing!r}.")
+        u, y, index = self._arrays(X, allow_missing=missing == "score")
         n = u.shape[0]
+        skip, scored, last = None, None, None
+        if missing == "score":
+            u, y, skip, scored, last = self._hold(u, y, state)
         if state is None:
             if n == 0:
                 raise DataError("Empty record.")
             state = self._initial_state(u[0])
-        eps, innov, xs, Ps, phi_last, aux, loop, z_hist = self._filter(u, y, state)
+        eps, innov, xs, Ps, phi_last, aux, loop, z_hist = self._filter(
+            u, y, state, skip
+        )
+        if skip is not None:
+            eps = np.where(skip, 0.0, eps)
+            innov = np.where(skip, np.nan, innov)
         t2, z, z_last = mewma(
             self._clip(eps),
             float(self.ewma),
             self.precision_,
             np.asarray(state.z, dtype=np.float64),
         )
-        envelope = self._envelope(y)
+        envelope = self._envelope(y if skip is None else np.where(skip, np.nan, y))
         outside = envelope > 1.0
         exceed = (t2 > self.limit_) | outside
         release = (t2 < self.release_) & ~outside
+        if scored is not None:
+            t2 = np.where(scored, t2, np.nan)
+            envelope = np.where(scored, envelope, np.nan)
+            exceed &= scored
+            release &= scored  # an unscored row neither starts nor ends an alarm
         alarm, hyst = hysteresis(
             exceed, release, self._on_delay(), self._off_delay(), state.alarm
         )
@@ -1726,6 +1793,7 @@ class KalmanMonitor(Detector):
             aux=aux,
             loop=loop,
             z_hist=z_hist,
+            last=list(map(float, last)) if last is not None else list(state.last),
         )
         blame = pd.DataFrame((z / self.z_scale_) ** 2, columns=self.outputs_)
         if index is not None:
@@ -1751,7 +1819,43 @@ class KalmanMonitor(Detector):
             blame=blame,
             columns=columns,
             index=index,
+            scored=scored,
         )
+
+    def _hold(
+        self, u: np.ndarray, y: np.ndarray, state: KalmanState | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[float]]:
+        """Missing cells filled with the last value seen (from ``state.last`` for
+        the first rows; a command never seen takes its training mean, and its
+        rows are not scored). Returns filled commands and outputs, the mask of
+        missing outputs, the rows that can be scored and the last values seen
+        (NaN where none yet: the next chunk's ``state.last``)."""
+        values = np.hstack([u, y])
+        holes = np.isnan(values)
+        previous = np.asarray(state.last if state is not None else [], dtype=float)
+        if previous.size != values.shape[1]:
+            previous = np.full(values.shape[1], np.nan)
+        rows = np.arange(values.shape[0])[:, None]
+        seen = np.where(holes, -1, rows)
+        np.maximum.accumulate(seen, axis=0, out=seen)
+        filled = np.where(
+            seen >= 0,
+            values[np.maximum(seen, 0), np.arange(values.shape[1])],
+            previous[None, :],
+        )
+        m = u.shape[1]
+        plant = np.zeros(m, dtype=bool)
+        plant[self.plant_index_] = True
+        unknown = np.isnan(filled[:, :m]) & plant[None, :]
+        means = np.zeros(m)
+        means[self.plant_index_] = self.input_mean_
+        commands = np.where(np.isnan(filled[:, :m]), means[None, :], filled[:, :m])
+        outputs_missing = holes[:, m:]
+        centre = 0.5 * (self.output_range_[0] + self.output_range_[1])
+        outputs = np.where(np.isnan(filled[:, m:]), centre[None, :], filled[:, m:])
+        scored = ~outputs_missing.all(axis=1) & ~unknown.any(axis=1)
+        last = filled[-1] if filled.shape[0] else previous
+        return commands, outputs, outputs_missing, scored, last.tolist()
 
     def _envelope(self, y: np.ndarray) -> np.ndarray:
         """Largest ``|y - centre| / (half range + margin x range)`` over the outputs,
@@ -1761,7 +1865,8 @@ class KalmanMonitor(Detector):
         low, high = self.output_range_
         span = np.maximum(high - low, 1e-12)
         half = 0.5 * span + float(self.envelope_margin) * span
-        return np.max(np.abs(y - 0.5 * (low + high)) / half, axis=1, initial=0.0)
+        ratio = np.abs(y - 0.5 * (low + high)) / half
+        return np.max(np.nan_to_num(ratio, nan=0.0), axis=1, initial=0.0)
 
     def summary(self) -> str:
         """One line describing the fitted model."""
