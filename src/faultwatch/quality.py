@@ -120,6 +120,7 @@ def score_rows(
     *,
     state: Any = None,
     breaks: Sequence[int] = (),
+    missing: bool | None = None,
     **params: Any,
 ) -> Result:
     """Score every row of ``X``, which may hold missing values (NaN).
@@ -137,6 +138,9 @@ def score_rows(
         the row after a gap in the time axis longer than ``--max-gap``
         (:func:`gap_breaks`): a dynamic model's lags and filters do not span
         the gap.
+    missing : bool, optional
+        Give the detector rows with missing values (default: if it
+        ``supports_missing``); False scores the complete rows only.
     **params
         Passed to ``detector.evaluate`` (e.g. ``threshold`` for PCA).
 
@@ -176,6 +180,9 @@ def score_rows(
             f"'{names[int(cols[0])]}'. Remove infinite values first."
         )
     absent = np.isnan(values)
+    own = detector.supports_missing if missing is None else bool(missing)
+    if own and not detector.supports_missing:
+        raise DataError(f"{detector.kind} does not score rows with missing values.")
     cuts = sorted({int(b) for b in breaks if 0 < int(b) < n})
     segments = np.split(np.arange(n), cuts)
     parts: list[tuple[np.ndarray, Result]] = []
@@ -183,16 +190,13 @@ def score_rows(
     for number, rows in enumerate(segments):
         if number > 0:
             current = None  # restart after a gap
-        if detector.supports_missing:
-            take = rows
-        else:
-            take = rows[~absent[rows].any(axis=1)]
+        take = rows if own else rows[~absent[rows].any(axis=1)]
         if not take.size:
             continue
         part = frame.iloc[take]
         result = (
             detector.evaluate(part, state=current, missing="score", **params)
-            if detector.supports_missing
+            if own
             else detector.evaluate(part, state=current, **params)
         )
         current = result.state
@@ -211,11 +215,12 @@ def score_rows(
             "threshold": "fixed",
             "scored": np.zeros(n, dtype=bool),
         }
-    reason = (
-        "too few variables present"
-        if detector.supports_missing
-        else f"{detector.kind} does not score rows with missing values"
-    )
+    if own:
+        reason = "too few variables present"
+    elif detector.supports_missing:
+        reason = f"{detector.kind} is not given rows with missing values here"
+    else:
+        reason = f"{detector.kind} does not score rows with missing values"
     fields["columns"]["n_missing"] = absent.sum(axis=1).astype(np.int64)
     fields["columns"]["status"] = _status_texts(fields["scored"], absent, names, reason)
     index = X.index if isinstance(X, pd.DataFrame) else None

@@ -43,8 +43,10 @@ serve`` draws (``docs/live.md``).
 
 May import: the standard library, numpy, pandas, :mod:`faultwatch.exceptions`,
 :mod:`faultwatch.io`, :mod:`faultwatch.streaming`, :mod:`faultwatch.wavelets`,
-:mod:`faultwatch.live.sources` (inside the method that opens a live input);
-never :mod:`faultwatch.cli` (except the deprecated aliases above, on first use).
+:mod:`faultwatch.live.sources` (inside the method that opens a live input),
+:mod:`faultwatch.quality` and :mod:`faultwatch.monitor` (inside the methods for
+rows with missing values); never :mod:`faultwatch.cli` (except the deprecated
+aliases above, on first use).
 """
 
 from __future__ import annotations
@@ -670,12 +672,18 @@ class Watcher:
     def _score_incomplete(
         self, X: np.ndarray, times: list[str], quality: dict[str, list] | None
     ) -> None:
-        """Rows with a missing value: scored by the detector's missing-value
-        method with fixed limits when it has one, else given an empty alarm;
-        they do not enter the online monitor's state or its fault events."""
+        """Rows with a missing value: a PCA model scores them with its
+        missing-value method and fixed limits (PCA is static); other detectors'
+        scores depend on the stream's state, which the online monitor keeps, so
+        these rows get an empty alarm. They do not enter the online monitor's
+        state or its fault events."""
+        from .monitor import PCAMonitor
         from .quality import score_rows
 
-        result = score_rows(self.model, X)
+        if isinstance(self.model, PCAMonitor):
+            result = score_rows(self.model, X, threshold="fixed")
+        else:
+            result = score_rows(self.model, X, missing=False)
         if self.out is not None:
             extra = {
                 "n_missing": result.columns["n_missing"].tolist(),
