@@ -317,3 +317,31 @@ def test_missing_values_are_scored_by_prediction_alone_and_chunk_exactly(tank):
         model.evaluate(holes)
     with pytest.raises(DataError, match="missing must be"):
         model.evaluate(data, missing="drop")
+
+
+def test_watch_scores_a_kalman_record_with_missing_values_like_the_batch(
+    tank, tmp_path
+):
+    """Rows with empty cells go through the online monitor (predict only): every
+    row comes out, with the numbers of ``evaluate(..., missing="score")``."""
+    from faultwatch.cli import main
+    from faultwatch.io import save_model
+
+    model, plant, _ = tank
+    run = _record(plant, 20.0, 17, setpoint=float(np.median(FAMILY.level_levels)))
+    data = _data(run)
+    data.loc[1000:1019, "level"] = np.nan
+    data.loc[2500:2502, ["level", "flow"]] = np.nan
+    path, live = tmp_path / "kalman.json", tmp_path / "live.csv"
+    save_model(path, model)
+    data.to_csv(live, index=False)
+    out, db = tmp_path / "out.csv", tmp_path / "alarms.sqlite"
+    argv = ["watch", str(path), "--input", str(live), "--alarms", str(db)]
+    assert main([*argv, "--out", str(out), "--batch-rows", "700"]) == 0
+    results = pd.read_csv(out)
+    assert len(results) == len(data)
+    assert results.loc[1000, "status"] == "missing: level"
+    assert results.loc[1000:1019, "alarm"].notna().all()  # scored by prediction
+    assert results.loc[2500:2502, "alarm"].isna().all()  # nothing measured
+    expected = model.evaluate(data, missing="score")
+    np.testing.assert_allclose(results["t2"], expected.t2, rtol=1e-9)

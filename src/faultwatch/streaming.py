@@ -362,6 +362,14 @@ class OnlineMonitor:
 
     # -- input --------------------------------------------------------------------
 
+    @property
+    def scores_missing(self) -> bool:
+        """Whether rows with missing values (NaN) are scored: the detector supports
+        them (``supports_missing``) and no de-noiser runs before it."""
+        return bool(getattr(self.model, "supports_missing", False)) and (
+            self.denoiser is None
+        )
+
     def _rows(self, rows: object) -> np.ndarray:
         if isinstance(rows, pd.Series):
             rows = rows.to_frame().T
@@ -370,9 +378,14 @@ class OnlineMonitor:
             if names != self._names:
                 check_columns(names, self._names, source="rows")
                 rows = rows[self._names]
-            return check_array(
-                frame_to_array(rows), name="rows", feature_names=self._names
-            )
+            array = frame_to_array(rows)
+            if self.scores_missing:
+                holes = np.isnan(array)
+                check_array(
+                    np.where(holes, 0.0, array), name="rows", feature_names=self._names
+                )
+                return array
+            return check_array(array, name="rows", feature_names=self._names)
         try:
             array = np.asarray(rows, dtype=np.float64)
         except (TypeError, ValueError):
@@ -416,10 +429,16 @@ class OnlineMonitor:
         n = X.shape[0]
         if time is not None and len(time) != n:
             raise DataError(f"time has {len(time)} value(s) for {n} row(s).")
+        holes = self.scores_missing and bool(np.isnan(X).any())
         if self.denoiser is not None:
             X = np.asarray(self.denoiser.update(X))
         first = self._n_rows
-        if n == 1 and self._scorer is not None:
+        if holes:  # the detector scores them with the variables present
+            result = self.model.evaluate(
+                X, state=self._detector_state(), missing="score"
+            )
+            self._state = result.state
+        elif n == 1 and self._scorer is not None:
             if not np.isfinite(X).all():  # evaluate checks chunks; this path cannot
                 check_array(X, name="rows", feature_names=self._names)
             if not self._fast:

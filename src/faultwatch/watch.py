@@ -672,14 +672,38 @@ class Watcher:
     def _score_incomplete(
         self, X: np.ndarray, times: list[str], quality: dict[str, list] | None
     ) -> None:
-        """Rows with a missing value: a PCA model scores them with its
-        missing-value method and fixed limits (PCA is static); other detectors'
-        scores depend on the stream's state, which the online monitor keeps, so
-        these rows get an empty alarm. They do not enter the online monitor's
+        """Rows with a missing value: a stateful detector that supports them
+        (Kalman) scores them through the online monitor, state and events
+        included; a PCA model with its missing-value method and fixed limits (PCA
+        is static); other detectors' scores depend on the stream's state, so
+        these rows get an empty alarm and do not enter the online monitor's
         state or its fault events."""
         from .monitor import PCAMonitor
-        from .quality import score_rows
+        from .quality import _status_texts, score_rows
 
+        if self.monitor.scores_missing and not isinstance(self.model, PCAMonitor):
+            # a stateful detector that scores missing values (Kalman: predict
+            # only): through the online monitor, so its state and events go on
+            online = self.monitor.update(
+                X, time=times if self.time_index is not None else None
+            )
+            self.pending_events.extend(online.closed_events)
+            if self.out is not None:
+                absent = np.isnan(X)
+                scored = online.result.scored
+                scored = np.ones(X.shape[0], bool) if scored is None else scored
+                status = _status_texts(
+                    scored, absent, self.monitor._names, "too few variables present"
+                )
+                extra = {
+                    "n_missing": absent.sum(axis=1).tolist(),
+                    "status": [_Cell(v) for v in status],
+                }
+                self._write_out(
+                    online, times, {**extra, **(quality or {})}, scored=scored
+                )
+            self.rows_since_commit += X.shape[0]
+            return
         if isinstance(self.model, PCAMonitor):
             result = score_rows(self.model, X, threshold="fixed")
         else:
