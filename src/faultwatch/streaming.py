@@ -120,6 +120,11 @@ class OnlineMonitor:
         event then lists its ``top`` variables.
     top : int, default 3
         Number of top variables stored with each event.
+    missing : {"error", "score"}, default "error"
+        ``"score"``: rows with missing values (NaN) are scored with the variables
+        present when the detector supports it (``supports_missing``, e.g. the
+        Kalman detector's predict-only step) and no de-noiser is used; otherwise
+        NaN is refused.
     **params
         Parameters of the detector to override for this stream (for PCA:
         ``threshold``, ``window``, ``adaptive_confidence``, ``alarm_rule``);
@@ -156,8 +161,12 @@ class OnlineMonitor:
         denoiser: Any = None,
         contributions: bool = False,
         top: int = 3,
+        missing: str = "error",
         **params: Any,
     ) -> None:
+        if missing not in ("error", "score"):
+            raise DataError(f"missing must be 'error' or 'score'; got {missing!r}.")
+        self.missing = missing
         if not isinstance(model, Detector):
             raise TypeError(
                 "model must be a fitted faultwatch detector (a subclass of "
@@ -364,10 +373,13 @@ class OnlineMonitor:
 
     @property
     def scores_missing(self) -> bool:
-        """Whether rows with missing values (NaN) are scored: the detector supports
-        them (``supports_missing``) and no de-noiser runs before it."""
-        return bool(getattr(self.model, "supports_missing", False)) and (
-            self.denoiser is None
+        """Whether rows with missing values (NaN) are scored: asked for
+        (``missing="score"``), the detector supports them (``supports_missing``)
+        and no de-noiser runs before it."""
+        return (
+            self.missing == "score"
+            and bool(getattr(self.model, "supports_missing", False))
+            and self.denoiser is None
         )
 
     def _rows(self, rows: object) -> np.ndarray:

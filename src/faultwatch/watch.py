@@ -263,6 +263,9 @@ class Watcher:
             denoiser=denoiser,
             contributions=True,
             top=args.top,
+            missing="score"
+            if (getattr(args, "nan_policy", None) or "score") == "score"
+            else "error",
         )
         self.stop_requested = False
         self.db = sqlite3.connect(args.alarms, isolation_level=None)
