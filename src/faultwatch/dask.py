@@ -766,27 +766,6 @@ def _join_events(outcomes: list[_PartOutcome], offsets: list[int]) -> pd.DataFra
     return pd.DataFrame(rows, columns=columns)
 
 
-def _prepare_output(output: Path) -> Path:
-    if output.exists():
-        if not output.is_dir() or (
-            any(output.iterdir()) and not (output / MANIFEST).exists()
-        ):
-            raise DataError(
-                f"{output} exists and is not an earlier faultwatch output directory; "
-                "remove it or choose another -o."
-            )
-    output.parent.mkdir(parents=True, exist_ok=True)
-    temporary = output.with_name(f".{output.name}.incomplete-{uuid.uuid4().hex[:8]}")
-    temporary.mkdir()
-    return temporary
-
-
-def _finish_output(temporary: Path, output: Path) -> None:
-    if output.exists():
-        shutil.rmtree(output)
-    os.replace(temporary, output)
-
-
 def _check_time_order(parts: list[Partition], outcomes: list[_PartOutcome]) -> None:
     previous: Any = None
     for part, outcome in zip(parts, outcomes, strict=True):
@@ -891,7 +870,9 @@ def score_partitions(
         sep=sep,
     )
     output = Path(output)
-    temporary = _prepare_output(output)
+    from .io import publish_dir, staging_dir
+
+    temporary = staging_dir(output, MANIFEST)
     targets = [str(temporary / f"part-{k:05d}.parquet") for k in range(len(parts))]
     try:
         from .monitor import PCAMonitor
@@ -951,7 +932,7 @@ def score_partitions(
             "parts": part_rows,
         }
         (temporary / MANIFEST).write_text(json.dumps(manifest, indent=1))
-        _finish_output(temporary, output)
+        publish_dir(temporary, output)
     except BaseException:
         shutil.rmtree(temporary, ignore_errors=True)
         raise

@@ -270,33 +270,12 @@ def _fit_asset(
     return row
 
 
-def _temporary_dir(output: Path, marker: str) -> Path:
-    if output.exists() and (
-        not output.is_dir()
-        or (any(output.iterdir()) and not (output / marker).exists())
-    ):
-        raise DataError(
-            f"{output} exists and is not an earlier faultwatch output of this kind; "
-            "remove it or choose another -o."
-        )
-    output.parent.mkdir(parents=True, exist_ok=True)
-    temporary = output.with_name(f".{output.name}.incomplete-{uuid.uuid4().hex[:8]}")
-    temporary.mkdir()
-    return temporary
-
-
 def _drop_scratch(temporary: Path) -> None:
     """Remove the split pieces and any half-written file of a re-run task."""
     shutil.rmtree(temporary / ".pieces", ignore_errors=True)
     for path in temporary.glob(".*"):
         if path.is_file():
             path.unlink()
-
-
-def _publish(temporary: Path, output: Path) -> None:
-    if output.exists():
-        shutil.rmtree(output)
-    os.replace(temporary, output)
 
 
 def fit_fleet(
@@ -362,7 +341,9 @@ def fit_fleet(
     detector_for_method(method)  # an unknown name stops before any work
     params = dict(params or {})
     output = Path(output)
-    temporary = _temporary_dir(output, INDEX)
+    from .io import publish_dir, staging_dir
+
+    temporary = staging_dir(output, INDEX)
     options = _Options(time_column, tuple(exclude), nan_policy, non_numeric, sep)
     try:
         assets = find_assets(
@@ -415,7 +396,7 @@ def fit_fleet(
             json.dumps(v) if v is not None else "" for v in flat["limits"]
         ]
         flat.to_csv(temporary / "index.csv", index=False)
-        _publish(temporary, output)
+        publish_dir(temporary, output)
     except BaseException:
         shutil.rmtree(temporary, ignore_errors=True)
         raise
@@ -625,7 +606,9 @@ def monitor_fleet(
     models = Path(models)
     known = _model_index(models)
     output = Path(output)
-    temporary = _temporary_dir(output, "summary.json")
+    from .io import publish_dir, staging_dir
+
+    temporary = staging_dir(output, "summary.json")
     options = _Options(time_column, tuple(exclude), nan_policy, non_numeric, sep)
     scoring = {
         "threshold": threshold,
@@ -688,7 +671,7 @@ def monitor_fleet(
                 default=str,
             )
         )
-        _publish(temporary, output)
+        publish_dir(temporary, output)
     except BaseException:
         shutil.rmtree(temporary, ignore_errors=True)
         raise

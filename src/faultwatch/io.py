@@ -1848,3 +1848,42 @@ def load_model(path: str | Path) -> SavedModel:
         metadata=metadata,
         reading=reading,
     )
+
+
+# ---------------------------------------------------------------------------
+# output directories written whole or not at all (scale-out, fleets)
+# ---------------------------------------------------------------------------
+
+
+def staging_dir(output: Path, marker: str) -> Path:
+    """A fresh hidden directory beside ``output`` to write a result into.
+
+    ``output`` may not exist yet, be empty, or be an earlier result of the same
+    kind (it holds ``marker``); anything else is refused, so that a run never
+    replaces a folder it did not write. :func:`publish_dir` then swaps the
+    finished directory in, so a failed run leaves no partial output.
+    """
+    import uuid
+
+    if output.exists() and (
+        not output.is_dir()
+        or (any(output.iterdir()) and not (output / marker).exists())
+    ):
+        raise DataError(
+            f"{output} exists and is not an earlier faultwatch output of this kind; "
+            "remove it or choose another -o."
+        )
+    output.parent.mkdir(parents=True, exist_ok=True)
+    temporary = output.with_name(f".{output.name}.incomplete-{uuid.uuid4().hex[:8]}")
+    temporary.mkdir()
+    return temporary
+
+
+def publish_dir(temporary: Path, output: Path) -> None:
+    """Replace ``output`` by the finished ``temporary`` directory."""
+    import os
+    import shutil
+
+    if output.exists():
+        shutil.rmtree(output)
+    os.replace(temporary, output)

@@ -472,6 +472,29 @@ class PCAMonitor(Detector):
             index=index,
         )
 
+    def _scoring_settings(
+        self,
+        threshold: str | None,
+        window: int | None,
+        adaptive_confidence: float | None,
+        alarm_rule: str | None,
+    ) -> tuple[str, str, int, float]:
+        """The threshold kind, alarm rule, window and z (3.20) of one scoring call:
+        each argument given, else the fitted model's parameter."""
+        kind = self.threshold if threshold is None else threshold
+        if kind not in THRESHOLD_KINDS:
+            raise DataError(
+                f"Unknown threshold {kind!r}; expected one of {THRESHOLD_KINDS}."
+            )
+        rule = self.alarm_rule if alarm_rule is None else alarm_rule
+        confidence = (
+            self.adaptive_confidence
+            if adaptive_confidence is None
+            else adaptive_confidence
+        )
+        w = self.window if window is None else window
+        return kind, rule, w, adaptive_z(confidence)
+
     def evaluate_statistics(
         self,
         t2: np.ndarray,
@@ -486,19 +509,10 @@ class PCAMonitor(Detector):
     ) -> MonitorResult:
         """Thresholds and alarms for precomputed T² and Q (see :meth:`evaluate`)."""
         check_is_fitted(self, "loadings_")
-        kind = self.threshold if threshold is None else threshold
-        rule = self.alarm_rule if alarm_rule is None else alarm_rule
-        if kind not in THRESHOLD_KINDS:
-            raise DataError(
-                f"Unknown threshold {kind!r}; expected one of {THRESHOLD_KINDS}."
-            )
-        state = MonitorState() if state is None else state
-        z = adaptive_z(
-            self.adaptive_confidence
-            if adaptive_confidence is None
-            else adaptive_confidence
+        kind, rule, w, z = self._scoring_settings(
+            threshold, window, adaptive_confidence, alarm_rule
         )
-        w = self.window if window is None else window
+        state = MonitorState() if state is None else state
         t2_thr = time_varying_threshold(
             t2, self.t2_limit_, kind=kind, window=w, z=z, state=state.t2
         )
@@ -694,19 +708,10 @@ class PCAMonitor(Detector):
         """
         array, index = self._missing_input(X)
         t2, q, t2_lim, q_lim, scored = self._missing_statistics(array)
-        kind = self.threshold if threshold is None else threshold
-        rule = self.alarm_rule if alarm_rule is None else alarm_rule
-        if kind not in THRESHOLD_KINDS:
-            raise DataError(
-                f"Unknown threshold {kind!r}; expected one of {THRESHOLD_KINDS}."
-            )
-        state = MonitorState() if state is None else state
-        z = adaptive_z(
-            self.adaptive_confidence
-            if adaptive_confidence is None
-            else adaptive_confidence
+        kind, rule, w, z = self._scoring_settings(
+            threshold, window, adaptive_confidence, alarm_rule
         )
-        w = self.window if window is None else window
+        state = MonitorState() if state is None else state
         t2_ratio = self.t2_limit_ / t2_lim[scored]
         q_ratio = self.q_limit_ / q_lim[scored]
         t2_thr = time_varying_threshold(
