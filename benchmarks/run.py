@@ -620,6 +620,10 @@ def to_markdown(r: dict) -> str:
         import scale
 
         lines.append(scale.wrap_markdown(scale.to_markdown(r["scale_out"])))
+    if r.get("soak"):
+        import soak
+
+        lines.append(soak.wrap_markdown(soak.to_markdown(r["soak"])))
     return "\n".join(lines)
 
 
@@ -635,6 +639,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--skip-scale", action="store_true", help="leave the scale-out section out"
+    )
+    parser.add_argument(
+        "--soak-rows",
+        type=int,
+        default=None,
+        help="rows of the watch soak section (default 10000000; "
+        "benchmarks/soak.py runs that section alone)",
+    )
+    parser.add_argument(
+        "--skip-soak", action="store_true", help="leave the watch soak section out"
     )
     args = parser.parse_args(argv)
     out_dir = Path(args.out_dir)
@@ -696,6 +710,11 @@ def main(argv: list[str] | None = None) -> int:
                 ),
             )
         )
+    if not args.skip_soak:
+        import soak
+
+        soak_rows = args.soak_rows or (100_000 if quick else 10_000_000)
+        steps.append(("soak", lambda: soak.run(rows=soak_rows, work=work)))
     for name, step in steps:
         start = time.perf_counter()
         results[name] = step()
@@ -704,6 +723,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     results["bare_matmul_one_thread"] = bench_single_thread_matmul(sizes["score"])
     results["targets"] = evaluate_targets(results)
+    if "soak" in results:
+        results["soak"]["command"] = results["command"]
     results["sections"] = [name for name, _ in steps]
     (out_dir / "results.json").write_text(json.dumps(results, indent=1, default=str))
     (out_dir / "results.md").write_text(to_markdown(results))

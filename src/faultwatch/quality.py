@@ -15,14 +15,18 @@ This module holds
   give the batch flags.
 - :func:`quality_events`: the flags as events (kind, tag, first and last row),
   the ``data-quality`` events of ``faultwatch monitor`` and ``watch``.
+- :func:`quality_summary`: a :class:`QualitySummary` of a table (rows, gaps,
+  duplicated times; per tag missing values, status words by word, frozen
+  episodes and the longest flat run, out-of-range samples): the summary
+  ``faultwatch fit`` and ``monitor`` print and ``monitor --report`` shows.
 
 May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -36,9 +40,12 @@ __all__ = [
     "QualityCheck",
     "QualityReference",
     "QualityState",
+    "QualitySummary",
+    "TagQuality",
     "check_quality",
     "gap_breaks",
     "quality_events",
+    "quality_summary",
     "score_rows",
 ]
 
@@ -618,3 +625,464 @@ def quality_events(check: QualityCheck) -> list[dict[str, Any]]:
         )
     events.sort(key=lambda e: (e["start"], e["kind"], e["tag"] or ""))
     return events
+
+
+# ---------------------------------------------------------------------------
+# the data-quality summary of a table
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TagQuality:
+    """What :func:`quality_summary` found in one tag.
+
+    Attributes
+    ----------
+    tag : str
+    values : int
+        Rows with a value.
+    missing : int
+        Missing cells (status words included).
+    status_words : dict of str to int
+        How often each status word stood in place of a value.
+    frozen : int
+        Frozen episodes: runs of identical values longer than the frozen limit.
+    frozen_rows : int
+        Rows flagged frozen.
+    longest_run : int
+        The longest run of identical consecutive values.
+    out_of_range : int or None
+        Samples outside the training range by the margin (None without a
+        :class:`QualityReference`, e.g. for the training data itself).
+    """
+
+    tag: str
+    values: int
+    missing: int
+    status_words: dict[str, int] = field(default_factory=dict)
+    frozen: int = 0
+    frozen_rows: int = 0
+    longest_run: int = 0
+    out_of_range: int | None = None
+
+    @property
+    def status(self) -> int:
+        """Cells that held a status word."""
+        return int(sum(self.status_words.values()))
+
+    @property
+    def has_findings(self) -> bool:
+        """Whether anything is wrong with the tag."""
+        return bool(self.missing or self.status or self.frozen or self.out_of_range)
+
+    def text(self) -> str:
+        """The findings in one phrase (empty when there are none)."""
+        parts = []
+        if self.missing:
+            part = f"{self.missing} missing"
+            if self.status_words:
+                words = ", ".join(f"{w!r} {c}" for w, c in self.status_words.items())
+                part += f" (status words {words})"
+            parts.append(part)
+        elif self.status_words:
+            words = ", ".join(f"{w!r} {c}" for w, c in self.status_words.items())
+            parts.append(f"status words {words}")
+        if self.frozen:
+            parts.append(
+                f"frozen {self.frozen} episode(s), longest flat run "
+                f"{self.longest_run} rows"
+            )
+        if self.out_of_range:
+            parts.append(f"{self.out_of_range} out of range")
+        return "; ".join(parts)
+
+
+@dataclass(frozen=True)
+class QualitySummary:
+    """The data-quality summary of a table (:func:`quality_summary`).
+
+    Attributes
+    ----------
+    source : str
+        The file (or files) summarised.
+    rows : int
+        Rows read.
+    tags : list of TagQuality
+        One per tag, in column order.
+    duplicated : list of int
+        Rows whose time repeats the previous row's.
+    gaps : list of tuple of (int, float)
+        ``(row, length)``: the row after each step in time longer than
+        ``max_gap``.
+    max_gap : float or None
+    rows_with_missing : int
+        Rows (as scored) with at least one missing value.
+    dropped_rows : int
+        Rows dropped by ``--nan-policy drop`` (or ``ffill`` before the first value).
+    runs : int
+        How many tables were combined (:meth:`combine`); row numbers are
+        per file, so with several runs the rows are not listed.
+    """
+
+    source: str
+    rows: int
+    tags: list[TagQuality]
+    duplicated: list[int] = field(default_factory=list)
+    gaps: list[tuple[int, float]] = field(default_factory=list)
+    max_gap: float | None = None
+    rows_with_missing: int = 0
+    dropped_rows: int = 0
+    runs: int = 1
+
+    @property
+    def findings(self) -> list[TagQuality]:
+        """Tags with findings, the most affected cells first."""
+        found = [t for t in self.tags if t.has_findings]
+        return sorted(
+            found,
+            key=lambda t: -(t.missing + (t.out_of_range or 0) + t.frozen_rows),
+        )
+
+    @property
+    def has_findings(self) -> bool:
+        """Whether anything was found: a tag with findings, a duplicated time, a
+        gap or dropped rows."""
+        return bool(
+            self.findings
+            or self.duplicated
+            or self.gaps
+            or self.dropped_rows
+            or self.rows_with_missing
+        )
+
+    def header(self) -> str:
+        """The first line: rows, tags, duplicated times, gaps, tags with findings."""
+        parts = [f"{self.rows} rows, {len(self.tags)} tags"]
+        if self.dropped_rows:
+            parts.append(f"{self.dropped_rows} row(s) dropped (missing values)")
+        if self.duplicated:
+            where = f" ({_rows_text(self.duplicated)})" if self.runs == 1 else ""
+            parts.append(
+                f"{len(self.duplicated)} row(s) repeat the time of the row before"
+                + where
+            )
+        if self.gaps:
+            where = (
+                " (before " + _rows_text([r for r, _ in self.gaps]) + ")"
+                if self.runs == 1
+                else ""
+            )
+            limit = "" if self.max_gap is None else f" longer than {self.max_gap:.6g}"
+            parts.append(f"{len(self.gaps)} gap(s) in the time axis{limit}{where}")
+        if self.rows_with_missing:
+            parts.append(f"{self.rows_with_missing} row(s) with missing values")
+        found = len(self.findings)
+        parts.append(
+            f"findings in {found} of {len(self.tags)} tags" if found else "no findings"
+        )
+        return f"{self.source}: " + "; ".join(parts)
+
+    def lines(self, limit: int = 10) -> list[str]:
+        """The summary for the terminal: the header and the tags with findings.
+
+        Parameters
+        ----------
+        limit : int, default 10
+            At most this many tag lines, then ``... N more tag(s)``.
+
+        Returns
+        -------
+        list of str
+        """
+        found = self.findings
+        out = [self.header()]
+        out += [f"  {t.tag}: {t.text()}" for t in found[:limit]]
+        if len(found) > limit:
+            out.append(f"  ... {len(found) - limit} more tag(s)")
+        return out
+
+    def table(self) -> pd.DataFrame:
+        """One row per tag (index ``tag``): values, missing, status words (total
+        and by word), frozen episodes, longest flat run, out of range."""
+        return pd.DataFrame(
+            {
+                "values": [t.values for t in self.tags],
+                "missing": [t.missing for t in self.tags],
+                "status words": [t.status for t in self.tags],
+                "by word": [
+                    ", ".join(f"{w} {c}" for w, c in t.status_words.items())
+                    for t in self.tags
+                ],
+                "frozen episodes": [t.frozen for t in self.tags],
+                "longest flat run": [t.longest_run for t in self.tags],
+                "out of range": pd.array(
+                    [t.out_of_range for t in self.tags], dtype="Int64"
+                ),
+            },
+            index=pd.Index([t.tag for t in self.tags], name="tag"),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form."""
+        return {
+            "source": self.source,
+            "rows": self.rows,
+            "duplicated": list(self.duplicated),
+            "gaps": [[r, g] for r, g in self.gaps],
+            "max_gap": self.max_gap,
+            "rows_with_missing": self.rows_with_missing,
+            "dropped_rows": self.dropped_rows,
+            "runs": self.runs,
+            "tags": [
+                {
+                    "tag": t.tag,
+                    "values": t.values,
+                    "missing": t.missing,
+                    "status_words": dict(t.status_words),
+                    "frozen": t.frozen,
+                    "frozen_rows": t.frozen_rows,
+                    "longest_run": t.longest_run,
+                    "out_of_range": t.out_of_range,
+                }
+                for t in self.tags
+            ],
+        }
+
+    @classmethod
+    def combine(
+        cls, summaries: Sequence[QualitySummary], source: str | None = None
+    ) -> QualitySummary:
+        """One summary of several tables (training runs) with the same tags.
+
+        Parameters
+        ----------
+        summaries : sequence of QualitySummary
+        source : str, optional
+            Default: the sources joined with ``+``.
+
+        Returns
+        -------
+        QualitySummary
+        """
+        if not summaries:
+            raise DataError("No summaries to combine.")
+        if len(summaries) == 1:
+            return summaries[0]
+        tags: dict[str, dict[str, Any]] = {}
+        for summary in summaries:
+            for t in summary.tags:
+                entry = tags.setdefault(
+                    t.tag,
+                    {
+                        "values": 0,
+                        "missing": 0,
+                        "words": {},
+                        "frozen": 0,
+                        "frozen_rows": 0,
+                        "longest": 0,
+                        "range": None,
+                    },
+                )
+                entry["values"] += t.values
+                entry["missing"] += t.missing
+                for word, count in t.status_words.items():
+                    entry["words"][word] = entry["words"].get(word, 0) + count
+                entry["frozen"] += t.frozen
+                entry["frozen_rows"] += t.frozen_rows
+                entry["longest"] = max(entry["longest"], t.longest_run)
+                if t.out_of_range is not None:
+                    entry["range"] = (entry["range"] or 0) + t.out_of_range
+        limits = [s.max_gap for s in summaries if s.max_gap is not None]
+        return cls(
+            source=source or " + ".join(s.source for s in summaries),
+            rows=sum(s.rows for s in summaries),
+            tags=[
+                TagQuality(
+                    tag=name,
+                    values=e["values"],
+                    missing=e["missing"],
+                    status_words=e["words"],
+                    frozen=e["frozen"],
+                    frozen_rows=e["frozen_rows"],
+                    longest_run=e["longest"],
+                    out_of_range=e["range"],
+                )
+                for name, e in tags.items()
+            ],
+            duplicated=[r for s in summaries for r in s.duplicated],
+            gaps=[g for s in summaries for g in s.gaps],
+            max_gap=max(limits) if limits else None,
+            rows_with_missing=sum(s.rows_with_missing for s in summaries),
+            dropped_rows=sum(s.dropped_rows for s in summaries),
+            runs=sum(s.runs for s in summaries),
+        )
+
+
+def _rows_text(rows: Sequence[int], limit: int = 5) -> str:
+    shown = ", ".join(str(r) for r in rows[:limit])
+    more = f" and {len(rows) - limit} more" if len(rows) > limit else ""
+    return ("row " if len(rows) == 1 else "rows ") + shown + more
+
+
+def _episodes(flags: np.ndarray) -> np.ndarray:
+    """Runs of True per column of a (n, m) mask."""
+    if not flags.shape[0]:
+        return np.zeros(flags.shape[1], dtype=np.int64)
+    starts = flags & ~np.vstack([np.zeros((1, flags.shape[1]), dtype=bool), flags[:-1]])
+    return starts.sum(axis=0).astype(np.int64)
+
+
+def quality_summary(
+    data: pd.DataFrame,
+    *,
+    reference: QualityReference | None = None,
+    check: QualityCheck | None = None,
+    status: np.ndarray | None = None,
+    status_words: Mapping[str, Mapping[str, int]] | None = None,
+    missing: Mapping[str, int] | None = None,
+    stamps: np.ndarray | None = None,
+    max_gap: float | None = None,
+    duplicated: Sequence[int] | None = None,
+    gaps: Sequence[tuple[int, float]] | None = None,
+    rows: int | None = None,
+    dropped_rows: int = 0,
+    frozen_min: int = 10,
+    source: str = "data",
+) -> QualitySummary:
+    """Summarise the data quality of a table, per tag and for the time axis.
+
+    Parameters
+    ----------
+    data : DataFrame of shape (n, m)
+        The tags (float, NaN where missing, status words included).
+    reference : QualityReference, optional
+        The training reference: frozen episodes use its limits and
+        out-of-range samples are counted. Without it (the training data
+        itself) a run of identical values longer than ``frozen_min`` samples
+        is a frozen episode and out of range is not counted (None).
+    check : QualityCheck, optional
+        Flags already computed by :func:`check_quality` on ``data`` (used
+        instead of computing them again).
+    status : ndarray of bool, shape (n, m), optional
+        Cells that held a status word (``Table.status``).
+    status_words : mapping, optional
+        Per tag, how often each word occurred (``ReadReport.status_words``);
+        default: the ``status`` cells, counted as ``"status word"``.
+    missing : mapping of str to int, optional
+        Missing cells per tag as read (``ReadReport.missing``, counted before
+        rows were dropped); default: the NaN cells of ``data``.
+    stamps : ndarray of shape (n,), optional
+        Times as numbers; give the duplicated times and the gaps when
+        ``duplicated``/``gaps`` are not given.
+    max_gap : float, optional
+        Gap limit (default: the reference's, else 5 × the median step).
+    duplicated : sequence of int, optional
+        Rows whose time repeats the previous row's (``ReadReport.duplicated``).
+    gaps : sequence of (int, float), optional
+        ``(row, length)`` of each gap (``ReadReport.gaps``).
+    rows : int, optional
+        Rows read (default ``len(data)``).
+    dropped_rows : int
+        Rows dropped for missing values after reading.
+    frozen_min : int, default 10
+        Frozen limit without a reference.
+    source : str
+        Name of the table, for the header line.
+
+    Returns
+    -------
+    QualitySummary
+
+    Examples
+    --------
+    >>> frame = pd.DataFrame({"a": [1.0, 2.0, np.nan], "b": [1.0, 2.0, 3.0]})
+    >>> for line in quality_summary(frame, source="x.csv").lines():
+    ...     print(line)
+    x.csv: 3 rows, 2 tags; 1 row(s) with missing values; findings in 1 of 2 tags
+      a: 1 missing
+    """
+    names = [str(c) for c in data.columns]
+    values = data.to_numpy(dtype=np.float64, na_value=np.nan)
+    n, m = values.shape
+    lengths, _, _ = _runs(values, np.full(m, np.nan), np.zeros(m))
+    longest = lengths.max(axis=0) if n else np.zeros(m)
+    if check is None and reference is not None:
+        absent_tags = [t for t in reference.names if t not in names]
+        if absent_tags:
+            raise DataError(
+                f"The data-quality reference's tag(s) {absent_tags} are not in the "
+                f"data (its columns: {names})."
+            )
+        check = check_quality(
+            values[:, [names.index(t) for t in reference.names]]
+            if list(reference.names) != names
+            else values,
+            reference,
+            status=status,
+        )
+    frozen_flags = np.zeros((n, m), dtype=bool)
+    range_counts: list[int | None] = [None] * m
+    if check is not None:
+        for k, tag in enumerate(check.names):
+            if tag in names:
+                j = names.index(tag)
+                frozen_flags[:, j] = check.flags["frozen"][:, k]
+                range_counts[j] = int(check.flags["range"][:, k].sum())
+    else:
+        frozen_flags = lengths > frozen_min
+    episodes = _episodes(frozen_flags)
+    absent = np.isnan(values)
+    counted = (
+        {t: int(missing.get(t, 0)) for t in names}
+        if missing is not None
+        else dict(zip(names, absent.sum(axis=0).tolist(), strict=True))
+    )
+    words: dict[str, dict[str, int]] = {t: {} for t in names}
+    if status_words is not None:
+        for tag, by_word in status_words.items():
+            if tag in words:
+                words[tag] = {str(w): int(c) for w, c in by_word.items()}
+    elif status is not None:
+        cells = np.asarray(status, dtype=bool).reshape(n, m).sum(axis=0)
+        for j, count in enumerate(cells.tolist()):
+            if count:
+                words[names[j]] = {"status word": int(count)}
+    total = n if rows is None else int(rows)
+    if reference is not None and max_gap is None:
+        max_gap = reference.max_gap
+    if stamps is not None and (duplicated is None or gaps is None):
+        stamps = np.asarray(stamps, dtype=np.float64)
+        finite = np.flatnonzero(np.isfinite(stamps))
+        diffs = np.diff(stamps[finite])
+        after = finite[1:]
+        if duplicated is None:
+            duplicated = after[diffs == 0].tolist()
+        if gaps is None:
+            positive = diffs[diffs > 0]
+            if max_gap is None and positive.size:
+                max_gap = 5.0 * float(np.median(positive))
+            big = diffs > max_gap if max_gap is not None else np.zeros(0, bool)
+            gaps = list(zip(after[big].tolist(), diffs[big].tolist(), strict=True))
+    tags = [
+        TagQuality(
+            tag=tag,
+            values=int(n - absent[:, j].sum()),
+            missing=int(counted[tag]),
+            status_words=words[tag],
+            frozen=int(episodes[j]),
+            frozen_rows=int(frozen_flags[:, j].sum()),
+            longest_run=int(longest[j]),
+            out_of_range=range_counts[j],
+        )
+        for j, tag in enumerate(names)
+    ]
+    return QualitySummary(
+        source=source,
+        rows=total,
+        tags=tags,
+        duplicated=[int(r) for r in (duplicated or [])],
+        gaps=[(int(r), float(g)) for r, g in (gaps or [])],
+        max_gap=None if max_gap is None else float(max_gap),
+        rows_with_missing=int(absent.any(axis=1).sum()),
+        dropped_rows=int(dropped_rows),
+    )

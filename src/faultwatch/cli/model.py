@@ -104,6 +104,10 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from ..io import save_model
 
     check_engine_options(args)
+    if getattr(args, "report", None) and (args.engine == "dask" or args.out_of_core):
+        raise DataError(
+            "--report is not available with --engine dask or --out-of-core."
+        )
     if args.engine == "dask":
         from .scale import fit_with_dask
 
@@ -155,7 +159,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         },
         reading=reading,
     )
-    _print_report_lines(tables)
+    summary = _print_report_lines(tables, quality_runs)
     print(
         f"fitted {method} on {len(runs)} run(s), {n_rows} samples: {detector.summary()}"
     )
@@ -176,6 +180,16 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     if dropped_rows:
         print(f"dropped {dropped_rows} row(s) with missing values")
     print(f"model written to {args.output}")
+    if getattr(args, "report", None) and summary is not None:
+        from ._quality import write_fit_report
+
+        written = write_fit_report(
+            args.report,
+            summary=summary,
+            title=f"{Path(args.output).name}: {detector.kind}",
+            model=detector.summary(),
+        )
+        print(f"report written to {written}")
     return 0
 
 
@@ -220,14 +234,23 @@ def _training_reading(
     }
 
 
-def _print_report_lines(tables: list) -> None:
-    """Print what the readers found (gaps, duplicated times, status words)."""
-    import sys
+def _print_report_lines(tables: list, runs: list | None = None) -> Any:
+    """Print the data-quality summary of the training data on stderr (rows,
+    duplicated times, gaps; per tag missing values, status words, frozen runs):
+    one summary of all runs, the format ``monitor`` prints. Returns it (None
+    without tables)."""
+    from ..quality import QualitySummary
+    from ._quality import print_summary, table_summary
 
-    for table in tables:
-        if table.report is not None:
-            for line in table.report.lines():
-                print(f"data quality: {line}", file=sys.stderr)
+    parts = [
+        table_summary(table, None if runs is None else runs[k])
+        for k, table in enumerate(tables)
+    ]
+    if not parts:
+        return None
+    summary = QualitySummary.combine(parts)
+    print_summary(summary)
+    return summary
 
 
 def _pooled(runs: list) -> pd.DataFrame:
@@ -480,8 +503,11 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         quality_events,
         score_rows,
     )
+    from ._quality import print_summary, table_summary, write_monitor_report
 
     check_engine_options(args)
+    if args.engine == "dask" and getattr(args, "report", None):
+        raise DataError("--report is not available with --engine dask.")
     if args.engine == "dask":
         for option, value in (
             ("time_column", "auto"),
@@ -520,6 +546,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     result = score_rows(detector, data, breaks=breaks)
     out = result.to_frame().reset_index(drop=True)
     events_dq: list[dict[str, Any]] = []
+    check: Any = None
     if reference is not None and all(c in data.columns for c in reference.names):
         status = None
         if table.status is not None:
@@ -546,9 +573,10 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
             ),
             file=sys.stderr,
         )
-    if table.report is not None:
-        for line in table.report.lines():
-            print(f"data quality: {line}", file=sys.stderr)
+    summary = table_summary(
+        table, data, reference=None if check is None else reference, check=check
+    )
+    print_summary(summary)
     events = alarm_events(
         result.alarm, np.nan_to_num(result.severity, nan=0.0), name=result.rule
     )
@@ -610,6 +638,19 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         )
         save_figure(fig, args.chart)
         print(f"chart written to {args.chart}")
+    if getattr(args, "report", None):
+        written = write_monitor_report(
+            args.report,
+            result=result,
+            time=table.time,
+            summary=summary,
+            events_dq=events_dq,
+            title=f"{Path(args.data).name}: {detector.kind}",
+            subtitle=f"model {Path(args.model).name}, threshold {result.threshold}",
+            detector=detector,
+            data=data,
+        )
+        print(f"report written to {written}")
     print(f"results written to {args.output}")
     return 0
 
@@ -801,6 +842,11 @@ def add_parser(commands: Any) -> None:
         action="store_true",
         help="drop constant columns instead of stopping",
     )
+    fit.add_argument(
+        "--report",
+        help="also write an HTML report (.html): the model and the data-quality "
+        "summary of the training data per tag",
+    )
     _add_table_options(fit)
     add_engine_options(fit)
     fit.set_defaults(handler=_cmd_fit)
@@ -846,6 +892,11 @@ def add_parser(commands: Any) -> None:
         help="ignore columns that are not in the model",
     )
     monitor.add_argument("--chart", help="also write a monitoring chart (.png)")
+    monitor.add_argument(
+        "--report",
+        help="also write an HTML report (.html): the monitoring chart, the alarm "
+        "events with the variables to blame, the data-quality summary and events",
+    )
     _add_table_options(monitor, scoring=True)
     add_engine_options(monitor)
     monitor.set_defaults(handler=_cmd_monitor)
