@@ -617,25 +617,15 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
                 f"{event['end'] - 1}"
             )
     if args.chart:
-        from ..plotting import monitoring_grid
+        from ._quality import monitoring_figure
 
-        time = table.time.to_numpy() if table.time is not None else np.arange(n)
-        if not np.issubdtype(np.asarray(time).dtype, np.number):
-            time = np.arange(n)
-        fig = monitoring_grid(
-            time,
-            [
-                {
-                    "name": name,
-                    "statistic": values,
-                    "threshold": result.limits[name],
-                    "alarm": result.exceed[name],
-                }
-                for name, values in result.statistics.items()
-            ],
-            title=f"{Path(args.data).name}: {detector.kind}, "
-            f"threshold {result.threshold}",
+        fig = monitoring_figure(
+            result,
+            table.time,
+            f"{Path(args.data).name}: {detector.kind}, threshold {result.threshold}",
         )
+        if fig is None:
+            raise DataError("No row could be scored: no chart to draw.")
         save_figure(fig, args.chart)
         print(f"chart written to {args.chart}")
     if getattr(args, "report", None):
