@@ -338,6 +338,17 @@ def to_markdown(r: dict) -> str:
             + ("" if run["out_bytes"] is None else f"{run['out_bytes'] / 1e6:.0f}")
             + " |"
         )
+    last = r["runs"][-1]["sqlite"]
+    faults = (last.get("events_by_kind") or {}).get("fault", last["events"])
+    lines += [
+        "",
+        f"The SQLite file holds {last.get('samples') or 0:,} dashboard samples (the "
+        f"newest, `--keep-samples` 200,000 by default) and "
+        f"{last.get('bad_rows') or 0:,} bad rows. The {faults:,} fault events "
+        f"({100 * faults / r['rows']:.1f} per 100 rows) are the false alarms of "
+        "fault-free data at the model's 99 % limits on T² and Q with no alarm "
+        "delays: kept, so the events table grows during the soak; the RSS does not.",
+    ]
     if r.get("note"):
         lines += ["", r["note"]]
     return "\n".join(lines) + "\n"
