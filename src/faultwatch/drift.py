@@ -84,6 +84,7 @@ from ._base import Detector, Result, as_runs, register_detector
 from ._validation import as_named_array, check_int, check_is_fitted
 from .alarms import hysteresis
 from .exceptions import DataError
+from .sequential import moving_sums
 
 __all__ = [
     "COMBINE_RULES",
@@ -101,31 +102,6 @@ _EIGEN_FLOOR = 1e-10
 # ---------------------------------------------------------------------------
 # kernels
 # ---------------------------------------------------------------------------
-def moving_sums(carry: np.ndarray, values: np.ndarray, window: int) -> np.ndarray:
-    """Sum of each row with the ``window - 1`` rows before it, chunk-invariant.
-
-    Parameters
-    ----------
-    carry : ndarray of shape (window - 1, m)
-        The rows before ``values`` (zeros before a stream starts).
-    values : ndarray of shape (n, m)
-    window : int
-
-    Returns
-    -------
-    ndarray of shape (n, m)
-        ``Σ_{k=0}^{window-1} joined[t + k]`` over ``joined = [carry; values]``,
-        added in the order ``k = 0, 1, ...``: a window's sum does not depend on
-        where a stream was cut into chunks.
-    """
-    joined = np.vstack([carry, values])
-    n = values.shape[0]
-    total = joined[0:n].copy()
-    for k in range(1, window):
-        total += joined[k : k + n]
-    return total
-
-
 def _precision(covariance: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric covariance with its small eigenvalues floored."""
     eigenvalues, vectors = np.linalg.eigh(covariance)

@@ -12,6 +12,8 @@ the streaming call on one chunk).
   §2.2), and the largest of them as the statistic;
 - :func:`hysteresis`: an alarm that starts after ``on_delay + 1`` samples above
   a limit and ends after ``off_delay + 1`` samples below a (lower) release level.
+- :func:`moving_sums`: the sum of each row with the rows before it over a fixed
+  window, added in a fixed order (chunk-invariant).
 
 The recursions of :func:`mewma` run through :func:`scipy.signal.lfilter` with the
 carried filter state, which performs the same floating-point operations whatever
@@ -29,7 +31,14 @@ from scipy.signal import lfilter
 from .alarms import hysteresis as _alarm_hysteresis
 from .exceptions import DataError
 
-__all__ = ["HysteresisState", "cusum", "hysteresis", "mewma", "quadratic_form"]
+__all__ = [
+    "HysteresisState",
+    "cusum",
+    "hysteresis",
+    "mewma",
+    "moving_sums",
+    "quadratic_form",
+]
 
 
 def _as_2d(values: object, name: str) -> np.ndarray:
@@ -202,3 +211,28 @@ def hysteresis(
         run_release=state.below,
     )
     return alarm, HysteresisState(active, above, below)
+
+
+def moving_sums(carry: np.ndarray, values: np.ndarray, window: int) -> np.ndarray:
+    """Sum of each row with the ``window - 1`` rows before it, chunk-invariant.
+
+    Parameters
+    ----------
+    carry : ndarray of shape (window - 1, m)
+        The rows before ``values`` (zeros before a stream starts).
+    values : ndarray of shape (n, m)
+    window : int
+
+    Returns
+    -------
+    ndarray of shape (n, m)
+        ``Σ_{k=0}^{window-1} joined[t + k]`` over ``joined = [carry; values]``,
+        added in the order ``k = 0, 1, ...``: a window's sum does not depend on
+        where a stream was cut into chunks.
+    """
+    joined = np.vstack([carry, values])
+    n = values.shape[0]
+    total = joined[0:n].copy()
+    for k in range(1, window):
+        total += joined[k : k + n]
+    return total
