@@ -281,6 +281,7 @@ class Watcher:
         if getattr(args, "checkpoint_seconds", None) is None:  # live: 1 s, else 5 s
             args.checkpoint_seconds = 1.0 if "://" in args.input else 5.0
         self.rows_since_commit = 0
+        self.rows_apart = 0  # rows with missing values scored outside the monitor
         self.last_commit = _time.monotonic()
         self.n_events = 0
         self.n_bad = 0
@@ -720,6 +721,7 @@ class Watcher:
                 result, times, {**extra, **(quality or {})}, scored=result.scored
             )
         self.rows_since_commit += X.shape[0]
+        self.rows_apart += X.shape[0]
 
     def _insert_quality(self, db: sqlite3.Connection) -> None:
         """Inside :meth:`_commit`'s transaction: data-quality events and state."""
@@ -932,7 +934,13 @@ class Watcher:
         still_open = self.monitor.open_event
         _log(
             f"{'stopped' if self.stop_requested else 'end of input'} after "
-            f"{self.monitor.n_rows} scored row(s); {self.n_events} event(s) and "
+            f"{self.monitor.n_rows} scored row(s)"
+            + (
+                f" (+{self.rows_apart} with missing values, scored apart)"
+                if self.rows_apart
+                else ""
+            )
+            + f"; {self.n_events} event(s) and "
             f"{self.n_bad} bad row(s) recorded this run"
             + (
                 f"; an event is open since row {still_open['start']}"
