@@ -556,25 +556,19 @@ def _model_data(
     detector: Any, metadata: dict, table: Any, ignore_extra: bool
 ) -> pd.DataFrame:
     """The model's variables of one partition (as ``faultwatch monitor`` takes
-    them): excluded columns left out, missing ones refused, extra ones refused
-    unless ``ignore_extra``."""
-    expected = list(detector.variables_)
-    excluded = set(metadata.get("excluded_columns", []))
-    columns = [c for c in table.data.columns if c not in excluded]
-    optional = set(getattr(detector, "optional_variables_", ()))
-    missing = [c for c in expected if c not in columns and c not in optional]
-    if missing:
-        raise DataError(
-            f"{table.source}: variable(s) {missing} of the model are missing from the "
-            f"data (its columns: {columns})."
-        )
-    extra = [c for c in columns if c not in expected]
-    if extra and not ignore_extra:
-        raise DataError(
-            f"{table.source}: column(s) {extra} are not in the model. Remove them, or "
-            "pass --ignore-extra (or --exclude) to leave them out."
-        )
-    return table.data[[c for c in expected if c in columns]]
+    them, :func:`faultwatch.io.model_columns`): excluded columns left out, missing
+    ones refused, extra ones refused unless ``ignore_extra``."""
+    from .io import model_columns
+
+    present, _ = model_columns(
+        list(table.data.columns),
+        list(detector.variables_),
+        left_out=set(metadata.get("excluded_columns", [])),
+        optional=set(getattr(detector, "optional_variables_", ())),
+        ignore_extra=ignore_extra,
+        source=table.source,
+    )
+    return table.data[present]
 
 
 def _read_partition(path: str, options: _ReadOptions) -> Any:

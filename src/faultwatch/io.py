@@ -1887,3 +1887,41 @@ def publish_dir(temporary: Path, output: Path) -> None:
     if output.exists():
         shutil.rmtree(output)
     os.replace(temporary, output)
+
+
+def model_columns(
+    columns: Sequence[str],
+    expected: Sequence[str],
+    *,
+    left_out: set[str] | frozenset[str] = frozenset(),
+    optional: set[str] | frozenset[str] = frozenset(),
+    ignore_extra: bool = False,
+    source: str = "the data",
+) -> tuple[list[str], list[str]]:
+    """Match a table's columns to a model's variables, as ``monitor`` does.
+
+    Columns in ``left_out`` (excluded or constant at ``fit``) are ignored; a
+    variable of the model that is missing is refused unless ``optional``; a
+    column the model does not know is refused unless ``ignore_extra``.
+
+    Returns
+    -------
+    present : list of str
+        The model's variables found, in the model's order.
+    extra : list of str
+        The columns not in the model (left out of ``present``).
+    """
+    kept = [c for c in columns if c not in left_out]
+    missing = [c for c in expected if c not in kept and c not in optional]
+    if missing:
+        raise DataError(
+            f"{source}: variable(s) {missing} of the model are missing from the "
+            f"data (its columns: {kept})."
+        )
+    extra = [c for c in kept if c not in expected]
+    if extra and not ignore_extra:
+        raise DataError(
+            f"{source}: column(s) {extra} are not in the model. Remove them, or "
+            "pass --ignore-extra (or --exclude) to leave them out."
+        )
+    return [c for c in expected if c in kept], extra

@@ -371,7 +371,7 @@ def _prepare_monitor_data(
 ) -> pd.DataFrame:
     """The model's variables of a table; columns the model left out at ``fit``
     (excluded, constant, labels) are ignored, each named in ``notes``."""
-    from ..io import LABEL_COLUMN_CANDIDATES
+    from ..io import LABEL_COLUMN_CANDIDATES, model_columns
 
     expected = list(saved.monitor.feature_names_in_)
     reading = saved.reading or {}
@@ -382,20 +382,14 @@ def _prepare_monitor_data(
     constant = set(metadata.get("dropped_constant", [])) | set(
         reading.get("dropped_constant", [])
     )
-    columns = [c for c in table.data.columns if c not in excluded | constant]
-    optional = set(saved.monitor.optional_variables_)
-    missing = [c for c in expected if c not in columns and c not in optional]
-    if missing:
-        raise DataError(
-            f"{table.source}: variable(s) {missing} of the model are missing from the "
-            f"data (its columns: {columns})."
-        )
-    extra = [c for c in columns if c not in expected]
-    if extra and not ignore_extra:
-        raise DataError(
-            f"{table.source}: column(s) {extra} are not in the model. Remove them, or "
-            "pass --ignore-extra (or --exclude) to leave them out."
-        )
+    present_vars, extra = model_columns(
+        list(table.data.columns),
+        expected,
+        left_out=excluded | constant,
+        optional=set(saved.monitor.optional_variables_),
+        ignore_extra=ignore_extra,
+        source=table.source,
+    )
     if notes is not None:
         present = list(table.data.columns)
         if table.report is not None:
@@ -423,7 +417,7 @@ def _prepare_monitor_data(
             notes.append(f"constant at fit: {', '.join(flat)}")
         if extra:
             notes.append(f"not in the model (--ignore-extra): {', '.join(extra)}")
-    data = table.data[[c for c in expected if c in columns]]
+    data = table.data[present_vars]
     if saved.denoiser is not None:
         if data.isna().to_numpy().any():
             raise DataError(
