@@ -23,7 +23,6 @@ import pytest
 pytest.importorskip("distributed")
 
 import cloudpickle
-from distributed import Client, LocalCluster
 
 from faultwatch import PCAMonitor
 from faultwatch import dask as fd
@@ -38,23 +37,6 @@ from faultwatch.exceptions import DataError, FaultwatchError
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 NAMES = ["v0", "v1", "v2", "v3", "v4"]
-
-
-@pytest.fixture(scope="module")
-def client():
-    cluster = LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        # None would still serve HTTP on the default port 8787 (a UserWarning,
-        # an error under pytest, when another cluster holds it): a free port
-        dashboard_address=":0",
-        host="127.0.0.1",
-        silence_logs=40,
-    )
-    with Client(cluster) as c:
-        yield c
-    cluster.close()
 
 
 def _series(n: int, rng: np.random.Generator) -> np.ndarray:

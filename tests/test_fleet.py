@@ -18,7 +18,6 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from distributed import Client, LocalCluster
 
 from faultwatch import PCAMonitor
 from faultwatch.cli import main
@@ -27,23 +26,6 @@ from faultwatch.fleet import find_assets, fit_fleet, monitor_fleet
 
 VARIABLES = ["a", "b", "c", "d"]
 N_ASSETS = 50
-
-
-@pytest.fixture(scope="module")
-def client():
-    cluster = LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        # None would still serve HTTP on the default port 8787 (a UserWarning,
-        # an error under pytest, when another cluster holds it): a free port
-        dashboard_address=":0",
-        host="127.0.0.1",
-        silence_logs=40,
-    )
-    with Client(cluster) as c:
-        yield c
-    cluster.close()
 
 
 def _asset(rng: np.random.Generator, n: int) -> pd.DataFrame:
