@@ -42,7 +42,6 @@ import json
 import os
 import re
 import shutil
-import uuid
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -300,14 +299,10 @@ def _tree_reduce(items: list[Any], merge: Any) -> Any:
 # ---------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class _ReadOptions:
-    time_column: str | None = "auto"
-    exclude: tuple[str, ...] = ()
-    nan_policy: str = "error"
-    non_numeric: str = "error"
-    sep: str | None = None
-    batch_rows: int = 32768
+def _read_options(**values: Any) -> Any:
+    from .io import ReadOptions
+
+    return ReadOptions(**values)
 
 
 def partition_moments(
@@ -315,7 +310,7 @@ def partition_moments(
     kind: str,
     past: int,
     future: int,
-    options: _ReadOptions | None = None,
+    options: Any = None,
 ) -> RunMoments:
     """The :class:`~faultwatch.moments.RunMoments` of one partition file.
 
@@ -327,14 +322,14 @@ def partition_moments(
     path : str
     kind, past, future
         From :func:`faultwatch.moments.moments_plan`.
-    options : _ReadOptions, optional
+    options : faultwatch.io.ReadOptions, optional
         Time column, excluded columns, NaN policy, separator, batch rows.
 
     Returns
     -------
     RunMoments
     """
-    options = _ReadOptions() if options is None else options
+    options = _read_options() if options is None else options
     accumulator: RunMomentsAccumulator | None = None
     for names, values in iter_table_batches(
         path,
@@ -399,7 +394,7 @@ def fit_partitions(
     """
     kind, past, future = moments_plan(detector)
     parts = _as_partitions(source)
-    options = _ReadOptions(
+    options = _read_options(
         time_column=time_column,
         exclude=tuple(exclude),
         nan_policy=nan_policy,
@@ -414,7 +409,7 @@ def fit_partitions(
 
 
 def _labelled_moments(
-    path: str, kind: str, past: int, future: int, options: _ReadOptions
+    path: str, kind: str, past: int, future: int, options: Any
 ) -> tuple[RunMoments, str]:
     return partition_moments(path, kind, past, future, options), path
 
@@ -571,25 +566,14 @@ def _model_data(
     return table.data[present]
 
 
-def _read_partition(path: str, options: _ReadOptions) -> Any:
-    from .io import read_table
-
-    return read_table(
-        path,
-        time_column=options.time_column,
-        exclude=options.exclude,
-        non_numeric=options.non_numeric,
-        nan_policy=options.nan_policy,
-        sep=options.sep,
-    )
+def _read_partition(path: str, options: Any) -> Any:
+    return options.read(path)
 
 
 def _write_atomic(frame: pd.DataFrame, path: Path) -> None:
-    """Write a Parquet file under a temporary name, then rename it: a task that
-    is re-run after its worker died overwrites a whole file, never half of one."""
-    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
-    frame.to_parquet(temporary, index=False)
-    os.replace(temporary, path)
+    from .io import write_atomic
+
+    write_atomic(path, lambda temporary: frame.to_parquet(temporary, index=False))
 
 
 def _outcome(result: Any, time: Any) -> _PartOutcome:
@@ -632,7 +616,7 @@ def _score_chained(
     metadata: dict,
     state: Any,
     target: str,
-    options: _ReadOptions,
+    options: Any,
     ignore_extra: bool,
 ) -> tuple[Any, _PartOutcome]:
     """Score one partition continuing ``state``; write it; return the new state."""
@@ -648,7 +632,7 @@ def _pca_statistics(
     detector: Any,
     metadata: dict,
     scratch: str,
-    options: _ReadOptions,
+    options: Any,
     ignore_extra: bool,
     tail: int,
 ) -> tuple[int, np.ndarray, np.ndarray]:
@@ -856,7 +840,7 @@ def score_partitions(
     )
     metadata = saved.metadata or {}
     parts = _as_partitions(source)
-    options = _ReadOptions(
+    options = _read_options(
         time_column=time_column,
         exclude=tuple(exclude),
         nan_policy=nan_policy,
@@ -938,7 +922,7 @@ def _score_sequential(
     detector: Any,
     metadata: dict,
     targets: list[str],
-    options: _ReadOptions,
+    options: Any,
     ignore_extra: bool,
     client: Any,
 ) -> list[_PartOutcome]:
@@ -961,7 +945,7 @@ def _score_pca(
     metadata: dict,
     temporary: Path,
     targets: list[str],
-    options: _ReadOptions,
+    options: Any,
     ignore_extra: bool,
     client: Any,
 ) -> list[_PartOutcome]:
@@ -988,7 +972,7 @@ def _score_pca(
     return list(_compute(*phase2, client=client))
 
 
-def _time_name(part: Partition, options: _ReadOptions) -> str | None:
+def _time_name(part: Partition, options: Any) -> str | None:
     from .moments import table_columns
 
     time_name, _ = table_columns(

@@ -54,15 +54,6 @@ INDEX = "index.json"
 ENGINES = ("dask", "local")
 
 
-@dataclass(frozen=True)
-class _Options:
-    time_column: str | None = "auto"
-    exclude: tuple[str, ...] = ()
-    nan_policy: str = "error"
-    non_numeric: str = "error"
-    sep: str | None = None
-
-
 def _safe_name(asset: str) -> str:
     """A file name for an asset id (other characters become ``_``)."""
     name = re.sub(r"[^A-Za-z0-9._-]", "_", asset)
@@ -184,20 +175,8 @@ def find_assets(
     return assets
 
 
-def _read_asset(paths: list[str], options: _Options) -> list[Any]:
-    from .io import read_table
-
-    return [
-        read_table(
-            path,
-            time_column=options.time_column,
-            exclude=options.exclude,
-            non_numeric=options.non_numeric,
-            nan_policy=options.nan_policy,
-            sep=options.sep,
-        )
-        for path in paths
-    ]
+def _read_asset(paths: list[str], options: Any) -> list[Any]:
+    return [options.read(path) for path in paths]
 
 
 def _limits(data: Any) -> dict[str, float]:
@@ -218,9 +197,9 @@ def _limits(data: Any) -> dict[str, float]:
 
 
 def _write_json_atomic(path: Path, writer: Callable[[Path], None]) -> None:
-    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
-    writer(temporary)
-    os.replace(temporary, path)
+    from .io import write_atomic
+
+    write_atomic(path, writer)
 
 
 def _fit_asset(
@@ -229,7 +208,7 @@ def _fit_asset(
     method: str,
     params: dict[str, Any],
     target: str,
-    options: _Options,
+    options: Any,
 ) -> dict[str, Any]:
     """Fit one asset's model and write it; an index row (failures recorded)."""
     from ._base import detector_for_method
@@ -341,10 +320,10 @@ def fit_fleet(
     detector_for_method(method)  # an unknown name stops before any work
     params = dict(params or {})
     output = Path(output)
-    from .io import publish_dir, staging_dir
+    from .io import ReadOptions, publish_dir, staging_dir
 
     temporary = staging_dir(output, INDEX)
-    options = _Options(time_column, tuple(exclude), nan_policy, non_numeric, sep)
+    options = ReadOptions(time_column, tuple(exclude), nan_policy, non_numeric, sep)
     try:
         assets = find_assets(
             source,
@@ -471,7 +450,7 @@ def _score_asset(
     paths: list[str],
     model_path: str,
     target: str,
-    options: _Options,
+    options: Any,
     scoring: dict[str, Any],
 ) -> dict[str, Any]:
     """Score one asset with its model; write its rows; summary and events."""
@@ -606,10 +585,10 @@ def monitor_fleet(
     models = Path(models)
     known = _model_index(models)
     output = Path(output)
-    from .io import publish_dir, staging_dir
+    from .io import ReadOptions, publish_dir, staging_dir
 
     temporary = staging_dir(output, "summary.json")
-    options = _Options(time_column, tuple(exclude), nan_policy, non_numeric, sep)
+    options = ReadOptions(time_column, tuple(exclude), nan_policy, non_numeric, sep)
     scoring = {
         "threshold": threshold,
         "window": window,

@@ -1925,3 +1925,39 @@ def model_columns(
             "pass --ignore-extra (or --exclude) to leave them out."
         )
     return [c for c in expected if c in kept], extra
+
+
+@dataclass(frozen=True)
+class ReadOptions:
+    """How each file of a partitioned data set or a fleet is read: the table
+    options of ``fit``/``monitor`` (see :func:`read_table`), plus the batch size of
+    the out-of-core moments."""
+
+    time_column: str | None = "auto"
+    exclude: tuple[str, ...] = ()
+    nan_policy: str = "error"
+    non_numeric: str = "error"
+    sep: str | None = None
+    batch_rows: int = 32768
+
+    def read(self, path: Any) -> Any:
+        """:func:`read_table` of ``path`` with these options."""
+        return read_table(
+            path,
+            time_column=self.time_column,
+            exclude=self.exclude,
+            non_numeric=self.non_numeric,
+            nan_policy=self.nan_policy,
+            sep=self.sep,
+        )
+
+
+def write_atomic(path: Path, writer: Any) -> None:
+    """``writer(temporary)`` then rename to ``path``: a task re-run after its
+    worker died replaces a whole file, never half of one."""
+    import os
+    import uuid
+
+    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
+    writer(temporary)
+    os.replace(temporary, path)
