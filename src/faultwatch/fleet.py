@@ -20,19 +20,33 @@ Both run one task per asset on Dask (``engine="dask"``, on ``client``) or in a
 plain loop in this process (``engine="local"``). Output directories appear
 only when complete (written under a temporary name, then renamed).
 
+- :class:`FleetWatcher` (``faultwatch fleet watch``) follows live rows of a
+  whole fleet (a growing CSV, standard input, or a directory of arriving CSV
+  files), routes each row to its asset's model, keeps one online state per
+  asset and writes the events, with their asset, into the SQLite file that
+  ``faultwatch serve`` shows; checkpointed per asset, so it resumes after a
+  restart. Unknown and silent assets are reported, not fatal.
+
 May import: NumPy, pandas and the faultwatch library below the CLI (``io``,
-``alarms``, ``_base``); dask only inside the functions, for ``engine="dask"``.
+``alarms``, ``_base``, ``streaming``, ``watch``'s line input, ``wavelets``);
+dask only inside the functions, for ``engine="dask"``.
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import re
 import shutil
+import sqlite3
+import sys
+import time as _time
 import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +57,8 @@ from .exceptions import DataError, FaultwatchError
 
 __all__ = [
     "FleetReport",
+    "FleetWatchReport",
+    "FleetWatcher",
     "find_assets",
     "fit_fleet",
     "monitor_fleet",
@@ -687,3 +703,981 @@ def _ranked(summary: pd.DataFrame) -> pd.DataFrame:
     ranked = summary.iloc[order].reset_index(drop=True)
     ranked.insert(0, "rank", np.arange(1, len(ranked) + 1))
     return ranked
+
+
+# ---------------------------------------------------------------------------
+# watching: the live rows of a fleet
+# ---------------------------------------------------------------------------
+
+#: ``format`` of the fleet watcher's checkpoint (``watch_state.monitor_state``).
+WATCH_FORMAT = "faultwatch-fleet-watch"
+
+_FLEET_SCHEMA = """
+CREATE TABLE IF NOT EXISTS fleet_assets (
+    asset TEXT PRIMARY KEY,
+    model TEXT NOT NULL,
+    detector TEXT NOT NULL,
+    rows INTEGER NOT NULL,
+    alarm_rows INTEGER NOT NULL,
+    events INTEGER NOT NULL,
+    first_alarm_row INTEGER,
+    first_alarm_time TEXT,
+    first_alarm_stamp REAL,
+    peak REAL,
+    last_time TEXT,
+    last_seen REAL,
+    state TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS fleet_unknown (
+    asset TEXT PRIMARY KEY,
+    rows INTEGER NOT NULL,
+    first_line INTEGER NOT NULL,
+    reason TEXT NOT NULL
+);
+"""
+
+#: File types a watched directory is read for.
+_WATCH_SUFFIXES = (".csv", ".txt")
+
+
+def _natural(text: str) -> list[Any]:
+    """Sort key: ``part-2`` before ``part-10``."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text)]
+
+
+@dataclass(frozen=True)
+class FleetWatchReport:
+    """What :meth:`FleetWatcher.run` saw (over every run on the alarms file).
+
+    Attributes
+    ----------
+    summary : DataFrame
+        The assets that sent rows, ranked by first alarm as
+        :func:`monitor_fleet` ranks them (``first_alarm_time`` as read), with a
+        ``status`` (``ok`` or ``silent``).
+    unknown : dict of str to int
+        Assets whose rows could not be scored (no model, or a model that cannot
+        run on a stream), and how many rows each sent.
+    silent : list of str
+        Assets with a model that went silent and are still silent.
+    missing : list of str
+        Assets with a model that have not sent a row.
+    rows_scored : int
+        Rows scored, all assets together.
+    events : int
+        Events written in this run (fault and data-quality).
+    bad_rows : int
+        Bad rows recorded in this run.
+    stopped : bool
+        True when asked to stop (signal), False at the end of the input.
+    """
+
+    summary: pd.DataFrame
+    unknown: dict[str, int]
+    silent: list[str]
+    missing: list[str]
+    rows_scored: int
+    events: int
+    bad_rows: int
+    stopped: bool
+
+
+class _AssetStream:
+    """One asset's model and online state (detector, alarm hysteresis, open
+    event) plus the counters of the fleet summary."""
+
+    def __init__(self, asset: str, model_path: str, settings: dict[str, Any]) -> None:
+        from .io import load_model
+        from .streaming import OnlineMonitor
+        from .wavelets import CausalWaveletDenoiser
+
+        saved = load_model(model_path)
+        if saved.denoiser is not None and not isinstance(
+            saved.denoiser, CausalWaveletDenoiser
+        ):
+            raise DataError(
+                "its model de-noises with the offline WaveletDenoiser, which cannot "
+                "run on a stream (fit with --denoise causal)"
+            )
+        self.asset = asset
+        self.model_path = model_path
+        self.detector = saved.monitor.kind
+        self.train_rows = (saved.metadata or {}).get("train_rows")
+        self.names = [str(v) for v in saved.monitor.variables_]
+        self.monitor = OnlineMonitor(
+            saved.monitor,
+            denoiser=saved.denoiser,
+            contributions=True,
+            **settings,
+        )
+        self.last_time: Any = None  # io.TimeMark of the last good row
+        self.alarm_rows = 0
+        self.events = 0
+        self.first_alarm_row: int | None = None
+        self.first_alarm_time: str | None = None
+        self.first_alarm_stamp: float | None = None
+        self.peak: float | None = None
+
+    def state(self) -> dict[str, Any]:
+        """The JSON-able state (``fleet_assets.state``)."""
+        return {
+            "monitor": self.monitor.state_dict(),
+            "last_time": None if self.last_time is None else list(self.last_time),
+        }
+
+    def load(self, row: sqlite3.Row) -> None:
+        """Continue from a stored ``fleet_assets`` row."""
+        from .io import TimeMark
+
+        state = json.loads(row["state"])
+        try:
+            self.monitor.load_state_dict(state["monitor"])
+        except DataError as exc:
+            raise DataError(
+                f"asset {self.asset!r}: {exc} Start over with --reset."
+            ) from None
+        last = state.get("last_time")
+        self.last_time = None if last is None else TimeMark(float(last[0]), last[1])
+        self.alarm_rows = int(row["alarm_rows"])
+        self.events = int(row["events"])
+        self.first_alarm_row = row["first_alarm_row"]
+        self.first_alarm_time = row["first_alarm_time"]
+        self.first_alarm_stamp = row["first_alarm_stamp"]
+        self.peak = row["peak"]
+
+
+class FleetWatcher:
+    """Watch the rows of a fleet as they arrive; one online state per asset.
+
+    The input is what ``faultwatch watch`` reads (a CSV file, growing with
+    ``follow``, or standard input ``-``; read by :func:`faultwatch.watch.
+    open_lines`) or a directory into which CSV files arrive (read in natural
+    name order, each to its end; with ``follow`` the newest is followed until
+    a later one appears). Every row names its asset in the ``by`` column and is
+    scored by that asset's model (from :func:`fit_fleet`) through the asset's
+    own :class:`~faultwatch.streaming.OnlineMonitor`, so each asset's alarms
+    and events equal :func:`monitor_fleet`'s on the same rows, however the
+    rows of the assets interleave and however they are batched.
+
+    The SQLite file (``alarms``) is the one ``faultwatch watch`` writes and
+    ``faultwatch serve`` reads: ``events`` (each with its ``asset``; start and
+    end count the rows of that asset), ``bad_rows``, ``watch_state`` (rows
+    scored, the input position) and ``watch_info`` (a fleet card), plus
+    ``fleet_assets`` (per asset: the summary counters and its online state)
+    and ``fleet_unknown`` (assets without a usable model: rows counted). All of
+    it is committed in one transaction per checkpoint, so a restart with the
+    same arguments resumes every asset where the last commit left it.
+
+    Rows of an asset without a model are counted, with one warning line per
+    new asset, and not scored. An asset with a model goes **silent** when the
+    stream's time (the largest time read, or the line number without a time
+    column) moves more than ``silent_after`` past its last row: one warning
+    line, and when its rows come back a ``data-quality`` event
+    (``statistic = 'silent'``, ``peak`` the length of the silence).
+
+    Parameters
+    ----------
+    models : str or Path
+        Model directory written by :func:`fit_fleet`.
+    source : str or Path
+        A CSV file, ``-`` (standard input) or a directory of CSV files.
+    alarms : str or Path
+        The SQLite file to write (created if needed).
+    by : str, default "asset"
+        The column that names each row's asset.
+    follow : bool, default False
+        Keep waiting for new rows (and new files) at the end of the input.
+    checkpoint : str or Path, optional
+        Also write the checkpoint here as JSON after each commit.
+    threshold, window, adaptive_confidence, alarm_rule : optional
+        Scoring-time parameters of every asset's detector (as
+        :func:`monitor_fleet`).
+    on_delay, off_delay : int, default 0
+        Alarm delays (:class:`~faultwatch.streaming.OnlineMonitor`).
+    top : int, default 3
+        Variables to blame stored with each event.
+    time_column : str or None, default "auto"
+        The time column (``"auto"``: ``time``, ``timestamp``, ``datetime`` or
+        ``date``; None: no time column).
+    sep : str, optional
+        CSV separator (sniffed from each header by default).
+    decimal : str, default "."
+        Decimal mark.
+    silent_after : float, optional
+        See above; in the time column's units (seconds for date-times), or
+        lines without a time column. Default 60 with a time column, 10 000
+        lines without.
+    batch_rows : int, default 10000
+        Most lines read and scored per batch (a batch is what has arrived, up
+        to this; a larger one costs no latency).
+    checkpoint_every : int, default 10000
+        Commit after this many rows ...
+    checkpoint_seconds : float, default 5.0
+        ... or this many seconds.
+    poll : float, default 0.2
+        Seconds between looks at an input that has not grown.
+    reset : bool, default False
+        Forget the checkpoint and everything stored; start over.
+    log : callable, optional
+        Where the warning lines go (default: standard error).
+    """
+
+    def __init__(
+        self,
+        models: str | Path,
+        source: str | Path,
+        alarms: str | Path,
+        *,
+        by: str = "asset",
+        follow: bool = False,
+        checkpoint: str | Path | None = None,
+        threshold: str | None = None,
+        window: int | None = None,
+        adaptive_confidence: float | None = None,
+        alarm_rule: str | None = None,
+        on_delay: int = 0,
+        off_delay: int = 0,
+        top: int = 3,
+        time_column: str | None = "auto",
+        sep: str | None = None,
+        decimal: str | None = None,
+        silent_after: float | None = None,
+        batch_rows: int = 10000,
+        checkpoint_every: int = 10000,
+        checkpoint_seconds: float = 5.0,
+        poll: float = 0.2,
+        reset: bool = False,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        if by == "file":
+            raise DataError(
+                "fleet watch needs a column naming each row's asset (--by COLUMN)."
+            )
+        self.models = Path(models)
+        self.known = _model_index(self.models)
+        self.source_path = str(source)
+        self.directory = self.source_path != "-" and Path(self.source_path).is_dir()
+        self.by = by
+        self.follow = bool(follow)
+        self.checkpoint_path = None if checkpoint is None else Path(checkpoint)
+        self.settings = {
+            "threshold": threshold,
+            "window": window,
+            "adaptive_confidence": adaptive_confidence,
+            "alarm_rule": alarm_rule,
+            "on_delay": int(on_delay),
+            "off_delay": int(off_delay),
+            "top": int(top),
+        }
+        self.time_column = time_column
+        self.sep_option = sep
+        self.decimal = decimal or "."
+        self.silent_option = silent_after
+        self.batch_rows = max(1, int(batch_rows))
+        self.checkpoint_every = max(1, int(checkpoint_every))
+        self.checkpoint_seconds = float(checkpoint_seconds)
+        self.poll = float(poll)
+        self.reset = bool(reset)
+        self._log = log or (
+            lambda m: print(f"faultwatch fleet watch: {m}", file=sys.stderr, flush=True)
+        )
+        self.stop_requested = False
+        self.streams: dict[str, _AssetStream] = {}
+        self.unknown: dict[str, list[Any]] = {}  # asset -> [rows, first line, reason]
+        self.last_seen: dict[str, float] = {}  # asset -> stamp (or line) of last row
+        self.last_label: dict[str, str | None] = {}
+        self.silent: dict[str, float] = {}  # asset -> last seen when it went silent
+        self.stream_start: float | None = None
+        self.now: float | None = None
+        self.pending_events: list[dict[str, Any]] = []
+        self.pending_bad: list[tuple[int, str, str]] = []
+        self.dirty: set[str] = set()
+        self.dirty_unknown: set[str] = set()
+        self.n_events = 0
+        self.n_bad = 0
+        self.alarms = str(alarms)
+
+    def _connect(self) -> sqlite3.Connection:
+        """The alarms file, with watch's tables, ``events.kind`` and
+        ``events.asset`` (added to an older file) and the fleet tables."""
+        from .watch import _SCHEMA
+
+        db = sqlite3.connect(self.alarms, isolation_level=None)
+        db.row_factory = sqlite3.Row
+        db.execute("PRAGMA journal_mode=WAL")
+        db.execute("PRAGMA synchronous=FULL")
+        db.executescript(_SCHEMA)
+        db.executescript(_FLEET_SCHEMA)
+        columns = {row[1] for row in db.execute("PRAGMA table_info(events)")}
+        if "kind" not in columns:
+            db.execute(
+                "ALTER TABLE events ADD COLUMN kind TEXT NOT NULL DEFAULT 'fault'"
+            )
+        if "asset" not in columns:
+            db.execute("ALTER TABLE events ADD COLUMN asset TEXT")
+        return db
+
+    # -- checkpoint ------------------------------------------------------------------
+
+    def _resume(self) -> dict[str, Any] | None:
+        """Load the stored state; None for a fresh start."""
+        if self.reset:
+            self.db.execute("BEGIN IMMEDIATE")
+            for table in (
+                "events",
+                "bad_rows",
+                "watch_state",
+                "samples",
+                "fleet_assets",
+                "fleet_unknown",
+            ):
+                self.db.execute(f"DELETE FROM {table}")
+            self.db.execute("COMMIT")
+        row = self.db.execute(
+            "SELECT rows_scored, lines_consumed, input_offset, last_time, "
+            "monitor_state FROM watch_state WHERE id = 1"
+        ).fetchone()
+        if row is None:
+            return None
+        try:
+            position = json.loads(row["monitor_state"])
+        except ValueError:
+            position = None
+        if not isinstance(position, dict) or position.get("format") != WATCH_FORMAT:
+            raise DataError(
+                "the alarms file holds the checkpoint of 'faultwatch watch' (one "
+                "model), not of a fleet; give another --alarms file, or --reset."
+            )
+        if position.get("models") != str(self.models) or position.get("by") != self.by:
+            raise DataError(
+                f"the alarms file was written for models {position.get('models')!r} "
+                f"by {position.get('by')!r}; give the same, another --alarms file, "
+                "or --reset."
+            )
+        for stored in self.db.execute("SELECT * FROM fleet_assets"):
+            asset = stored["asset"]
+            if asset not in self.known:
+                raise DataError(
+                    f"asset {asset!r} of the checkpoint has no model in "
+                    f"{self.models} any more; start over with --reset."
+                )
+            stream = _AssetStream(asset, self.known[asset], self._monitor_settings())
+            stream.load(stored)
+            self.streams[asset] = stream
+            if stored["last_seen"] is not None:
+                self.last_seen[asset] = float(stored["last_seen"])
+                self.last_label[asset] = stored["last_time"]
+        for stored in self.db.execute("SELECT * FROM fleet_unknown"):
+            self.unknown[stored["asset"]] = [
+                int(stored["rows"]),
+                int(stored["first_line"]),
+                stored["reason"],
+            ]
+        self.silent = {str(k): float(v) for k, v in position["silent"].items()}
+        self.stream_start = position.get("stream_start")
+        self.now = position.get("now")
+        return {
+            "rows_scored": int(row["rows_scored"]),
+            "lines_consumed": int(row["lines_consumed"]),
+            "input_offset": int(row["input_offset"]),
+            "file": position.get("file"),
+        }
+
+    def _monitor_settings(self) -> dict[str, Any]:
+        return {k: v for k, v in self.settings.items() if v is not None}
+
+    def _open_event(self) -> dict[str, Any] | None:
+        """The earliest-starting open event of any asset (for the dashboard)."""
+        found = None
+        for asset, stream in self.streams.items():
+            event = stream.monitor._open
+            if event is not None and (found is None or event["start"] < found["start"]):
+                found = {**event, "asset": asset}
+        return found
+
+    def rows_scored(self) -> int:
+        """Rows scored so far, all assets together."""
+        return sum(s.monitor.n_rows for s in self.streams.values())
+
+    def _commit(self) -> None:
+        """Events, bad rows, the changed assets' states and the input position,
+        in one transaction."""
+        db = self.db
+        position = {
+            "format": WATCH_FORMAT,
+            "version": 1,
+            "models": str(self.models),
+            "by": self.by,
+            "input": self.source_path,
+            "file": self.file_name,
+            "stream_start": self.stream_start,
+            "now": self.now,
+            "silent": self.silent,
+            "assets": len(self.streams),
+            "open_event": self._open_event(),
+        }
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            if self.card is not None:
+                card = {**self.card, "started_at": datetime.now().isoformat()}
+                db.execute(
+                    "INSERT OR REPLACE INTO watch_info (key, value) VALUES (?, ?)",
+                    ("model_card", json.dumps(card, default=str)),
+                )
+                self.card = None
+            db.executemany(
+                'INSERT INTO events (start, "end", start_time, end_time, statistic, '
+                "peak, peak_row, n_rows, blame, top_variables, kind, asset) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [
+                    (
+                        e["start"],
+                        e["end"],
+                        None if e["start_time"] is None else str(e["start_time"]),
+                        None if e["end_time"] is None else str(e["end_time"]),
+                        e["statistic"],
+                        e["peak"],
+                        e.get("peak_row"),
+                        e["n_rows"],
+                        e.get("blame"),
+                        json.dumps(e.get("top") or []),
+                        e.get("kind", "fault"),
+                        e["asset"],
+                    )
+                    for e in self.pending_events
+                ],
+            )
+            db.executemany(
+                "INSERT INTO bad_rows (line, reason, text) VALUES (?, ?, ?)",
+                self.pending_bad,
+            )
+            for asset in sorted(self.dirty):
+                s = self.streams[asset]
+                db.execute(
+                    "INSERT OR REPLACE INTO fleet_assets (asset, model, detector, "
+                    "rows, alarm_rows, events, first_alarm_row, first_alarm_time, "
+                    "first_alarm_stamp, peak, last_time, last_seen, state) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        asset,
+                        s.model_path,
+                        s.detector,
+                        s.monitor.n_rows,
+                        s.alarm_rows,
+                        s.events,
+                        s.first_alarm_row,
+                        s.first_alarm_time,
+                        s.first_alarm_stamp,
+                        s.peak,
+                        self.last_label.get(asset),
+                        self.last_seen.get(asset),
+                        json.dumps(s.state(), allow_nan=False),
+                    ),
+                )
+            for asset in sorted(self.dirty_unknown):
+                rows, first_line, reason = self.unknown[asset]
+                db.execute(
+                    "INSERT OR REPLACE INTO fleet_unknown (asset, rows, first_line, "
+                    "reason) VALUES (?, ?, ?, ?)",
+                    (asset, rows, first_line, reason),
+                )
+            db.execute(
+                "INSERT OR REPLACE INTO watch_state (id, rows_scored, lines_consumed, "
+                "input_offset, out_offset, last_time, monitor_state, updated_at) "
+                "VALUES (1, ?, ?, ?, 0, ?, ?, ?)",
+                (
+                    self.rows_scored(),
+                    self.lines_consumed,
+                    self.input_offset,
+                    self.now,
+                    json.dumps(position, allow_nan=False, default=str),
+                    datetime.now().isoformat(timespec="seconds"),
+                ),
+            )
+            db.execute("COMMIT")
+        except BaseException:
+            db.execute("ROLLBACK")
+            raise
+        self.n_events += len(self.pending_events)
+        self.n_bad += len(self.pending_bad)
+        self.pending_events = []
+        self.pending_bad = []
+        self.dirty = set()
+        self.dirty_unknown = set()
+        self.rows_since_commit = 0
+        self.last_commit = _time.monotonic()
+        if self.checkpoint_path is not None:
+            self._write_checkpoint(position)
+
+    def _write_checkpoint(self, position: dict[str, Any]) -> None:
+        from .io import write_atomic
+
+        document = {
+            **position,
+            "rows_scored": self.rows_scored(),
+            "lines_consumed": self.lines_consumed,
+            "input_offset": self.input_offset,
+            "assets": {a: s.state() for a, s in self.streams.items()},
+            "unknown": {a: v[0] for a, v in self.unknown.items()},
+        }
+
+        def write(path: Path) -> None:
+            with open(path, "w") as handle:
+                json.dump(document, handle, allow_nan=False, default=str)
+                handle.flush()
+                os.fsync(handle.fileno())
+
+        write_atomic(self.checkpoint_path, write)
+
+    # -- input ------------------------------------------------------------------------
+
+    def _files(self) -> list[Path]:
+        """The CSV files of the watched directory, in natural name order."""
+        return sorted(
+            (
+                f
+                for f in Path(self.source_path).iterdir()
+                if f.is_file()
+                and f.suffix.lower() in _WATCH_SUFFIXES
+                and not f.name.startswith(("_", "."))
+            ),
+            key=lambda f: _natural(f.name),
+        )
+
+    def _later_file(self) -> Path | None:
+        """The first file after the current one (directory input)."""
+        current = _natural(self.file_name) if self.file_name else None
+        for path in self._files():
+            if current is None or _natural(path.name) > current:
+                return path
+        return None
+
+    def _open(self, path: str, resume: dict[str, Any] | None) -> Any:
+        """Open a file (or stdin) with watch's reader; resolve its header."""
+        from .watch import open_lines
+
+        follow = self.follow or self.directory
+        source, header, self.input_name = open_lines(
+            path,
+            follow=follow,
+            poll=self.poll,
+            resume=resume,
+            stopped=lambda: self.stop_requested,
+            on_header=lambda line: self._set_columns(line, path),
+        )
+        self.input_offset = len(header)
+        self.lines_consumed = 0
+        if resume is not None:
+            self.input_offset = resume["input_offset"]
+            self.lines_consumed = resume["lines_consumed"]
+        return source
+
+    def _set_columns(self, header_line: bytes, name: str) -> None:
+        from .io import resolve_columns, sniff_separator
+
+        header = header_line.decode("utf-8", errors="replace")
+        header = header.strip("\r\n").lstrip("\ufeff")
+        self.sep = self.sep_option or sniff_separator([header])
+        self.columns = [
+            c.strip() for c in next(csv.reader([header], delimiter=self.sep))
+        ]
+        if self.by not in self.columns:
+            raise DataError(
+                f"{name}: no column {self.by!r} naming the asset of each row (its "
+                f"columns: {self.columns}); pass --by COLUMN."
+            )
+        resolved = resolve_columns(
+            self.columns,
+            time_column=self.time_column,
+            exclude=[self.by],
+            source=name,
+        )
+        self.time_name = resolved.time_name
+        self.by_index = self.columns.index(self.by)
+        self.n_fields = len(self.columns)
+        self.column_set = set(self.columns)
+        self.usable: dict[str, bool] = {}
+        if self.silent_option is not None:
+            self.silent_after = float(self.silent_option)
+        else:
+            self.silent_after = 60.0 if self.time_name is not None else 10_000.0
+
+    def _close_source(self) -> None:
+        if self.source is not None and self.source.regular:
+            os.close(self.source.fd)
+        self.source = None
+
+    def _first_source(self, resume: dict[str, Any] | None) -> Any:
+        """The input to read first: the file, or the directory's current file."""
+        if not self.directory:
+            return self._open(self.source_path, resume)
+        self.file_name = None if resume is None else resume.get("file")
+        if self.file_name is not None:
+            path = Path(self.source_path) / self.file_name
+            if not path.exists():
+                raise DataError(
+                    f"{path}, the file the checkpoint stopped in, is gone; start "
+                    "over with --reset."
+                )
+            self._log(f"resuming in {path} at line {resume['lines_consumed'] + 1}")
+            return self._open(str(path), resume)
+        return self._next_file()
+
+    def _next_file(self) -> Any:
+        """Open the next file of the directory, waiting for one if following."""
+        while not self.stop_requested:
+            path = self._later_file()
+            if path is not None:
+                self.file_name = path.name
+                return self._open(str(path), None)
+            if not self.follow:
+                if self.file_name is None:
+                    raise DataError(
+                        f"{self.source_path}: no .csv files to read (pass --follow "
+                        "to wait for them)."
+                    )
+                return None
+            _time.sleep(self.poll)
+        return None
+
+    # -- rows -------------------------------------------------------------------------
+
+    def _stream(self, asset: str, line: int) -> _AssetStream | None:
+        """The asset's stream, created on its first row; None (counted) when it
+        has no usable model."""
+        stream = self.streams.get(asset)
+        if stream is None:
+            if asset in self.unknown:
+                self._count_unknown(asset)
+                return None
+            if asset not in self.known:
+                self._unknown(asset, line, f"no model in {self.models}")
+                return None
+            try:
+                stream = _AssetStream(
+                    asset, self.known[asset], self._monitor_settings()
+                )
+            except FaultwatchError as exc:
+                self._unknown(asset, line, str(exc).splitlines()[0])
+                return None
+            self.streams[asset] = stream
+        usable = self.usable.get(asset)
+        if usable is None:
+            lacking = [n for n in stream.names if n not in self.column_set]
+            usable = self.usable[asset] = not lacking
+            if lacking:
+                self._log(
+                    f"{self.input_name}: asset {asset!r}: its model's variable(s) "
+                    f"{lacking} are not in the header; its rows are not scored"
+                )
+        if not usable:
+            self._unknown(asset, line, "variables missing from the header", log=False)
+            return None
+        return stream
+
+    def _unknown(self, asset: str, line: int, reason: str, log: bool = True) -> None:
+        if asset not in self.unknown:
+            self.unknown[asset] = [0, line, reason]
+            if log:
+                self._log(
+                    f"{self.input_name}: line {line}: asset {asset!r}: {reason}; its "
+                    "rows are counted, not scored"
+                )
+        self._count_unknown(asset)
+
+    def _count_unknown(self, asset: str) -> None:
+        self.unknown[asset][0] += 1
+        self.dirty_unknown.add(asset)
+
+    def _bad(self, line: int, reason: str, text: str) -> None:
+        self._log(f"{self.input_name}: line {line}: bad row ({reason}): {text[:200]}")
+        self.pending_bad.append((line, reason, text))
+
+    def _score_lines(self, lines: list[bytes], first_line: int) -> None:
+        """Parse a batch of lines, split it by asset, score each asset's rows."""
+        from .io import check_block, comma_decimals
+
+        groups: dict[str, list[int]] = {}
+        texts: list[str] = []
+        numbers: list[int] = []
+        for k, raw in enumerate(lines):
+            text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
+            if not text.strip():
+                continue
+            fields = next(csv.reader([text], delimiter=self.sep))
+            if len(fields) != self.n_fields:
+                self._bad(
+                    first_line + k,
+                    f"{len(fields)} fields, expected {self.n_fields}",
+                    text,
+                )
+                continue
+            asset = fields[self.by_index].strip()
+            if not asset:
+                self._bad(first_line + k, f"no {self.by}", text)
+                continue
+            if self._stream(asset, first_line + k) is None:
+                continue
+            groups.setdefault(asset, []).append(len(texts))
+            texts.append(text)
+            numbers.append(first_line + k)
+        if not texts:
+            return
+        needed = {n for asset in groups for n in self.streams[asset].names}
+        usecols = [c for c in self.columns if c in needed or c == self.time_name]
+        frame = pd.read_csv(
+            io.StringIO("\n".join(texts)),
+            sep=self.sep,
+            header=None,
+            names=self.columns,
+            usecols=usecols,
+            dtype=None if self.time_name is None else {self.time_name: str},
+            skip_blank_lines=False,
+            decimal=self.decimal,
+        )
+        if self.decimal == ",":
+            frame = comma_decimals(frame, skip=[self.time_name])
+        tokens = None
+        if self.time_name is not None:
+            tokens = frame[self.time_name].str.strip()
+            numeric = pd.to_numeric(tokens, errors="coerce")
+            # numbers throughout: read once for the batch as check_block reads
+            # them, so that each asset's check takes its fast path
+            frame[self.time_name] = numeric if numeric.notna().all() else tokens
+        order = [r for rows in groups.values() for r in rows]
+        frame = frame.take(order)  # asset after asset: each one a slice
+        labels = None if tokens is None else tokens.to_numpy(dtype=object)[order]
+        start = 0
+        for asset, rows in groups.items():
+            stream = self.streams[asset]
+            stop = start + len(rows)
+            part = frame.iloc[start:stop]
+            check = check_block(
+                part,
+                stream.names,
+                time_name=self.time_name,
+                source=self.input_name,
+                last_time=stream.last_time,
+            )
+            for row, problem in check.row_problems().items():
+                self._bad(numbers[rows[row]], check.reason(problem), texts[rows[row]])
+            good = ~check.bad
+            if check.last_time is not None:
+                stream.last_time = check.last_time
+            if good.any():
+                times = None if labels is None else labels[start:stop][good].tolist()
+                if check.stamps is not None:
+                    stamps = check.stamps[good]
+                else:
+                    stamps = np.asarray([numbers[r] for r in rows], float)[good]
+                self._score(stream, check.values[good], times, stamps)
+            start = stop
+
+    def _score(
+        self,
+        stream: _AssetStream,
+        X: np.ndarray,
+        times: list[str] | None,
+        stamps: np.ndarray,
+    ) -> None:
+        """One asset's good rows through its online monitor; summary counters."""
+        asset = stream.asset
+        if self.stream_start is None:
+            self.stream_start = float(stamps[0])
+        self._silences(stream, times, stamps)
+        online = stream.monitor.update(X, time=times)
+        alarm = np.asarray(online.alarm, dtype=bool)
+        if alarm.any():
+            if stream.first_alarm_row is None:
+                k = int(np.argmax(alarm))
+                stream.first_alarm_row = online.first_row + k
+                stream.first_alarm_time = None if times is None else str(times[k])
+                stream.first_alarm_stamp = None if times is None else float(stamps[k])
+            stream.alarm_rows += int(alarm.sum())
+        severity = np.asarray(online.result.severity, dtype=float)
+        if severity.size:
+            top = float(np.max(severity))
+            stream.peak = top if stream.peak is None else max(stream.peak, top)
+        for event in online.closed_events:
+            self.pending_events.append({**event, "asset": asset})
+            stream.events += 1
+        self.last_seen[asset] = float(stamps[-1])
+        self.last_label[asset] = None if times is None else str(times[-1])
+        latest = float(stamps.max())
+        self.now = latest if self.now is None else max(self.now, latest)
+        self.dirty.add(asset)
+        self.rows_since_commit += X.shape[0]
+
+    def _silences(
+        self, stream: _AssetStream, times: list[str] | None, stamps: np.ndarray
+    ) -> None:
+        """Data-quality events for the silences these rows end: a step of more
+        than ``silent_after`` from the asset's previous row (the stream's start
+        for its first row, or where it was reported silent). Found in the
+        data, so the same whatever the batching."""
+        asset = stream.asset
+        flagged = self.silent.pop(asset, None)
+        previous = self.last_seen.get(asset, self.stream_start)
+        previous = previous if flagged is None else flagged
+        steps = np.diff(np.concatenate([[previous], stamps]))
+        ends = np.flatnonzero(steps > self.silent_after).tolist()
+        if flagged is not None and ends[:1] != [0]:
+            ends.insert(0, 0)
+        for k in ends:
+            if k == 0:
+                before = self.last_label.get(asset)
+            else:
+                before = None if times is None else times[k - 1]
+            gap = float(steps[k])
+            self._log(
+                f"asset {asset!r}: rows again after {gap:g} (silent since "
+                f"{before or 'the start'})"
+            )
+            self.pending_events.append(
+                {
+                    "start": stream.monitor.n_rows + k,
+                    "end": stream.monitor.n_rows + k,
+                    "start_time": before,
+                    "end_time": None if times is None else times[k],
+                    "statistic": "silent",
+                    "peak": gap,
+                    "n_rows": 0,
+                    "kind": "data-quality",
+                    "asset": asset,
+                }
+            )
+
+    def _check_silence(self) -> None:
+        """Assets with a model whose last row is more than ``silent_after`` old."""
+        if self.now is None or self.stream_start is None:
+            return
+        cut = self.now - self.silent_after
+        if cut <= self.stream_start:
+            return
+        for asset in self.known:
+            if asset in self.silent:
+                continue
+            seen = self.last_seen.get(asset, self.stream_start)
+            if seen < cut:
+                self.silent[asset] = seen
+                label = self.last_label.get(asset)
+                self._log(
+                    f"asset {asset!r} is silent: "
+                    + (f"no row since {label}" if label else "no row yet")
+                    + f", the stream is at {self.now:g}"
+                )
+
+    # -- main loop --------------------------------------------------------------------
+
+    def run(self) -> FleetWatchReport:
+        """Read, score and commit until the input ends or a stop is asked.
+
+        Returns
+        -------
+        FleetWatchReport
+        """
+        self.file_name: str | None = None
+        self.source: Any = None
+        self.input_offset = 0
+        self.lines_consumed = 0
+        self.rows_since_commit = 0
+        self.last_commit = _time.monotonic()
+        self.db = self._connect()
+        try:
+            resume = self._resume()
+            if resume is not None:
+                self._log(
+                    f"resuming after {resume['rows_scored']} scored row(s) of "
+                    f"{len(self.streams)} asset(s)"
+                )
+            self.card = {
+                "model": str(self.models),
+                "kind": "fleet",
+                "summary": f"{len(self.known)} asset model(s) by {self.by!r}",
+                "variables": [],
+                "metadata": {"by": self.by, "assets": sorted(self.known)},
+                "input": self.source_path,
+            }
+            try:
+                self.source = self._first_source(resume)
+            except KeyboardInterrupt:
+                self.source = None
+            if resume is None:
+                self._commit()  # the starting point
+            while self.source is not None and not self.stop_requested:
+                lines = self.source.read(self.batch_rows)
+                if not lines:
+                    if self.source.closed:
+                        if not self.directory:
+                            break
+                        self._close_source()
+                        self._commit()  # the file is done
+                        try:
+                            self.source = self._next_file()
+                        except KeyboardInterrupt:
+                            self.source = None
+                        continue
+                    if self.directory and (
+                        not self.follow or self._later_file() is not None
+                    ):
+                        self.source.follow = False  # drain it, then the next file
+                        continue
+                    if self.rows_since_commit and (
+                        _time.monotonic() - self.last_commit >= self.checkpoint_seconds
+                    ):
+                        self._commit()
+                    if self.source.regular:
+                        _time.sleep(self.poll)
+                    continue
+                first_line = self.lines_consumed + 2  # 1-based, after the header
+                self._score_lines(lines, first_line)
+                self.lines_consumed += len(lines)
+                self.input_offset += sum(len(line) for line in lines)
+                if self.time_name is None and self.stream_start is not None:
+                    self.now = float(first_line + len(lines) - 1)
+                self._check_silence()
+                if (
+                    self.rows_since_commit >= self.checkpoint_every
+                    or len(self.pending_bad) >= self.checkpoint_every
+                    or _time.monotonic() - self.last_commit >= self.checkpoint_seconds
+                ):
+                    self._commit()
+            self._commit()
+        finally:
+            self._close_source()
+            self.db.close()
+        return self.report()
+
+    def report(self) -> FleetWatchReport:
+        """The fleet summary (:class:`FleetWatchReport`) of what was seen."""
+        rows = []
+        for asset, s in self.streams.items():
+            n = s.monitor.n_rows
+            rows.append(
+                {
+                    "asset": asset,
+                    "rows": n,
+                    "alarm_rows": s.alarm_rows,
+                    "alarm_share": s.alarm_rows / n if n else 0.0,
+                    "events": s.events + (s.monitor._open is not None),
+                    "first_alarm_row": s.first_alarm_row,
+                    "first_alarm_time": s.first_alarm_stamp,
+                    "peak": s.peak,
+                }
+            )
+        summary = _ranked(pd.DataFrame(rows))
+        labels = {a: s.first_alarm_time for a, s in self.streams.items()}
+        summary["first_alarm_time"] = [labels[a] for a in summary["asset"]]
+        summary["status"] = [
+            "silent" if a in self.silent else "ok" for a in summary["asset"]
+        ]
+        return FleetWatchReport(
+            summary=summary,
+            unknown={a: int(v[0]) for a, v in sorted(self.unknown.items())},
+            silent=sorted(a for a in self.silent if a in self.known),
+            missing=sorted(a for a in self.known if a not in self.streams),
+            rows_scored=self.rows_scored(),
+            events=self.n_events,
+            bad_rows=self.n_bad,
+            stopped=self.stop_requested,
+        )

@@ -26,7 +26,9 @@ This module holds the library-level logic (:class:`Watcher`, the line source, th
 SQLite schema); the ``watch`` command's parser and handler are in
 :mod:`faultwatch.cli.watch`, and its error output is the CLI's single handler.
 ``add_parser``, ``run_watch`` and ``main`` are still reachable here for one
-release (deprecated location).
+release (deprecated location). :func:`open_lines` and :func:`read_header` (a
+file or standard input, its header, the position on resume) are the input of
+``faultwatch fleet watch`` too (:class:`faultwatch.fleet.FleetWatcher`).
 
 Rows are read and checked as every table is (:func:`faultwatch.io.check_block`);
 a bad row (wrong field count, non-numeric, missing or infinite value, a time that
@@ -59,7 +61,7 @@ import select
 import sqlite3
 import sys
 import time as _time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -79,7 +81,7 @@ from .io import (
 if TYPE_CHECKING:
     import argparse
 
-__all__ = ["Watcher"]
+__all__ = ["Watcher", "open_lines", "read_header"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS events (
@@ -197,6 +199,136 @@ class _LineSource:
                 lines.append(self.buffer)
                 self.buffer = b""
         return lines
+
+
+def read_header(
+    source: Any, name: str, stopped: Callable[[], bool] | None = None
+) -> bytes:
+    """The header line of a line source, waiting for it to arrive.
+
+    Parameters
+    ----------
+    source : _LineSource or a live source
+        Anything with ``read(n)``, ``closed`` and ``poll``.
+    name : str
+        The input's name, for the message.
+    stopped : callable, optional
+        Returns True when the caller was asked to stop (raises KeyboardInterrupt).
+
+    Returns
+    -------
+    bytes
+        The header line, with its newline.
+
+    Raises
+    ------
+    DataError
+        The input ended without a line.
+    """
+    while True:
+        lines = source.read(1)
+        if lines:
+            return lines[0]
+        if source.closed:
+            raise DataError(f"{name}: no header line (empty input).")
+        if stopped is not None and stopped():
+            raise KeyboardInterrupt
+        _time.sleep(source.poll)
+
+
+def open_lines(
+    path: str,
+    *,
+    follow: bool,
+    poll: float,
+    resume: dict[str, Any] | None = None,
+    stopped: Callable[[], bool] | None = None,
+    on_header: Callable[[bytes], None] | None = None,
+) -> tuple[_LineSource, bytes, str]:
+    """Open a CSV file or standard input (``-``) as ``watch`` reads it.
+
+    The header line is read first; with ``resume`` (a checkpoint's
+    ``input_offset`` and ``lines_consumed``) a file is then positioned at the
+    recorded byte offset (refused if the file is now shorter) and standard
+    input skips the recorded number of lines.
+
+    Parameters
+    ----------
+    path : str
+        A file, or ``-`` for standard input.
+    follow : bool
+        Keep waiting at the end of a regular file (``tail -f``).
+    poll : float
+        Seconds between looks at a file or pipe with no new data.
+    resume : dict, optional
+        ``input_offset`` (bytes from the file's start) and ``lines_consumed``
+        (data lines after the header).
+    stopped : callable, optional
+        See :func:`read_header`.
+    on_header : callable, optional
+        Called with the header line before the input is positioned (to check
+        the columns first).
+
+    Returns
+    -------
+    source : _LineSource
+        Positioned after the header, or at the resumed position.
+    header : bytes
+        The header line.
+    name : str
+        The input's name for messages (``<stdin>`` or ``path``).
+
+    Raises
+    ------
+    DataError
+        An empty input, or one shorter than the checkpoint says.
+    """
+    if path == "-":
+        fd = sys.stdin.fileno()
+        regular = False
+        name = "<stdin>"
+    else:
+        fd = os.open(path, os.O_RDONLY)
+        regular = True
+        name = path
+    source = _LineSource(fd, regular=regular, follow=follow, poll=poll)
+    try:
+        header = read_header(source, name, stopped)
+        if on_header is not None:
+            on_header(header)
+        if resume is not None:
+            _position(source, path, resume)
+    except BaseException:
+        if regular:
+            os.close(fd)
+        raise
+    return source, header, name
+
+
+def _position(source: _LineSource, path: str, resume: dict[str, Any]) -> None:
+    """Seek a file to the checkpointed offset, or skip stdin's consumed lines."""
+    if source.regular:
+        size = os.fstat(source.fd).st_size
+        if size < resume["input_offset"]:
+            raise DataError(
+                f"{path} is shorter ({size} bytes) than the checkpointed "
+                f"position ({resume['input_offset']}); was it truncated or "
+                "replaced? Start over with --reset."
+            )
+        os.lseek(source.fd, resume["input_offset"], os.SEEK_SET)
+        source.buffer = b""
+        return
+    skip = resume["lines_consumed"]
+    while skip > 0:
+        lines = source.read(min(skip, 65536))
+        if not lines:
+            if source.closed:
+                raise DataError(
+                    "standard input ended before the checkpointed position "
+                    f"({resume['lines_consumed']} lines); feed the same data."
+                )
+            continue
+        skip -= len(lines)
 
 
 class Watcher:
@@ -395,58 +527,27 @@ class Watcher:
         args = self.args
         if "://" in args.input:
             return self._open_live_input(resume)
-        if args.input == "-":
-            fd = sys.stdin.fileno()
-            regular = False
-            self.input_name = "<stdin>"
-        else:
-            fd = os.open(args.input, os.O_RDONLY)
-            regular = True
-            self.input_name = args.input
-        source = _LineSource(fd, regular=regular, follow=args.follow, poll=args.poll)
-        header_line = self._read_header(source)
+        self.input_name = "<stdin>" if args.input == "-" else args.input
+        source, header_line, _ = open_lines(
+            args.input,
+            follow=args.follow,
+            poll=args.poll,
+            resume=resume,
+            stopped=lambda: self.stop_requested,
+            on_header=lambda line: self._set_columns(
+                line.decode("utf-8", errors="replace")
+            ),
+        )
         self.header_bytes = len(header_line)
-        self._set_columns(header_line.decode("utf-8", errors="replace"))
         self.input_offset = self.header_bytes
         self.lines_consumed = 0
         if resume is not None:
-            if regular:
-                size = os.fstat(fd).st_size
-                if size < resume["input_offset"]:
-                    raise DataError(
-                        f"{args.input} is shorter ({size} bytes) than the checkpointed "
-                        f"position ({resume['input_offset']}); was it truncated or "
-                        "replaced? Start over with --reset."
-                    )
-                os.lseek(fd, resume["input_offset"], os.SEEK_SET)
-                source.buffer = b""
-            else:
-                skip = resume["lines_consumed"]
-                while skip > 0:
-                    lines = source.read(min(skip, 65536))
-                    if not lines:
-                        if source.closed:
-                            raise DataError(
-                                "standard input ended before the checkpointed position "
-                                f"({resume['lines_consumed']} lines); feed the "
-                                "same data."
-                            )
-                        continue
-                    skip -= len(lines)
             self.input_offset = resume["input_offset"]
             self.lines_consumed = resume["lines_consumed"]
         return source
 
     def _read_header(self, source: _LineSource) -> bytes:
-        while True:
-            lines = source.read(1)
-            if lines:
-                return lines[0]
-            if source.closed:
-                raise DataError(f"{self.input_name}: no header line (empty input).")
-            if self.stop_requested:
-                raise KeyboardInterrupt
-            _time.sleep(source.poll)
+        return read_header(source, self.input_name, lambda: self.stop_requested)
 
     def _set_columns(self, header: str) -> None:
         """Resolve the header's columns (:func:`faultwatch.io.resolve_columns`)."""

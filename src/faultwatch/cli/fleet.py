@@ -1,8 +1,9 @@
-"""``faultwatch fleet fit`` and ``faultwatch fleet monitor``: one model per asset.
+"""``faultwatch fleet fit``, ``fleet monitor`` and ``fleet watch``: one model per asset.
 
 Holds the parsers and handlers; the work is :mod:`faultwatch.fleet`
 (on Dask through :mod:`faultwatch.dask`'s client, or in one process with
-``--engine local``).
+``--engine local``; ``fleet watch`` runs a :class:`faultwatch.fleet.FleetWatcher`
+in this process, stopped by SIGINT/SIGTERM after the current batch).
 
 May import: the standard library, :mod:`faultwatch.exceptions` and the other
 ``faultwatch.cli`` modules at module level; the library (``fleet``, ``dask``,
@@ -13,11 +14,18 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import signal
 from collections.abc import Iterator
 from typing import Any
 
 from ..exceptions import DataError
-from ._common import _add_table_options, _parse_components, _split_names
+from ._common import (
+    _add_sep_option,
+    _add_table_options,
+    _parse_components,
+    _parse_gap,
+    _split_names,
+)
 
 __all__ = ["add_parser"]
 
@@ -120,6 +128,78 @@ def _cmd_fleet_monitor(args: argparse.Namespace) -> int:
     return 1 if report.failed else 0
 
 
+def _cmd_fleet_watch(args: argparse.Namespace) -> int:
+    from ..fleet import FleetWatcher
+
+    watcher = FleetWatcher(
+        args.models,
+        args.input,
+        args.alarms,
+        by=args.by,
+        follow=args.follow,
+        checkpoint=args.checkpoint,
+        threshold=args.threshold,
+        window=args.window,
+        alarm_rule=args.statistic,
+        on_delay=args.on_delay,
+        off_delay=args.off_delay,
+        top=args.top,
+        time_column=None if args.time_column == "none" else args.time_column,
+        sep=args.sep,
+        decimal=args.decimal,
+        silent_after=args.silent_after,
+        batch_rows=args.batch_rows,
+        checkpoint_every=args.checkpoint_every,
+        checkpoint_seconds=args.checkpoint_seconds,
+        poll=args.poll,
+        reset=args.reset,
+    )
+
+    def _stop(signum: int, frame: Any) -> None:
+        watcher.stop_requested = True
+
+    previous = {
+        sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        report = watcher.run()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    summary = report.summary
+    alarmed = summary[summary["alarm_rows"] > 0] if len(summary) else summary
+    print(
+        f"{'stopped' if report.stopped else 'end of input'}: "
+        f"{report.rows_scored} row(s) of {len(summary)} asset(s) scored; "
+        f"{len(alarmed)} with alarms; {report.events} event(s) and "
+        f"{report.bad_rows} bad row(s) recorded this run in {args.alarms}"
+    )
+    for row in alarmed.head(10).itertuples():
+        when = row.first_alarm_time
+        when = row.first_alarm_row if when is None or when != when else when
+        print(
+            f"  {row.rank}. {row.asset}: first alarm at {when}, "
+            f"{100 * row.alarm_share:.2f} % of {row.rows} rows, {row.events} event(s)"
+        )
+    if report.unknown:
+        counts = [f"{a} ({n} rows)" for a, n in report.unknown.items()]
+        print(
+            f"  not scored (no usable model), {len(counts)} asset(s): {_some(counts)}"
+        )
+    if report.silent:
+        print(f"  silent: {len(report.silent)} asset(s): {_some(report.silent)}")
+    if report.missing:
+        print(
+            f"  no rows yet from {len(report.missing)} asset(s): "
+            f"{_some(report.missing)}"
+        )
+    if args.summary:
+        from ..io import write_table
+
+        write_table(summary, args.summary)
+    return 0
+
+
 def _some(names: list[str], limit: int = 8) -> str:
     shown = ", ".join(names[:limit])
     return shown + (f", ... ({len(names) - limit} more)" if len(names) > limit else "")
@@ -153,7 +233,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 
 
 def add_parser(commands: Any) -> None:
-    """Add ``fleet fit`` and ``fleet monitor`` to the ``faultwatch`` command.
+    """Add ``fleet fit``, ``fleet monitor`` and ``fleet watch`` to ``faultwatch``.
 
     Parameters
     ----------
@@ -162,9 +242,9 @@ def add_parser(commands: Any) -> None:
     """
     fleet = commands.add_parser(
         "fleet",
-        help="one model per asset: fit and monitor fleets",
+        help="one model per asset: fit, monitor and watch fleets",
         description="Fit and score one model per asset (pumps, motors, ...), in "
-        "parallel on Dask (docs/scale-out.md).",
+        "parallel on Dask, or watch their live rows (docs/scale-out.md).",
     )
     sub = fleet.add_subparsers(dest="fleet_command", metavar="COMMAND", required=True)
     fit = sub.add_parser(
@@ -219,6 +299,99 @@ def add_parser(commands: Any) -> None:
     )
     _add_common(monitor)
     monitor.set_defaults(handler=_cmd_fleet_monitor)
+    _add_watch(sub)
+
+
+def _add_watch(sub: Any) -> None:
+    watch = sub.add_parser(
+        "watch",
+        help="score the live rows of a fleet, each asset with its own model",
+        description="Follow a CSV (or standard input, or a directory of arriving "
+        "CSV files) whose rows name their asset; score each asset with its own "
+        "model and online state; events (with the asset) go to the SQLite file "
+        "'faultwatch serve' shows. Restart with the same arguments to resume.",
+    )
+    watch.add_argument("models", help="model directory from 'faultwatch fleet fit'")
+    watch.add_argument(
+        "input",
+        help="CSV file with a header line, - for standard input, or a "
+        "directory of CSV files (read in natural name order)",
+    )
+    watch.add_argument(
+        "--by", default="asset", help="column naming each row's asset (default asset)"
+    )
+    watch.add_argument(
+        "--alarms", required=True, help="SQLite file for events and the checkpoint"
+    )
+    watch.add_argument(
+        "--follow",
+        action="store_true",
+        help="keep waiting for new rows (and files); stop with Ctrl-C or SIGTERM",
+    )
+    watch.add_argument("--checkpoint", help="also write the checkpoint as JSON here")
+    watch.add_argument(
+        "--summary", help="write the ranked asset summary here at the end (.csv)"
+    )
+    watch.add_argument(
+        "--threshold",
+        choices=("fixed", "adaptive", "combined", "vsa"),
+        default=None,
+        help="PCA: threshold (default: each model's)",
+    )
+    watch.add_argument("--window", type=int, default=None, help="PCA: window")
+    watch.add_argument("--statistic", default=None, help="alarm rule")
+    watch.add_argument("--on-delay", type=int, default=0, help="alarm on-delay")
+    watch.add_argument("--off-delay", type=int, default=0, help="alarm off-delay")
+    watch.add_argument(
+        "--top", type=int, default=3, help="variables to blame stored per event"
+    )
+    watch.add_argument(
+        "--time-column",
+        default="auto",
+        help="time column; 'auto' takes 'time', 'timestamp' or 'datetime'; 'none'",
+    )
+    _add_sep_option(watch)
+    watch.add_argument(
+        "--decimal", choices=(".", ","), default=None, help="decimal mark (default .)"
+    )
+    watch.add_argument(
+        "--silent-after",
+        type=_parse_gap,
+        default=None,
+        help="an asset is silent when the stream's time is this far past its last "
+        "row (a number in the time column's units, or 15min, 2h; lines without a "
+        "time column); default 60, or 10000 lines",
+    )
+    watch.add_argument(
+        "--batch-rows",
+        type=int,
+        default=10000,
+        help="most lines per batch (default 10000)",
+    )
+    watch.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=10000,
+        help="commit every N rows (default 10000)",
+    )
+    watch.add_argument(
+        "--checkpoint-seconds",
+        type=float,
+        default=5.0,
+        help="... or every S seconds (default 5)",
+    )
+    watch.add_argument(
+        "--poll",
+        type=float,
+        default=0.2,
+        help="seconds between looks at an input that has not grown",
+    )
+    watch.add_argument(
+        "--reset",
+        action="store_true",
+        help="forget the checkpoint and the stored events; start over",
+    )
+    watch.set_defaults(handler=_cmd_fleet_watch)
 
 
 def _parse_param_lazy(text: str) -> tuple[str, Any]:
