@@ -345,3 +345,167 @@ def test_watch_scores_a_kalman_record_with_missing_values_like_the_batch(
     assert results.loc[2500:2502, "alarm"].isna().all()  # nothing measured
     expected = model.evaluate(data, missing="score")
     np.testing.assert_allclose(results["t2"], expected.t2, rtol=1e-9)
+
+
+def _heteroscedastic_plant(seed: int, n_steps: int = 80):
+    """A first-order plant whose model error is slow and large where u > 4 only
+    (a region the identified model describes poorly), white elsewhere."""
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(seed)
+    u = np.repeat(rng.uniform(1.0, 5.0, n_steps), 150)
+    pole = np.exp(-1 / 20)
+    y = lfilter(
+        [2 * (1 - pole)],
+        [1, -pole],
+        np.concatenate([[u[0]], u[:-1]]),
+        zi=[2 * u[0] * pole],
+    )[0]
+    slow = lfilter([0.1], [1, -0.99], rng.normal(size=u.size))  # std ~0.7
+    error = np.where(u > 4.0, 0.05 * slow, 0.0)
+    return pd.DataFrame({"u": u, "y": y + error + 0.01 * rng.normal(size=u.size)})
+
+
+def test_regions_judge_innovations_by_their_own_normal_spread():
+    """The region where the model is poor gets the larger spread; elsewhere the
+    detector is then more sensitive than with one region for all."""
+    training = [_heteroscedastic_plant(seed) for seed in (1, 2, 3)]
+    regional = KalmanMonitor(inputs=["u"]).fit(training)
+    single = KalmanMonitor(inputs=["u"], region_bins=None).fit(training)
+    edges, scale = regional.region_edges_, regional.region_scale_[:, 0]
+    assert np.all(np.diff(edges) > 0) and np.all(scale >= 1.0)
+    # autoscaled command: u = 4 lies at (4 - mean) / scale
+    cut = (4.0 - regional.input_mean_[0]) / regional.input_scale_[0]
+    poor = scale[1:][edges > cut + 0.1]
+    good = scale[:-1][edges < cut - 0.1]
+    assert poor.min() > 1.5 * good.max()
+    assert single.region_edges_.size == 0 and np.all(single.region_scale_ == 1.0)
+    # a small sensor bias (4 white-noise std) where the model is good
+    test = _heteroscedastic_plant(9)
+    low = (test["u"] < 3.0).to_numpy()
+    biased = test.assign(y=test["y"] + np.where(low, 0.04, 0.0))
+    hit_regional = regional.evaluate(biased).alarm[low].mean()
+    hit_single = single.evaluate(biased).alarm[low].mean()
+    assert hit_regional > hit_single + 0.05
+    # and the fault-free record stays quiet in both
+    assert regional.evaluate(test).alarm[300:].mean() < 0.01
+    # JSON round trip keeps the regions
+    again = KalmanMonitor.from_dict(json.loads(json.dumps(regional.to_dict())))
+    np.testing.assert_array_equal(again.region_scale_, regional.region_scale_)
+    np.testing.assert_array_equal(
+        again.evaluate(biased).statistics["t2"],
+        regional.evaluate(biased).statistics["t2"],
+    )
+
+
+def _matrix_kalman(y, base, drive, poles, q, r, protect, x, P, skip):
+    """The textbook filter in matrix form (A = diag(poles), C = 1'), for reference."""
+    A, C, Q = np.diag(poles), np.ones((1, len(poles))), np.diag(q)
+    nf = len(poles)
+    x, P = np.array(x, float), np.array(P, float).reshape(nf, nf)
+    eps = np.empty(y.size)
+    for k in range(y.size):
+        e = y[k] - base[k] - (C @ x).item()
+        S = (C @ P @ C.T).item() + r
+        eps[k] = e / np.sqrt(S)
+        if not skip[k] and abs(eps[k]) <= protect:
+            K = (P @ C.T).ravel() / S
+            x = x + K * e
+            P = P - np.outer(K, C @ P)
+        x = A @ x + drive[k]
+        P = A @ P @ A.T + Q
+    return eps, x, P
+
+
+@pytest.mark.parametrize("nf", [0, 1, 2, 3])
+def test_compiled_kalman_loop_matches_the_matrix_form_and_chunks(nf):
+    from faultwatch.kalman import _kalman_loop
+
+    rng = np.random.default_rng(nf)
+    n = 3000
+    poles = list(rng.uniform(0.8, 0.99, nf))
+    q = list(rng.uniform(1e-3, 1e-2, nf))
+    y, base = rng.normal(size=n), 0.1 * rng.normal(size=n)
+    drive = 0.1 * rng.normal(size=(n, nf))
+    skip = rng.random(n) < 0.1
+    x0, P0 = list(rng.normal(size=nf)), (2.0 * np.eye(nf)).tolist()
+    eps, _, x, P = _kalman_loop(y, base, drive, poles, q, 0.5, 2.0, x0, P0, skip)
+    ref, x_ref, P_ref = _matrix_kalman(y, base, drive, poles, q, 0.5, 2.0, x0, P0, skip)
+    np.testing.assert_allclose(eps, ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.reshape(P, (nf, nf)), P_ref, rtol=1e-9, atol=1e-12)
+    cut = 1234
+    a = _kalman_loop(
+        y[:cut], base[:cut], drive[:cut], poles, q, 0.5, 2.0, x0, P0, skip[:cut]
+    )
+    b = _kalman_loop(
+        y[cut:], base[cut:], drive[cut:], poles, q, 0.5, 2.0, a[2], a[3], skip[cut:]
+    )
+    np.testing.assert_array_equal(np.concatenate([a[0], b[0]]), eps)
+
+
+def test_compiled_ekf_loop_matches_a_plain_python_reference():
+    from faultwatch.kalman import _ekf_loop
+
+    rng = np.random.default_rng(5)
+    n = 4000
+    a, b, c = 3.7e-4, -4.5e-4, 1.5e-5
+    v = rng.uniform(0.0, 5.0, n)
+    y = 5.0 + 0.1 * rng.normal(size=n)
+    y[2000:2600] += 2.0  # a jump: protection, then re-anchoring
+    anchor, skip = rng.random(n) < 0.9, rng.random(n) < 0.05
+    x, P, count = 4.0, 1.0, 0
+    ref = np.empty(n)
+    for k in range(n):  # the documented recursion, written out
+        S = P + 1e-3
+        ref[k] = w = (y[k] - x) / np.sqrt(S)
+        if skip[k]:
+            pass
+        elif abs(w) <= 4.0:
+            x, P, count = x + P / S * (y[k] - x), P - P / S * P, 0
+        elif anchor[k]:
+            count += 1
+            if count >= 3:
+                x, P, count = y[k], 1e-3, 0
+        else:
+            count = 0
+        F = 1.0 + 0.5 * b / np.sqrt(max(x, 0.5))
+        x = x + a * v[k] + b * np.sqrt(max(x, 0.0)) + c
+        P = F * F * P + 1e-6
+    eps, _, x_end, P_end, n_end = _ekf_loop(
+        y, v, (a, b, c), 0.5, 1e-6, 1e-3, 4.0, 4.0, 1.0, anchor, 3, 0, skip
+    )
+    np.testing.assert_allclose(eps, ref, rtol=1e-9, atol=1e-12)
+    assert (x_end, P_end, n_end) == pytest.approx((x, P, count), rel=1e-9)
+
+
+def test_closed_loop_test_matches_a_filtered_reference_and_chunks(tank):
+    """The running correlation of input and output changes (step 5b) against the
+    same means from scipy's lfilter over the samples where the input moves."""
+    from scipy.signal import lfilter
+
+    model = tank[0]
+    rng = np.random.default_rng(3)
+    n = 5000
+    u = np.cumsum(rng.normal(size=(n, 1)), axis=0)  # open loop: moves on its own
+    u[3000:3010] = u[2999]  # held for a moment: no evidence either way
+    y = rng.normal(size=(n, 2))
+    y[2500:, 0] -= 3.0 * (
+        u[2500:, 0] - u[2499:-1, 0]
+    )  # changes anti-correlated, as in a loop
+    closed, state = model._closed_loop(u, y, [])
+    du = np.diff(np.concatenate([[u[0, 0]], u[:, 0]]))
+    dy = np.diff(np.vstack([y[:1], y]), axis=0)
+    moving = np.flatnonzero(du != 0)
+    lam = 1.0 / 500.0
+    products = np.column_stack([du[:, None] * dy, du**2, dy**2])[moving]
+    means = lfilter([lam], [1.0, lam - 1.0], products, axis=0)
+    last = np.searchsorted(moving, np.arange(n), side="right") - 1
+    full = np.where((last >= 0)[:, None], means[np.maximum(last, 0)], 0.0)
+    corr = full[:, :2] / np.sqrt(np.maximum(full[:, 2:3] * full[:, 3:], 1e-300))
+    np.testing.assert_array_equal(closed, np.any(corr < -0.5, axis=1))
+    assert not closed[500:2500].any() and closed[-1000:].all()
+    first, mid = model._closed_loop(u[:1700], y[:1700], [])
+    second, end = model._closed_loop(u[1700:], y[1700:], mid)
+    np.testing.assert_array_equal(np.concatenate([first, second]), closed)
+    assert end == state

@@ -42,6 +42,8 @@ from cross-validated training statistics.
    afford. The update is skipped for an innovation beyond ``protect`` standard
    deviations (its covariance then grows), so a fault does not pull the state.
 4. **Statistic.** The innovations divided by their predicted standard deviation
+   and by the normal spread of their operating region (quantile bins of the plant
+   input; the spread from the cross-validated training innovations, at least 1)
    go into a MEWMA (``ewma`` = λ); ``T² = z' Σ_z⁻¹ z`` with ``Σ_z`` the covariance
    of ``z`` on the cross-validated training innovations.
 5. **Limits and alarm.** Each training fold is filtered by the model fitted
@@ -63,6 +65,9 @@ fits of ``sysidentpy`` are biased on oversampled, noisy data (a tank level moves
 1e-4 cm per sample under 0.03 cm of noise). The separable least squares here is
 exact for output error, handles several runs and takes seconds for a million rows.
 
+The per-sample recursions (the filters, the closed-loop test, the row sums that
+must not depend on the chunking) are compiled kernels (:mod:`faultwatch._kernels`).
+
 Every step of :meth:`KalmanMonitor.evaluate` is causal and carries its state
 (:class:`KalmanState`, JSON-able), so chunked scoring equals batch scoring.
 """
@@ -80,6 +85,7 @@ from scipy.linalg import solve_discrete_are
 from scipy.signal import lfilter
 
 from ._base import Detector, Result, as_runs, register_detector
+from ._kernels import kernel
 from ._validation import check_array, frame_to_array
 from .exceptions import DataError
 from .sequential import HysteresisState, hysteresis, mewma, quadratic_form
@@ -244,19 +250,153 @@ class _OutputModel:
         )
 
 
+@kernel
+def _rowdot_kernel(X: np.ndarray, columns: np.ndarray, w: np.ndarray, out: np.ndarray):
+    """``out[k] = Σ_i X[k, i] w[i]`` over ``columns``, summed in that order."""
+    for k in range(X.shape[0]):
+        acc = 0.0
+        for i in columns:
+            acc += X[k, i] * w[i]
+        out[k] = acc
+
+
 def _rowdot(X: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``X @ w`` for each row, summed over columns in a fixed order, so a row's value
-    does not depend on how many rows are computed together (chunked == batch)."""
-    out = np.zeros(X.shape[0])
-    for i in np.flatnonzero(w):
-        out += X[:, i] * w[i]
+    """``X @ w`` for each row, summed over the non-zero weights in a fixed order, so
+    a row's value does not depend on how many rows are computed together (chunked ==
+    batch; a BLAS product may block differently)."""
+    out = np.empty(X.shape[0])
+    _rowdot_kernel(
+        np.ascontiguousarray(X, dtype=np.float64),
+        np.flatnonzero(w).astype(np.int64),
+        np.ascontiguousarray(w, dtype=np.float64),
+        out,
+    )
     return out
+
+
+@kernel
+def _fir_kernel(full: np.ndarray, fir: np.ndarray, n_lags: int, out: np.ndarray):
+    """``out[k] = Σ_l Σ_i fir[l - 2, i] full[L - l + k, i]`` over lags ``l = 2..L``
+    (``L = n_lags``) whose weights are not all zero; each lag's sum first, then
+    added in lag order."""
+    n = out.shape[0]
+    m = full.shape[1]
+    for k in range(n):
+        out[k] = 0.0
+    for lag in range(2, n_lags + 1):
+        used = False
+        for i in range(m):
+            if fir[lag - 2, i] != 0.0:
+                used = True
+        if not used:
+            continue
+        for k in range(n):
+            acc = 0.0
+            row = n_lags - lag + k
+            for i in range(m):
+                if fir[lag - 2, i] != 0.0:
+                    acc += full[row, i] * fir[lag - 2, i]
+            out[k] += acc
+
+
+@kernel
+def _loop_kernel(
+    v: np.ndarray,
+    y: np.ndarray,
+    lam: float,
+    prev: np.ndarray,
+    sums: np.ndarray,
+    closed: np.ndarray,
+) -> None:
+    """Running correlation of the sample-to-sample changes of a plant input ``v``
+    and of each output (see :meth:`KalmanMonitor._closed_loop`): ``sums`` = the
+    exponentially weighted means of ``du dy_j``, ``du²`` and ``dy_j²``, updated on
+    the samples where ``v`` moves; ``closed[k]`` if some correlation is below -0.5.
+    ``prev`` (1 + p) = the previous input and outputs; both arrays are
+    overwritten with their values after the last sample."""
+    n, p = y.shape
+    keep = 1.0 - lam
+    dy = np.empty(p)
+    for k in range(n):
+        du = v[k] - prev[0]
+        prev[0] = v[k]
+        for j in range(p):
+            dy[j] = y[k, j] - prev[1 + j]
+            prev[1 + j] = y[k, j]
+        if du != 0.0:
+            for j in range(p):
+                sums[j] = lam * (du * dy[j]) + keep * sums[j]
+            sums[p] = lam * (du * du) + keep * sums[p]
+            for j in range(p):
+                sums[p + 1 + j] = lam * (dy[j] * dy[j]) + keep * sums[p + 1 + j]
+        flag = False
+        for j in range(p):
+            prod = sums[p] * sums[p + 1 + j]
+            if sums[j] / math.sqrt(prod if prod > 1e-300 else 1e-300) < -0.5:
+                flag = True
+        closed[k] = flag
 
 
 def _lowpass_regressor(phi: np.ndarray, pole: float, start: np.ndarray) -> np.ndarray:
     """x(k) with x(0) = start and x(k+1) = p x(k) + (1 - p) phi(k), for each column."""
     w, _ = lfilter([1.0 - pole], [1.0, -pole], phi, axis=0, zi=(pole * start)[None, :])
     return np.vstack([start[None, :], w[:-1]])
+
+
+@kernel
+def _kalman_kernel(
+    y: np.ndarray,
+    base: np.ndarray,
+    drive: np.ndarray,
+    poles: np.ndarray,
+    q: np.ndarray,
+    r: float,
+    level: np.ndarray,
+    x: np.ndarray,
+    P: np.ndarray,
+    eps: np.ndarray,
+    innov: np.ndarray,
+) -> None:
+    """Time-varying Kalman filter of one output's model, per sample (compiled).
+
+    The model: states ``x_i(k+1) = p_i x_i(k) + drive_i(k)``, measurement
+    ``y(k) = base(k) + Σ x_i(k) + noise`` (variance ``r``), process noise ``q_i``
+    on each state. The measurement update is done only where the whitened
+    innovation is within ``±level[k]`` (a level below 0 predicts only). ``x``
+    (nf,) and ``P`` (nf, nf) hold the predicted state before the first sample
+    and are overwritten with it after the last; ``eps`` and ``innov`` are filled.
+    """
+    n = y.shape[0]
+    nf = poles.shape[0]
+    c = np.empty(nf)
+    for k in range(n):
+        e = y[k] - base[k]
+        for i in range(nf):
+            e -= x[i]
+        S = 0.0
+        for i in range(nf):
+            acc = P[i, 0] if nf else 0.0
+            for j in range(1, nf):
+                acc += P[i, j]
+            c[i] = acc
+            S += acc
+        S += r
+        w = e / math.sqrt(S)
+        innov[k] = e
+        eps[k] = w
+        if -level[k] <= w <= level[k]:
+            for i in range(nf):
+                x[i] += c[i] / S * e
+            for i in range(nf):  # symmetric: the upper triangle, mirrored
+                for j in range(i, nf):
+                    P[i, j] -= c[i] / S * c[j]
+                    P[j, i] = P[i, j]
+        for i in range(nf):
+            x[i] = poles[i] * x[i] + drive[k, i]
+        for i in range(nf):
+            for j in range(nf):
+                P[i, j] = poles[i] * poles[j] * P[i, j]
+            P[i, i] += q[i]
 
 
 def _kalman_loop(
@@ -271,7 +411,7 @@ def _kalman_loop(
     P: list[list[float]],
     skip: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[float], list[list[float]]]:
-    """Time-varying Kalman filter of one output's model (pure Python, per sample).
+    """Time-varying Kalman filter of one output's model (see :func:`_kalman_kernel`).
 
     ``y`` (n,) measurements, ``base`` (n,) known part of the prediction, ``drive``
     (n, nf) input to each state at each sample, ``skip`` (n,) samples whose
@@ -282,87 +422,83 @@ def _kalman_loop(
     nf = len(poles)
     # per-sample protection level; a missing measurement (skip) gets -1, which no
     # innovation passes: predict only
-    pl = (
-        np.where(skip, -1.0, protect) if skip is not None else np.full(n, protect)
-    ).tolist()
+    level = np.full(n, float(protect))
+    if skip is not None:
+        level[np.asarray(skip, dtype=bool)] = -1.0
+    xa = np.array(x, dtype=np.float64).reshape(nf)
+    Pa = np.array(P, dtype=np.float64).reshape(nf, nf)
     eps = np.empty(n)
     innov = np.empty(n)
-    yl = y.tolist()
-    bl = base.tolist()
-    x = list(x)
-    P = [list(row) for row in P]
-    sqrt = math.sqrt
-    if nf == 0:
-        for k in range(n):
-            e = yl[k] - bl[k]
-            innov[k] = e
-            eps[k] = e / sqrt(r)
-        return eps, innov, x, P
-    dl = drive.tolist()
-    rng = range(nf)
-    if nf == 1:
-        p1, q1 = poles[0], q[0]
-        x1, P11 = x[0], P[0][0]
-        for k in range(n):
-            e = yl[k] - bl[k] - x1
-            S = P11 + r
-            w = e / sqrt(S)
-            innov[k] = e
-            eps[k] = w
-            if -pl[k] <= w <= pl[k]:
-                g = P11 / S
-                x1 += g * e
-                P11 -= g * P11
-            x1 = p1 * x1 + dl[k][0]
-            P11 = p1 * p1 * P11 + q1
-        return eps, innov, [x1], [[P11]]
-    if nf == 2:
-        p1, p2 = poles
-        q1, q2 = q
-        x1, x2 = x
-        P11, P12, P22 = P[0][0], P[0][1], P[1][1]
-        for k in range(n):
-            e = yl[k] - bl[k] - x1 - x2
-            c1 = P11 + P12
-            c2 = P12 + P22
-            S = c1 + c2 + r
-            w = e / sqrt(S)
-            innov[k] = e
-            eps[k] = w
-            if -pl[k] <= w <= pl[k]:
-                g1 = c1 / S
-                g2 = c2 / S
-                x1 += g1 * e
-                x2 += g2 * e
-                P11 -= g1 * c1
-                P12 -= g1 * c2
-                P22 -= g2 * c2
-            dk = dl[k]
-            x1 = p1 * x1 + dk[0]
-            x2 = p2 * x2 + dk[1]
-            P11 = p1 * p1 * P11 + q1
-            P12 = p1 * p2 * P12
-            P22 = p2 * p2 * P22 + q2
-        return eps, innov, [x1, x2], [[P11, P12], [P12, P22]]
-    for k in range(n):  # general order
-        pred = bl[k] + sum(x)
-        e = yl[k] - pred
-        c = [sum(P[i]) for i in rng]
-        S = sum(c) + r
-        w = e / sqrt(S)
+    _kalman_kernel(
+        np.ascontiguousarray(y, dtype=np.float64),
+        np.ascontiguousarray(base, dtype=np.float64),
+        np.ascontiguousarray(np.reshape(drive, (n, nf)), dtype=np.float64),
+        np.asarray(poles, dtype=np.float64).reshape(nf),
+        np.asarray(q, dtype=np.float64).reshape(nf),
+        float(r),
+        level,
+        xa,
+        Pa,
+        eps,
+        innov,
+    )
+    return eps, innov, xa.tolist(), Pa.tolist()
+
+
+@kernel
+def _ekf_kernel(
+    y: np.ndarray,
+    v: np.ndarray,
+    a: float,
+    b: float,
+    c: float,
+    floor: float,
+    q: float,
+    r: float,
+    protect: float,
+    anchor: np.ndarray,
+    skip: np.ndarray,
+    need: int,
+    state: np.ndarray,
+    eps: np.ndarray,
+    innov: np.ndarray,
+) -> None:
+    """Extended Kalman filter of a physics-shaped output, per sample (compiled).
+
+    ``state`` = (x, P, count) before the first sample, overwritten after the last
+    (see :func:`_ekf_loop`)."""
+    n = y.shape[0]
+    x = state[0]
+    P = state[1]
+    count = int(state[2])
+    for k in range(n):
+        e = y[k] - x
+        S = P + r
+        w = e / math.sqrt(S)
         innov[k] = e
         eps[k] = w
-        if -pl[k] <= w <= pl[k]:
-            g = [ci / S for ci in c]
-            x = [x[i] + g[i] * e for i in rng]
-            P = [[P[i][j] - g[i] * c[j] for j in rng] for i in rng]
-        dk = dl[k]
-        x = [poles[i] * x[i] + dk[i] for i in rng]
-        P = [
-            [poles[i] * poles[j] * P[i][j] + (q[i] if i == j else 0.0) for j in rng]
-            for i in rng
-        ]
-    return eps, innov, x, P
+        if skip[k]:
+            pass
+        elif -protect <= w <= protect:
+            g = P / S
+            x += g * e
+            P -= g * P
+            count = 0
+        elif anchor[k]:
+            count += 1
+            if count >= need:
+                x = y[k]
+                P = r
+                count = 0
+        else:
+            count = 0
+        root = math.sqrt(x if x > floor else floor)
+        F = 1.0 + 0.5 * b / root
+        x = x + a * v[k] + b * (math.sqrt(x) if x > 0.0 else 0.0) + c
+        P = F * F * P + q
+    state[0] = x
+    state[1] = P
+    state[2] = count
 
 
 def _ekf_loop(
@@ -380,7 +516,7 @@ def _ekf_loop(
     count: int = 0,
     skip: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, float, int]:
-    """Extended Kalman filter of a physics-shaped output (pure Python, per sample).
+    """Extended Kalman filter of a physics-shaped output (see :func:`_ekf_kernel`).
 
     State equation ``x(k+1) = x(k) + a v(k) + b sqrt(max(x(k), 0)) + c`` (an outflow
     through a valve, ``b < 0``); measurement ``y = x + noise``. The slope of the
@@ -390,41 +526,33 @@ def _ekf_loop(
     re-anchored at the measurement. ``count`` carries that run length. A sample in
     ``skip`` (missing measurement) is predicted only and leaves ``count`` as it is.
     """
-    a, b, c = theta
+    a, b, c = (float(t) for t in theta)
     n = y.size
     eps = np.empty(n)
     innov = np.empty(n)
-    yl = y.tolist()
-    vl = v.tolist()
-    al = anchor.tolist() if anchor is not None else [False] * n
-    sk = skip.tolist() if skip is not None else [False] * n
-    sqrt = math.sqrt
-    for k in range(n):
-        e = yl[k] - x
-        S = P + r
-        w = e / sqrt(S)
-        innov[k] = e
-        eps[k] = w
-        if sk[k]:
-            pass
-        elif -protect <= w <= protect:
-            g = P / S
-            x += g * e
-            P -= g * P
-            count = 0
-        elif al[k]:
-            count += 1
-            if count >= need:
-                x = yl[k]
-                P = r
-                count = 0
-        else:
-            count = 0
-        root = sqrt(x if x > floor else floor)
-        F = 1.0 + 0.5 * b / root
-        x = x + a * vl[k] + b * (sqrt(x) if x > 0.0 else 0.0) + c
-        P = F * F * P + q
-    return eps, innov, x, P, count
+    state = np.array([float(x), float(P), float(count)])
+    _ekf_kernel(
+        np.ascontiguousarray(y, dtype=np.float64),
+        np.ascontiguousarray(v, dtype=np.float64),
+        a,
+        b,
+        c,
+        float(floor),
+        float(q),
+        float(r),
+        float(protect),
+        np.zeros(n, dtype=np.bool_)
+        if anchor is None
+        else np.ascontiguousarray(anchor, dtype=np.bool_),
+        np.zeros(n, dtype=np.bool_)
+        if skip is None
+        else np.ascontiguousarray(skip, dtype=np.bool_),
+        int(need),
+        state,
+        eps,
+        innov,
+    )
+    return eps, innov, float(state[0]), float(state[1]), int(state[2])
 
 
 def _simulate_physics(
@@ -539,6 +667,15 @@ class KalmanMonitor(Detector):
     off_delay : int, optional
         Extra samples below the release level before an alarm ends; default
         ``round(2/ewma)``.
+    region_bins : int or None, default 8
+        Operating regions for the innovations' normal spread: quantile bins of the
+        (first) plant input over the training samples. In each region the
+        cross-validated training innovations' MEWMA spread relative to white noise
+        (at least 1; a region holding under 1 % of the samples takes the
+        channel's largest) divides the whitened innovations, so a region where
+        the identified model is poorer (a pump's dead band, a saturation) is
+        judged by its own normal spread and the limit need not be set by it.
+        None: one region.
     n_folds : int, default 5
         Cross-validation folds: fold ``f`` holds the ``f``-th of ``n_folds``
         contiguous blocks of every run.
@@ -592,6 +729,7 @@ class KalmanMonitor(Detector):
         off_delay: int | None = None,
         n_folds: int = 5,
         envelope_margin: float | None = 0.1,
+        region_bins: int | None = 8,
     ) -> None:
         self.inputs = inputs
         self.exclude = exclude
@@ -609,6 +747,7 @@ class KalmanMonitor(Detector):
         self.off_delay = off_delay
         self.envelope_margin = envelope_margin
         self.n_folds = n_folds
+        self.region_bins = region_bins
 
     # -- columns ----------------------------------------------------------------
     def _split_fit(self, frame: pd.DataFrame) -> tuple[list[str], list[str]]:
@@ -697,12 +836,13 @@ class KalmanMonitor(Detector):
     # -- basis ------------------------------------------------------------------
     def _phi(self, u: np.ndarray) -> np.ndarray:
         """Input basis: each autoscaled plant input and its hinges."""
-        v = u[:, self.plant_index_]
-        z = (v - self.input_mean_) / self.input_scale_
-        parts = [z]
+        z = self._z(u)
+        n, m = z.shape
+        out = np.empty((n, m * (1 + self.knots_.shape[0])))
+        out[:, :m] = z
         for k in range(self.knots_.shape[0]):
-            parts.append(np.maximum(z - self.knots_[k], 0.0))
-        return np.hstack(parts)
+            np.maximum(z - self.knots_[k], 0.0, out=out[:, (k + 1) * m : (k + 2) * m])
+        return out
 
     @staticmethod
     def _knots(z: np.ndarray, n_k: int) -> np.ndarray:
@@ -747,13 +887,13 @@ class KalmanMonitor(Detector):
         out = np.zeros(n)
         if fir.size == 0:
             return out
-        L = self._FIR_MAX
         full = np.vstack([history, z])
-        for lag in range(2, L + 1):
-            w = fir[lag - 2]
-            if not np.any(w):
-                continue
-            out += _rowdot(full[L - lag : L - lag + n], w)
+        _fir_kernel(
+            np.ascontiguousarray(full, dtype=np.float64),
+            np.ascontiguousarray(fir, dtype=np.float64),
+            self._FIR_MAX,
+            out,
+        )
         return out
 
     def _basis_sets(self) -> list[np.ndarray]:
@@ -1432,34 +1572,18 @@ class KalmanMonitor(Detector):
         p = y.shape[1]
         if not loop:
             loop = [float(v[0]), *map(float, y[0]), *([0.0] * (2 * p + 1))]
-        prev_u, prev_y = loop[0], np.asarray(loop[1 : 1 + p])
-        du = np.diff(np.concatenate([[prev_u], v]))
-        dy = np.diff(np.vstack([prev_y[None, :], y]), axis=0)
-        lam = 1.0 / 500.0
-        sums = np.asarray(loop[1 + p :], dtype=np.float64)
-        # only samples where the command moves are evidence (a saturated or held
-        # command says nothing about the loop)
-        moving = np.flatnonzero(du != 0)
-        products = np.column_stack([du[:, None] * dy, du**2, dy**2])[moving]
-        if moving.size:
-            upd, _ = lfilter(
-                [lam],
-                [1.0, lam - 1.0],
-                products,
-                axis=0,
-                zi=((1.0 - lam) * sums)[None, :],
-            )
-            last = np.searchsorted(moving, np.arange(du.size), side="right") - 1
-            means = np.where(
-                (last >= 0)[:, None], upd[np.maximum(last, 0)], sums[None, :]
-            )
-        else:
-            means = np.repeat(sums[None, :], du.size, axis=0)
-        cross, uu, yy = means[:, :p], means[:, p], means[:, p + 1 :]
-        corr = cross / np.sqrt(np.maximum(uu[:, None] * yy, 1e-300))
-        closed = np.any(corr < -0.5, axis=1)
-        new = [float(v[-1]), *map(float, y[-1]), *map(float, means[-1])]
-        return closed, new
+        prev = np.asarray(loop[: 1 + p], dtype=np.float64).copy()
+        sums = np.asarray(loop[1 + p :], dtype=np.float64).copy()
+        closed = np.zeros(v.size, dtype=np.bool_)
+        _loop_kernel(
+            np.ascontiguousarray(v, dtype=np.float64),
+            np.ascontiguousarray(y, dtype=np.float64),
+            1.0 / 500.0,
+            prev,
+            sums,
+            closed,
+        )
+        return closed, [*map(float, prev), *map(float, sums)]
 
     @staticmethod
     def _equilibrium(
@@ -1552,6 +1676,15 @@ class KalmanMonitor(Detector):
         # without it
         segments, inside = self._oof_innovations(runs, folds)
         lam = float(self.ewma)
+        commands = [
+            self._z(u[a:b])[:, 0]
+            for (u, _), rf in zip(runs, folds, strict=True)
+            for a, b, _ in rf
+        ]
+        self._fit_regions(segments, inside, commands, lam)
+        segments = [
+            self._regional(e, c) for e, c in zip(segments, commands, strict=True)
+        ]
         # per-channel clip: a channel whose normal innovations are autocorrelated
         # (slow model error) has a wider normal MEWMA spread; scale its clip so that
         # it alone can still reach far beyond the limit
@@ -1592,6 +1725,53 @@ class KalmanMonitor(Detector):
         self.margin_ = factor
         self.training_alarm_rate_ = self._alarm_rate(t2s, self.limit_)
         del self._physics_grams, self._cv_mse
+
+    def _fit_regions(
+        self,
+        segments: list[np.ndarray],
+        inside: list[np.ndarray],
+        commands: list[np.ndarray],
+        lam: float,
+    ) -> None:
+        """Normal spread of each channel's innovations per operating region.
+
+        Regions are quantile bins of the first plant input (autoscaled); in each,
+        the RMS of the MEWMA of the (unscaled, clipped) cross-validated innovations
+        over the samples inside the other folds' range, relative to the white-noise
+        value ``sqrt(λ / (2 - λ))``, floored at 1. A region with under 1 % of those
+        samples takes the channel's largest spread (the model is least known there).
+        """
+        p = len(self.models_)
+        bins = self.region_bins
+        self.region_edges_ = np.zeros(0)
+        self.region_scale_ = np.ones((1, p))
+        if not bins or bins < 2:
+            return
+        values = np.concatenate([c[k] for c, k in zip(commands, inside, strict=True)])
+        if values.size == 0:
+            return
+        edges = np.unique(np.quantile(values, np.arange(1, bins) / bins))
+        white = math.sqrt(lam / (2.0 - lam))
+        sums = np.zeros((edges.size + 1, p))
+        counts = np.zeros(edges.size + 1)
+        for eps, k, c in zip(segments, inside, commands, strict=True):
+            z = mewma(np.clip(eps, -float(self.clip), float(self.clip)), lam)[1]
+            region = np.searchsorted(edges, c[k], side="right")
+            np.add.at(sums, region, z[k] ** 2)
+            counts += np.bincount(region, minlength=edges.size + 1)
+        enough = counts >= 0.01 * counts.sum()
+        rms = np.sqrt(sums / np.maximum(counts, 1.0)[:, None]) / white
+        scale = np.maximum(rms, 1.0)
+        if enough.any():
+            worst = scale[enough].max(axis=0)
+            scale[~enough] = worst[None, :]
+        self.region_edges_ = edges
+        self.region_scale_ = scale
+
+    def _regional(self, eps: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """Whitened innovations divided by their region's normal spread."""
+        region = np.searchsorted(self.region_edges_, command, side="right")
+        return eps / self.region_scale_[region]
 
     def _alarm_rate(self, t2s: list[np.ndarray], limit: float) -> float:
         release = min(self.release_, limit)
@@ -1765,6 +1945,7 @@ class KalmanMonitor(Detector):
         if skip is not None:
             eps = np.where(skip, 0.0, eps)
             innov = np.where(skip, np.nan, innov)
+        eps = self._regional(eps, self._z(u)[:, 0])
         t2, z, z_last = mewma(
             self._clip(eps),
             float(self.ewma),
@@ -1908,6 +2089,8 @@ class KalmanMonitor(Detector):
             "precision": self.precision_.tolist(),
             "z_scale": self.z_scale_.tolist(),
             "clip_scale": self.clip_scale_.tolist(),
+            "region_edges": self.region_edges_.tolist(),
+            "region_scale": self.region_scale_.tolist(),
             "limit": float(self.limit_),
             "release": float(self.release_),
             "training_alarm_rate": float(self.training_alarm_rate_),
@@ -1937,6 +2120,14 @@ class KalmanMonitor(Detector):
             monitor.precision_ = np.asarray(data["precision"], dtype=np.float64)
             monitor.z_scale_ = np.asarray(data["z_scale"], dtype=np.float64)
             monitor.clip_scale_ = np.asarray(data["clip_scale"], dtype=np.float64)
+            # models saved before the regional spread: one region, scale 1
+            monitor.region_edges_ = np.asarray(
+                data.get("region_edges", []), dtype=np.float64
+            )
+            monitor.region_scale_ = np.asarray(
+                data.get("region_scale", [[1.0] * len(data["outputs"])]),
+                dtype=np.float64,
+            ).reshape(monitor.region_edges_.size + 1, len(data["outputs"]))
             monitor.limit_ = float(data["limit"])
             monitor.release_ = float(data["release"])
             monitor.training_alarm_rate_ = float(data["training_alarm_rate"])
