@@ -233,18 +233,25 @@ def test_retention_rule_against_a_simulated_bias():
     assert 1.0 - x.sum() == pytest.approx(0.8, abs=1e-3)
 
 
-def test_identification_recovers_a_first_order_plant_and_refuses_bad_data():
-    rng = np.random.default_rng(0)
-    u = np.repeat(rng.uniform(1.0, 5.0, 60), 150)
-    pole = np.exp(-1 / 20)
+def _first_order(rng, n_steps: int):
+    """Random steps of u in [1, 5] (150 samples each) through a first-order lag
+    (gain 2, time constant 20 samples, one sample of delay), from steady state."""
     from scipy.signal import lfilter
 
+    u = np.repeat(rng.uniform(1.0, 5.0, n_steps), 150)
+    pole = np.exp(-1 / 20)
     y = lfilter(
         [2 * (1 - pole)],
         [1, -pole],
         np.concatenate([[u[0]], u[:-1]]),
         zi=[2 * u[0] * pole],
     )[0]
+    return u, y
+
+
+def test_identification_recovers_a_first_order_plant_and_refuses_bad_data():
+    rng = np.random.default_rng(0)
+    u, y = _first_order(rng, 60)
     frame = pd.DataFrame({"u": u, "y": y + 0.01 * rng.normal(size=u.size)})
     model = KalmanMonitor(inputs=["u"]).fit(frame)
     m = model.models_[0]
@@ -353,14 +360,7 @@ def _heteroscedastic_plant(seed: int, n_steps: int = 80):
     from scipy.signal import lfilter
 
     rng = np.random.default_rng(seed)
-    u = np.repeat(rng.uniform(1.0, 5.0, n_steps), 150)
-    pole = np.exp(-1 / 20)
-    y = lfilter(
-        [2 * (1 - pole)],
-        [1, -pole],
-        np.concatenate([[u[0]], u[:-1]]),
-        zi=[2 * u[0] * pole],
-    )[0]
+    u, y = _first_order(rng, n_steps)
     slow = lfilter([0.1], [1, -0.99], rng.normal(size=u.size))  # std ~0.7
     error = np.where(u > 4.0, 0.05 * slow, 0.0)
     return pd.DataFrame({"u": u, "y": y + error + 0.01 * rng.normal(size=u.size)})
