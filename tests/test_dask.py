@@ -27,7 +27,7 @@ import cloudpickle
 from faultwatch import PCAMonitor
 from faultwatch import dask as fd
 from faultwatch.cli import main
-from faultwatch.cva import CVAMonitor
+from faultwatch.cva import CalibratedCVAMonitor, CVAMonitor
 from faultwatch.drift import DriftAwareMonitor
 from faultwatch.dynamic import DynamicPCAMonitor
 from faultwatch.exceptions import DataError, FaultwatchError
@@ -368,3 +368,120 @@ def test_a_job_whose_tasks_always_kill_their_worker_fails_clearly(
             detector, tmp_path / "data", tmp_path / "out", client=client
         )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data"]
+
+
+# ---------------------------------------------------------------------------
+# detectors with cross-validated limits, fitted by partition folds
+# ---------------------------------------------------------------------------
+
+#: Matrices whose rows are defined up to sign (CVA states and residual
+#: variates; the output matrix's rows follow the states' signs).
+_SIGNED_ROWS = ("state_matrix", "residual_matrix", "output_matrix")
+
+
+def _assert_models_close(got: dict, expected: dict, tol: float, path: str = "") -> None:
+    """Every number of two ``to_dict`` trees within ``tol`` (relative to the
+    largest entry of its array); CVA state/residual rows up to sign."""
+    assert got.keys() == expected.keys(), path
+    for key, want in expected.items():
+        have, where = got[key], f"{path}.{key}"
+        if isinstance(want, dict):
+            _assert_models_close(have, want, tol, where)
+        elif isinstance(want, bool) or want is None or isinstance(want, str):
+            assert have == want, where
+        elif isinstance(want, list) and want and isinstance(want[0], str):
+            assert have == want, where
+        else:
+            a, b = np.asarray(have, dtype=float), np.asarray(want, dtype=float)
+            assert a.shape == b.shape, where
+            if b.size == 0:
+                continue
+            if key in _SIGNED_ROWS:
+                _same_up_to_sign(a.T, b.T, tol)
+            else:
+                scale = max(float(np.abs(b).max()), 1e-300)
+                np.testing.assert_allclose(
+                    a, b, rtol=0, atol=tol * scale, err_msg=where
+                )
+
+
+@pytest.fixture(scope="module")
+def wandering():
+    """The 5-sensor process with a random walk on v4 (what the drift detector
+    is for), 1800 rows."""
+    rng = np.random.default_rng(21)
+    data = _series(1800, rng)
+    data[:, 4] += np.cumsum(rng.normal(scale=0.2, size=1800))
+    frame = pd.DataFrame(data, columns=NAMES)
+    frame.insert(0, "time", np.arange(1800.0))
+    return frame
+
+
+@pytest.mark.parametrize(
+    ("make", "seed"),
+    [
+        (lambda: CalibratedCVAMonitor(lags=2, window=5), 0),
+        (lambda: CalibratedCVAMonitor(lags=1, window=3, n_folds=3, quantile=0.95), 1),
+        (lambda: DriftAwareMonitor(), 2),
+        (lambda: DriftAwareMonitor(), 3),
+        (lambda: DriftAwareMonitor(combine="max", quantile=0.97, order=3), 4),
+    ],
+    ids=["calibrated-cva", "calibrated-cva-3-folds", "drift", "drift-short", "max"],
+)
+def test_cross_validated_fit_by_partition_folds_equals_the_in_memory_fit(
+    client, wandering, tmp_path, make, seed
+):
+    rng = np.random.default_rng(seed)
+    parts = _split(wandering, rng, int(rng.integers(1, 9)))
+    if seed == 3:
+        # runs of order + window rows (left out of the folds) and of one more
+        # (in the folds, not in the final model); a run starting 20 rows before
+        # the second fold block, whose remainder before the block (10 rows) is
+        # too short to be kept
+        cuts = [0, 4, 14, 25, 33, 340]
+        parts = [
+            wandering.iloc[lo:hi].reset_index(drop=True)
+            for lo, hi in itertools.pairwise(cuts)
+        ] + _split(wandering.iloc[cuts[-1] :].reset_index(drop=True), rng, 3)
+    _write(tmp_path / "data", parts, csv_at=len(parts) - 1)
+    runs = [p[NAMES] for p in parts]
+    expected = make().fit(runs if len(runs) > 1 else runs[0])
+    batch_rows = int(rng.integers(50, 400))
+    got = fd.fit_partitions(
+        tmp_path / "data", make(), client=client, batch_rows=batch_rows
+    )
+    _assert_models_close(got.to_dict(), expected.to_dict(), 1e-10)
+    # the held-out values came back in the in-memory fold order
+    name = "calibration_index_" if hasattr(expected, "cva_") else "calibration_level_"
+    assert getattr(got, name).shape == getattr(expected, name).shape
+    test = wandering[NAMES].iloc[::-1].reset_index(drop=True)
+    np.testing.assert_array_equal(
+        got.evaluate(test).alarm, expected.evaluate(test).alarm
+    )
+
+
+def test_the_cli_fits_drift_by_partition_folds(client, train, tmp_path, capsys):
+    from faultwatch.io import load_model
+
+    root, frames = train
+    model = tmp_path / "drift.json"
+    argv = ["fit", str(root), "--engine", "dask", "--scheduler"]
+    argv += [client.scheduler.address, "--method", "drift", "-o", str(model)]
+    assert main(argv) == 0
+    assert "fitted drift on 6 partition(s)" in capsys.readouterr().out
+    saved = load_model(model)
+    expected = DriftAwareMonitor().fit([f[NAMES] for f in frames])
+    _assert_models_close(saved.monitor.to_dict(), expected.to_dict(), 1e-10)
+    assert saved.metadata["train_rows"] == sum(len(f) for f in frames)
+
+
+def test_detectors_that_need_the_data_in_one_place_are_refused(train):
+    from faultwatch.kalman import KalmanMonitor
+
+    root, _ = train
+    with pytest.raises(DataError, match="explicit number"):
+        fd.check_fittable(CalibratedCVAMonitor())
+    with pytest.raises(DataError, match="needs the data in one place"):
+        fd.check_fittable(KalmanMonitor())
+    with pytest.raises(DataError, match="window must be"):
+        fd.fit_partitions(root, CalibratedCVAMonitor(lags=2, window=0))

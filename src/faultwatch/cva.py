@@ -95,6 +95,54 @@ def _as_array(
     return as_named_array(X, names)  # type: ignore[return-value]
 
 
+def _run_blocks(n: int, folds: int) -> list[tuple[int, int] | None]:
+    """The contiguous cross-validation blocks of a run of ``n`` rows.
+
+    ``np.array_split`` of the row numbers into ``folds`` blocks: block ``f`` as
+    ``(start, stop)``, or None when the run is too short to have one.
+    """
+    blocks: list[tuple[int, int] | None] = []
+    for block in np.array_split(np.arange(n), folds):
+        blocks.append(None if block.size == 0 else (int(block[0]), int(block[-1]) + 1))
+    return blocks
+
+
+def _held_out_history(start: int, past: int, window: int) -> int:
+    """First row a held-out block starting at ``start`` is scored from."""
+    return max(0, start - past - window + 1)
+
+
+def _held_out_smoothed(
+    model: CVAMonitor, rows: np.ndarray, start: int, window: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed held-out ``T²_r`` and ``Q`` of one block (calibration values).
+
+    Parameters
+    ----------
+    model : CVAMonitor
+        The fold's model (fitted without the block).
+    rows : ndarray of shape (n, m)
+        The run from :func:`_held_out_history` to the block's end.
+    start : int
+        Where the block starts within ``rows``.
+    window : int
+        Moving-average length.
+
+    Returns
+    -------
+    t2_residual, q : ndarray
+        The moving averages of the windows that end inside the block.
+    """
+    _, t2r, qs, warming, _, _ = model.statistics(rows)
+    live = ~warming
+    values = np.column_stack([t2r, qs])[live]
+    smooth = np.column_stack([_moving_average(values[:, j], window) for j in range(2)])
+    # keep the windows that end inside the held-out block
+    ends = np.flatnonzero(live)[window - 1 :]
+    inside = ends >= start
+    return smooth[inside, 0], smooth[inside, 1]
+
+
 def _block_folds(
     arrays: list[np.ndarray],
     names: list[str],
@@ -111,17 +159,17 @@ def _block_folds(
     it). Yields the model, its training segments and the held-out
     ``(run, start, stop)`` blocks.
     """
-    splits = [np.array_split(np.arange(a.shape[0]), folds) for a in arrays]
+    splits = [_run_blocks(a.shape[0], folds) for a in arrays]
     for fold in range(folds):
         segments = []
         held_out = []
         for array, blocks in zip(arrays, splits, strict=True):
             n = array.shape[0]
             block = blocks[fold]
-            if block.size == 0:
+            if block is None:
                 segments.append(array)
                 continue
-            start, stop = int(block[0]), int(block[-1]) + 1
+            start, stop = block
             segments += [array[: max(0, start - gap)], array[min(n, stop + gap) :]]
             held_out.append((array, start, stop))
         segments = [s for s in segments if s.shape[0] > 0]
@@ -732,7 +780,7 @@ class CalibratedCVAMonitor(Detector):
         DataError
             Bad parameters or data, or blocks too short for the model.
         """
-        window, folds, q = self._check_params()
+        window, folds, _ = self._check_params()
         arrays, names = _runs_as_arrays(X)
         cva = CVAMonitor(lags=self.lags, n_states=self.n_states, alarm_rule="t2r-or-q")
         cva._fit_segments(arrays, names)
@@ -742,20 +790,21 @@ class CalibratedCVAMonitor(Detector):
         held_q: list[np.ndarray] = []
         for model, _, held_out in _block_folds(arrays, names, folds, gap, past, k):
             for array, start, stop in held_out:
-                history = max(0, start - past - window + 1)
-                _, t2r, qs, warming, _, _ = model.statistics(array[history:stop])
-                live = ~warming
-                values = np.column_stack([t2r, qs])[live]
-                smooth = np.column_stack(
-                    [_moving_average(values[:, j], window) for j in range(2)]
+                history = _held_out_history(start, past, window)
+                r, qs = _held_out_smoothed(
+                    model, array[history:stop], start - history, window
                 )
-                # keep the windows that end inside the held-out block
-                ends = np.flatnonzero(live)[window - 1 :] + history
-                inside = ends >= start
-                held_r.append(smooth[inside, 0])
-                held_q.append(smooth[inside, 1])
-        r_all = np.concatenate(held_r)
-        q_all = np.concatenate(held_q)
+                held_r.append(r)
+                held_q.append(qs)
+        return self._calibrate(cva, np.concatenate(held_r), np.concatenate(held_q))
+
+    def _calibrate(
+        self, cva: CVAMonitor, r_all: np.ndarray, q_all: np.ndarray
+    ) -> CalibratedCVAMonitor:
+        """Set the limits from the pooled held-out values (fold-major order)."""
+        _, _, q = self._check_params()
+        window = int(self.window)
+        past = cva.lags_
         if r_all.size < 10:
             raise DataError(
                 f"Only {r_all.size} held-out values for calibration; use more "

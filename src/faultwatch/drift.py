@@ -204,6 +204,130 @@ def _fit_core(
     )
 
 
+def _check_lengths(lengths: list[int], params: dict[str, Any]) -> None:
+    """Refuse training runs too short for the folds (as :meth:`fit` does)."""
+    order, window, folds = params["order"], params["window"], params["n_folds"]
+    need = order + window + 1
+    total = sum(lengths)
+    if total < folds * need:
+        raise DataError(
+            f"The training data has {total} rows; a drift-aware model with "
+            f"order={order}, window={window} and {folds} folds needs at least "
+            f"{folds * need}."
+        )
+    if not any(n > need for n in lengths):
+        raise DataError(
+            f"Every training run has {need} rows or fewer; a drift-aware model "
+            f"with order={order} and window={window} needs a longer run."
+        )
+
+
+def _fold_pieces(lengths: list[int], folds: int) -> list[tuple[int, int, int]]:
+    """The held-out pieces of the cross-validation, in fold order.
+
+    The rows of all runs, end to end, are cut into ``folds`` contiguous blocks
+    (``np.array_split``); each block's part in each run it meets is one piece
+    ``(run, lo, hi)`` (rows ``lo:hi`` of that run), held out by its own model.
+    """
+    starts = np.cumsum([0, *lengths])
+    pieces = []
+    for block in np.array_split(np.arange(starts[-1]), folds):
+        for i in range(len(lengths)):
+            lo = max(int(block[0]), int(starts[i])) - int(starts[i])
+            hi = min(int(block[-1]) + 1, int(starts[i + 1])) - int(starts[i])
+            if hi > lo:
+                pieces.append((i, lo, hi))
+    return pieces
+
+
+def _core_from_moments(
+    rows: Any,
+    ar: Any,
+    windows: Any,
+    order: int,
+    window: int,
+    ridge: float,
+    names: list[str],
+) -> _Core:
+    """:func:`_fit_core` from mergeable moments (equal to rounding).
+
+    Parameters
+    ----------
+    rows : Moments
+        Count, mean and scatter of the training rows.
+    ar : StackedMoments
+        Per variable, the moments of ``[x_j(t), x_j(t-1), ..., x_j(t-order)]``
+        over the rows with a full history inside their segment.
+    windows : Moments
+        The moments of the lag vectors ``[x_j(t), ..., x_j(t-order-window+1)]``
+        of all variables (variable-major), over the rows with a full history of
+        ``order + window - 1`` inside their segment: the smoothed residual and
+        level at ``t`` are linear in it.
+    order, window, ridge, names
+        As :func:`_fit_core`.
+    """
+    n = rows.n
+    mean = rows.mean
+    m = mean.size
+    scale = np.sqrt(np.maximum(np.diag(rows.scatter), 0.0) / (n - 1))
+    tiny = scale <= 1e-12 * np.maximum(1.0, np.abs(mean))
+    if tiny.any():
+        bad = [names[i] for i in np.flatnonzero(tiny)]
+        raise DataError(
+            f"Variable(s) {bad} are constant in the training data; a drift-aware "
+            "model cannot scale them. Remove them (e.g. --drop-constant)."
+        )
+    n_rows = ar.n
+    intercept = np.zeros(m)
+    coef = np.zeros((m, order))
+    penalty = ridge * n_rows * np.eye(order + 1)
+    penalty[0, 0] = 0.0
+    for j in range(m):
+        offset = (ar.mean[j] - mean[j]) / scale[j]  # mean of z over the windows
+        products = ar.scatter[j] / scale[j] ** 2 + n_rows * np.outer(offset, offset)
+        gram = np.empty((order + 1, order + 1))
+        gram[0, 0] = n_rows
+        gram[0, 1:] = gram[1:, 0] = n_rows * offset[1:]
+        gram[1:, 1:] = products[1:, 1:]
+        rhs = np.concatenate([[n_rows * offset[0]], products[1:, 0]])
+        solution = np.linalg.solve(gram + penalty, rhs)
+        intercept[j], coef[j] = solution[0], solution[1:]
+    if windows.n < m + 2:
+        raise DataError(
+            f"Too little training data for a drift-aware model with order={order} and "
+            f"window={window}: give more normal rows, or a lower order or window."
+        )
+    width = order + window
+    # s_j(t) and u_j(t) as weights on x_j(t - d), d = 0 .. width - 1
+    level = np.zeros(width)
+    level[:window] = 1.0 / window
+    residual_map = np.zeros((m, m * width))
+    level_map = np.zeros((m, m * width))
+    for j in range(m):
+        weights = level.copy()
+        for k in range(1, order + 1):
+            weights[k : k + window] -= coef[j, k - 1] / window
+        residual_map[j, j * width : (j + 1) * width] = weights / scale[j]
+        level_map[j, j * width : (j + 1) * width] = level / scale[j]
+    covariance = windows.scatter / (windows.n - 1)
+    cov_s = residual_map @ covariance @ residual_map.T
+    cov_u = level_map @ covariance @ level_map.T
+    cov_s = (cov_s + cov_s.T) / 2
+    cov_u = (cov_u + cov_u.T) / 2
+    floor_s = _EIGEN_FLOOR * max(float(np.diag(cov_s).max()), 1e-300)
+    floor_u = _EIGEN_FLOOR * max(float(np.diag(cov_u).max()), 1e-300)
+    return _Core(
+        mean=mean,
+        scale=scale,
+        intercept=intercept,
+        coef=coef,
+        residual_precision=_precision(cov_s),
+        level_precision=_precision(cov_u),
+        residual_var=np.maximum(np.diag(cov_s).copy(), floor_s),
+        level_var=np.maximum(np.diag(cov_u).copy(), floor_u),
+    )
+
+
 # ---------------------------------------------------------------------------
 # stream state
 # ---------------------------------------------------------------------------
@@ -504,41 +628,44 @@ class DriftAwareMonitor(Detector):
             variable, or too little data for the folds.
         """
         params = self._checked()
-        order, window, folds, q = (
-            params["order"],
-            params["window"],
-            params["n_folds"],
-            params["quantile"],
-        )
+        order, window = params["order"], params["window"]
         runs, names = [], None
         for i, run in enumerate(as_runs(X)):
             array, _, run_names = as_named_array(run, names, name=f"training run {i}")
             names = run_names if names is None else names
             runs.append(array)
         assert names is not None
-        need = order + window + 1
-        total = sum(r.shape[0] for r in runs)
-        if total < folds * need:
-            raise DataError(
-                f"The training data has {total} rows; a drift-aware model with "
-                f"order={order}, window={window} and {folds} folds needs at least "
-                f"{folds * need}."
-            )
-        long_runs = [r for r in runs if r.shape[0] > need]
-        if not long_runs:
-            raise DataError(
-                f"Every training run has {need} rows or fewer; a drift-aware model "
-                f"with order={order} and window={window} needs a longer run."
-            )
+        lengths = [r.shape[0] for r in runs]
+        _check_lengths(lengths, params)
+        long_runs = [r for r in runs if r.shape[0] > order + window + 1]
         core = _fit_core(long_runs, order, window, params["ridge"], names)
         held = self._cross_validate(runs, params, names)
-        if held[0].shape[0] < 10:
+        return self._finish(core, held, names, sum(lengths), params)
+
+    def _finish(
+        self,
+        core: _Core,
+        held: tuple[np.ndarray | None, ...],
+        names: list[str],
+        total: int,
+        params: dict[str, Any],
+    ) -> DriftAwareMonitor:
+        """Set the model and the limits from the held-out statistics.
+
+        ``held`` is ``(D_r, s² / var, D_l, u² / var)`` of every fold in fold
+        order; the per-variable arrays may be None unless ``combine="max"``.
+        """
+        q = params["quantile"]
+        if held[0] is None or held[0].shape[0] < 10:
+            count = 0 if held[0] is None else held[0].shape[0]
             raise DataError(
-                f"Only {held[0].shape[0]} held-out values for the limits; give more "
+                f"Only {count} held-out values for the limits; give more "
                 "training data, fewer folds, or a lower order or window."
             )
+        order, window = params["order"], params["window"]
+        m = len(names)
         self.feature_names_in_ = np.asarray(names, dtype=object)
-        self.n_features_in_ = len(names)
+        self.n_features_in_ = m
         self.n_samples_ = int(total)
         self.mean_, self.scale_ = core.mean, core.scale
         self.ar_intercept_, self.ar_coef_ = core.intercept, core.coef
@@ -550,10 +677,11 @@ class DriftAwareMonitor(Detector):
         limits = []
         for values, vectors in ((held[0], held[1]), (held[2], held[3])):
             if params["combine"] == "max":
+                assert vectors is not None
                 per_variable = np.maximum(np.quantile(vectors, q, axis=0), 1e-300)
                 statistic = (vectors / per_variable).max(axis=1)
             else:
-                per_variable = np.ones(vectors.shape[1])
+                per_variable = np.ones(m)
                 statistic = values
             limits.append(
                 (per_variable, statistic, float(max(np.quantile(statistic, q), 1e-300)))
@@ -580,36 +708,51 @@ class DriftAwareMonitor(Detector):
         """Held-out ``D_r``, standardised ``s²``, ``D_l`` and ``u²`` of every fold."""
         order, window = params["order"], params["window"]
         gap = order + window
-        starts = np.cumsum([0, *(r.shape[0] for r in runs)])
-        blocks = np.array_split(np.arange(starts[-1]), params["n_folds"])
         parts: list[list[np.ndarray]] = [[], [], [], []]
-        for block in blocks:
-            for i, run in enumerate(runs):
-                lo = max(int(block[0]), int(starts[i])) - int(starts[i])
-                hi = min(int(block[-1]) + 1, int(starts[i + 1])) - int(starts[i])
-                if hi <= lo:
-                    continue
-                segments = [r for k, r in enumerate(runs) if k != i]
-                segments += [run[: max(0, lo - gap)], run[min(len(run), hi + gap) :]]
-                segments = [seg for seg in segments if seg.shape[0] > order + window]
-                if not segments:
-                    continue
-                try:
-                    core = _fit_core(segments, order, window, params["ridge"], names)
-                except DataError:
-                    continue
-                history = max(0, lo - gap)
-                scored = self._smooth(core, run[history:hi], None, params)
-                keep = (np.arange(history, hi) >= lo) & ~scored.warming
-                s, u = scored.s[keep], scored.u[keep]
-                parts[0].append(_quadratic(s, core.residual_precision)[0])
-                parts[1].append(s * s / core.residual_var)
-                parts[2].append(_quadratic(u, core.level_precision)[0])
-                parts[3].append(u * u / core.level_var)
+        for i, lo, hi in _fold_pieces([r.shape[0] for r in runs], params["n_folds"]):
+            run = runs[i]
+            segments = [r for k, r in enumerate(runs) if k != i]
+            segments += [run[: max(0, lo - gap)], run[min(len(run), hi + gap) :]]
+            segments = [seg for seg in segments if seg.shape[0] > order + window]
+            if not segments:
+                continue
+            try:
+                core = _fit_core(segments, order, window, params["ridge"], names)
+            except DataError:
+                continue
+            history = max(0, lo - gap)
+            held = self._held_out(core, run[history:hi], lo - history, params)
+            for part, values in zip(parts, held, strict=True):
+                part.append(values)
         m = runs[0].shape[1]
         if not parts[0]:
             return np.zeros(0), np.zeros((0, m)), np.zeros(0), np.zeros((0, m))
         return tuple(np.concatenate(p, axis=0) for p in parts)  # type: ignore[return-value]
+
+    def _held_out(
+        self,
+        core: _Core,
+        rows: np.ndarray,
+        start: int,
+        params: dict[str, Any],
+        vectors: bool = True,
+    ) -> tuple[np.ndarray, ...]:
+        """``D_r``, ``s² / var``, ``D_l``, ``u² / var`` of one held-out piece.
+
+        ``rows`` run from the piece's history to its end and the piece starts at
+        row ``start`` of them; ``vectors=False`` leaves the per-variable arrays
+        empty (they matter only for ``combine="max"``).
+        """
+        scored = self._smooth(core, rows, None, params)
+        keep = (np.arange(rows.shape[0]) >= start) & ~scored.warming
+        s, u = scored.s[keep], scored.u[keep]
+        empty = np.zeros((s.shape[0], 0))
+        return (
+            _quadratic(s, core.residual_precision)[0],
+            s * s / core.residual_var if vectors else empty,
+            _quadratic(u, core.level_precision)[0],
+            u * u / core.level_var if vectors else empty,
+        )
 
     # -- scoring ----------------------------------------------------------------
     def _smooth(

@@ -16,13 +16,22 @@ window never spans two runs, and a run may arrive in batches), merged with
 :func:`fit_from_moments`. :mod:`faultwatch.dask` computes them per partition and
 tree-reduces them.
 
+The detectors whose limits are cross-validated need the moments of each fold's
+training data: :func:`cva_fold_moments` (calibrated CVA) and
+:func:`drift_fold_moments` (drift-aware, with :class:`DriftMoments` and
+:func:`fit_drift_core`) compute, in one pass over a run, the moments of the run
+and of its part of every fold, kept in pieces between the fold cuts so that each
+fold's moments are merges, never differences.
+
 May import: NumPy, pandas, pyarrow, :mod:`faultwatch.io` (the column resolution
 and the cell checks every table reader shares), :mod:`faultwatch.monitor`,
-:mod:`faultwatch.dynamic`, :mod:`faultwatch.cva` and :mod:`faultwatch.stats`.
+:mod:`faultwatch.dynamic`, :mod:`faultwatch.cva`, :mod:`faultwatch.drift` and
+:mod:`faultwatch.stats`.
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,16 +47,25 @@ from .monitor import PCAMonitor
 
 __all__ = [
     "MOMENT_KINDS",
+    "DriftMoments",
     "Moments",
     "RunMoments",
     "RunMomentsAccumulator",
+    "StackedMoments",
     "batch_moments",
+    "batch_stacked_moments",
+    "cva_fold_moments",
+    "drift_fold_moments",
+    "empty_drift_moments",
+    "fit_drift_core",
     "fit_from_batches",
     "fit_from_moments",
     "fit_table_out_of_core",
     "iter_table_batches",
+    "merge_drift_moments",
     "merge_moments",
     "merge_run_moments",
+    "merge_stacked_moments",
     "moments_plan",
     "table_columns",
 ]
@@ -771,3 +789,343 @@ def _fit_cva(detector: Any, moments: RunMoments, names: list[str]) -> Any:
     detector.t2_residual_limit_ = t2_limit(dim - k, n_pairs, detector.confidence)
     detector.q_limit_ = spe_limit(error_eigenvalues[::-1], detector.confidence)
     return detector
+
+
+# ---------------------------------------------------------------------------
+# moments of the cross-validation folds (calibrated CVA, drift-aware)
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StackedMoments:
+    """Moments of ``g`` independent groups of ``w`` columns, kept apart.
+
+    Attributes
+    ----------
+    n : int
+        Number of rows (vectors).
+    mean : ndarray of shape (g, w)
+    scatter : ndarray of shape (g, w, w)
+        The scatter matrix of each group (no cross-group terms).
+    """
+
+    n: int
+    mean: np.ndarray
+    scatter: np.ndarray
+
+
+def batch_stacked_moments(V: np.ndarray) -> StackedMoments:
+    """:class:`StackedMoments` of an array of shape (n, g, w), n >= 1."""
+    mean = V.mean(axis=0)
+    centered = V - mean
+    return StackedMoments(
+        V.shape[0], mean, np.einsum("ngi,ngj->gij", centered, centered)
+    )
+
+
+def merge_stacked_moments(a: StackedMoments, b: StackedMoments) -> StackedMoments:
+    """Chan et al. merge (:func:`merge_moments`) of every group at once."""
+    if a.n == 0:
+        return b
+    if b.n == 0:
+        return a
+    n = a.n + b.n
+    delta = b.mean - a.mean
+    mean = a.mean + delta * (b.n / n)
+    outer = delta[:, :, None] * delta[:, None, :]
+    return StackedMoments(n, mean, a.scatter + b.scatter + outer * (a.n * b.n / n))
+
+
+def _empty_stacked() -> StackedMoments:
+    return StackedMoments(0, np.zeros((0, 0)), np.zeros((0, 0, 0)))
+
+
+class _Pieces:
+    """Moments of the windows of one run (``width`` consecutive rows each),
+    kept in pieces: a window starting at row ``τ`` belongs to the piece between
+    the cut points around ``τ``. The run arrives in consecutive batches."""
+
+    def __init__(
+        self,
+        width: int,
+        cuts: Iterable[int],
+        vectors: Any,
+        stacked: bool = False,
+    ) -> None:
+        self.width = int(width)
+        self.cuts = np.array(sorted({int(c) for c in cuts if c > 0}), dtype=np.int64)
+        self.vectors = vectors
+        self.batch = batch_stacked_moments if stacked else batch_moments
+        self.merge = merge_stacked_moments if stacked else merge_moments
+        empty = _empty_stacked() if stacked else _empty_moments()
+        self.empty = empty
+        self.moments = [empty] * (self.cuts.size + 1)
+        self.tail: np.ndarray | None = None
+        self.seen = 0
+
+    def update(self, array: np.ndarray) -> None:
+        carried = 0 if self.tail is None else self.tail.shape[0]
+        block = array if not carried else np.vstack([self.tail, array])
+        first = self.seen - carried  # the run's row of block[0]
+        self.seen += array.shape[0]
+        if block.shape[0] >= self.width:
+            V = self.vectors(block)
+            piece = np.searchsorted(self.cuts, first + np.arange(V.shape[0]), "right")
+            bounds = [0, *(np.flatnonzero(np.diff(piece)) + 1).tolist(), V.shape[0]]
+            for lo, hi in itertools.pairwise(bounds):
+                j = int(piece[lo])
+                self.moments[j] = self.merge(self.moments[j], self.batch(V[lo:hi]))
+        keep = self.width - 1
+        if keep:
+            self.tail = block[max(0, block.shape[0] - keep) :].copy()
+
+    def select(self, allowed: Sequence[tuple[int, int]]) -> Any:
+        """Merged moments of the windows starting inside the ``allowed``
+        half-open ranges (their bounds must be cut points, 0 or past the end)."""
+        starts = [0, *self.cuts.tolist()]
+        total = self.empty
+        for start, moments in zip(starts, self.moments, strict=True):
+            if moments.n and any(lo <= start < hi for lo, hi in allowed):
+                total = self.merge(total, moments)
+        return total
+
+
+def _rows_of(block: np.ndarray) -> np.ndarray:
+    return block
+
+
+def _lag_stack(block: np.ndarray, lags: int) -> np.ndarray:
+    """``(n - lags, m, lags + 1)``: entry ``[i, j, d] = block[i + lags - d, j]``."""
+    n = block.shape[0]
+    return np.stack([block[lags - d : n - d] for d in range(lags + 1)], axis=2)
+
+
+def _feed(batches: Iterable[np.ndarray], n: int, accumulators: list[_Pieces]) -> None:
+    count = 0
+    for batch in batches:
+        array = np.asarray(batch, dtype=np.float64)
+        if array.shape[0] == 0:
+            continue
+        for accumulator in accumulators:
+            accumulator.update(array)
+        count += array.shape[0]
+    if count != n:
+        raise DataError(
+            f"the run has {count} rows, but {n} were counted before (did the data "
+            "change while it was read?)."
+        )
+
+
+def cva_fold_moments(
+    batches: Iterable[np.ndarray],
+    names: Sequence[str],
+    n: int,
+    past: int,
+    future: int,
+    folds: int,
+    gap: int,
+) -> tuple[RunMoments, list[RunMoments]]:
+    """One run's share of the cross-validation of a calibrated CVA model.
+
+    :class:`faultwatch.cva.CalibratedCVAMonitor` holds out block ``f`` of
+    every run (``np.array_split`` of its rows into ``folds`` blocks) and fits
+    fold ``f``'s model on the rest of every run, leaving out ``gap`` rows on each
+    side of the block and no past/future pair across the cut. This computes, in
+    one pass over the run, the moments of the whole run and of its part of each
+    fold's training data: the windows are accumulated in pieces between the
+    cuts, so every fold's moments are merges (no subtraction).
+
+    Parameters
+    ----------
+    batches : iterable of ndarray of shape (n_i, m)
+        The run's rows in order.
+    names : sequence of str
+    n : int
+        The run's number of rows (checked).
+    past, future : int
+        CVA horizons.
+    folds, gap : int
+        Cross-validation blocks, and rows left out on each side of a block.
+
+    Returns
+    -------
+    total : RunMoments
+        Kind ``"pairs"``, of the whole run.
+    training : list of RunMoments
+        Per fold, the run's training part (the whole run when it is too short to
+        have a block ``f``).
+    """
+    from .cva import _run_blocks
+
+    width = past + future
+    names = tuple(str(v) for v in names)
+    blocks = _run_blocks(n, folds)
+    row_cuts: set[int] = set()
+    window_cuts: set[int] = set()
+    for block in blocks:
+        if block is None:
+            continue
+        a, b = max(0, block[0] - gap), min(n, block[1] + gap)
+        row_cuts |= {a, b}
+        window_cuts |= {a - width + 1, b}
+    rows = _Pieces(1, row_cuts, _rows_of)
+    windows = _Pieces(
+        width, window_cuts, lambda z: _window_vectors(z, "pairs", past, future)
+    )
+    _feed(batches, n, [rows, windows])
+
+    def run(row_ranges: list[tuple[int, int]], window_ranges: list) -> RunMoments:
+        part = rows.select(row_ranges)
+        return RunMoments(
+            "pairs",
+            past,
+            future,
+            part,
+            windows.select(window_ranges),
+            1 if part.n else 0,
+            names,
+        )
+
+    total = run([(0, n)], [(0, n)])
+    training = []
+    for block in blocks:
+        if block is None:
+            training.append(total)
+            continue
+        a, b = max(0, block[0] - gap), min(n, block[1] + gap)
+        training.append(run([(0, a), (b, n)], [(0, a - width + 1), (b, n)]))
+    return total, training
+
+
+@dataclass(frozen=True)
+class DriftMoments:
+    """Mergeable moments a drift-aware model is fitted from.
+
+    Attributes
+    ----------
+    rows : Moments
+        The training rows.
+    ar : StackedMoments
+        Per variable, ``[x_j(t), ..., x_j(t - order)]`` over the rows with a
+        full autoregressive history inside their segment.
+    windows : Moments
+        The lag vectors ``[x_j(t), ..., x_j(t - order - window + 1)]`` of all
+        variables (variable-major) over the rows whose smoothed residual is
+        defined inside their segment.
+    names : tuple of str
+    """
+
+    rows: Moments
+    ar: StackedMoments
+    windows: Moments
+    names: tuple[str, ...]
+
+
+def empty_drift_moments(names: Sequence[str]) -> DriftMoments:
+    """Moments of no rows (the neutral element of :func:`merge_drift_moments`)."""
+    return DriftMoments(
+        _empty_moments(), _empty_stacked(), _empty_moments(), tuple(names)
+    )
+
+
+def merge_drift_moments(a: DriftMoments, b: DriftMoments) -> DriftMoments:
+    """Merge the moments of two disjoint sets of segments (associative)."""
+    if a.rows.n and b.rows.n and a.names != b.names:
+        raise DataError(
+            f"Partitions have different variables: {list(b.names)} and {list(a.names)}."
+        )
+    return DriftMoments(
+        merge_moments(a.rows, b.rows),
+        merge_stacked_moments(a.ar, b.ar),
+        merge_moments(a.windows, b.windows),
+        a.names if a.rows.n else b.names,
+    )
+
+
+def drift_fold_moments(
+    batches: Iterable[np.ndarray],
+    names: Sequence[str],
+    n: int,
+    order: int,
+    window: int,
+    pieces: Sequence[tuple[int, int]],
+) -> tuple[DriftMoments, list[DriftMoments]]:
+    """One run's share of the cross-validation of a drift-aware model.
+
+    :class:`faultwatch.drift.DriftAwareMonitor` holds out contiguous pieces of
+    the runs (``faultwatch.drift._fold_pieces``); the model of a piece of this
+    run is fitted on every other run and on what remains of this one after
+    leaving ``order + window`` rows out on each side of the piece (a remainder
+    of ``order + window`` rows or fewer is dropped). One pass over the run gives
+    the moments of the whole run and of that remainder for each piece.
+
+    Parameters
+    ----------
+    batches : iterable of ndarray of shape (n_i, m)
+    names : sequence of str
+    n : int
+        The run's number of rows (checked).
+    order, window : int
+        The model's autoregressive order and smoothing window.
+    pieces : sequence of (lo, hi)
+        The run's held-out pieces (rows ``lo:hi``).
+
+    Returns
+    -------
+    total : DriftMoments
+        The whole run.
+    training : list of DriftMoments
+        Per piece, the run's part of that piece's training data.
+    """
+    gap = order + window
+    short = order + window  # a segment of this many rows or fewer is dropped
+    widths = {"rows": 1, "ar": order + 1, "windows": order + window}
+    specs = []
+    cuts: dict[str, set[int]] = {k: set() for k in widths}
+    for lo, hi in pieces:
+        a, b = max(0, lo - gap), min(n, hi + gap)
+        ranges = {}
+        for key, width in widths.items():
+            cuts[key] |= {a - width + 1, b}
+            ranges[key] = ([(0, a - width + 1)] if a > short else []) + (
+                [(b, n)] if n - b > short else []
+            )
+        specs.append(ranges)
+    lags = order + window - 1
+    accumulators = {
+        "rows": _Pieces(1, cuts["rows"], _rows_of),
+        "ar": _Pieces(
+            order + 1, cuts["ar"], lambda z: _lag_stack(z, order), stacked=True
+        ),
+        "windows": _Pieces(
+            order + window,
+            cuts["windows"],
+            lambda z: _lag_stack(z, lags).reshape(z.shape[0] - lags, -1),
+        ),
+    }
+    _feed(batches, n, list(accumulators.values()))
+    names = tuple(str(v) for v in names)
+
+    def part(ranges: dict[str, list[tuple[int, int]]]) -> DriftMoments:
+        rows, ar, windows = (accumulators[k].select(ranges[k]) for k in widths)
+        return DriftMoments(rows, ar, windows, names)
+
+    total = part({k: [(0, n)] for k in widths})
+    return total, [part(ranges) for ranges in specs]
+
+
+def fit_drift_core(moments: DriftMoments, order: int, window: int, ridge: float) -> Any:
+    """The fitted core of a drift-aware model (scaling, autoregressions,
+    covariances) from :class:`DriftMoments`; equals the in-memory fit on the
+    same segments to rounding. Raises DataError as the in-memory fit does."""
+    from .drift import _core_from_moments
+
+    return _core_from_moments(
+        moments.rows,
+        moments.ar,
+        moments.windows,
+        order,
+        window,
+        ridge,
+        list(moments.names),
+    )

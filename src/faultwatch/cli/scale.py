@@ -63,7 +63,8 @@ def _where(args: argparse.Namespace) -> str:
 
 
 def fit_with_dask(args: argparse.Namespace) -> int:
-    """``faultwatch fit PATH --engine dask``: moments per partition, merged."""
+    """``faultwatch fit PATH --engine dask``: moments per partition, merged
+    (calibrated-cva and drift: and their cross-validation by partition folds)."""
     from .. import dask as engine
     from .._base import detector_for_method
     from ..io import save_model
@@ -73,8 +74,9 @@ def fit_with_dask(args: argparse.Namespace) -> int:
 
     if _split_names(args.commands):
         raise DataError(
-            "--engine dask fits pca, dpca or cva from merged moments; the "
-            "command-driven detectors (--commands) are fitted in one process."
+            "--engine dask fits pca, dpca, cva, calibrated-cva or drift from "
+            "partitioned data; the command-driven detectors (--commands) are "
+            "fitted in one process."
         )
     unsupported = [
         flag
@@ -95,7 +97,7 @@ def fit_with_dask(args: argparse.Namespace) -> int:
     cls = detector_for_method(method)
     params = _detector_params(args, cls, [])
     detector = cls(**params)
-    engine.moments_plan(detector)  # refuse early, before starting a cluster
+    engine.check_fittable(detector)  # refuse early, before starting a cluster
     parts = engine.find_partitions(args.train)
     excluded = _split_names(args.exclude)
     time_name, variables = table_columns(
@@ -135,7 +137,10 @@ def fit_with_dask(args: argparse.Namespace) -> int:
         },
     )
     if args.method is None:
-        print("note: --engine dask fits pca unless --method dpca or cva is given")
+        print(
+            "note: --engine dask fits pca unless --method dpca, cva, calibrated-cva "
+            "or drift is given"
+        )
     print(
         f"fitted {method} on {len(parts)} partition(s) with {_where(args)}: "
         f"{detector.summary()}"
@@ -148,6 +153,8 @@ def _training_rows(detector: Any) -> int:
     """Training rows (dynamic PCA: the lag vectors, which its PCA was fitted on)."""
     if hasattr(detector, "n_samples_"):
         return int(detector.n_samples_)
+    if hasattr(detector, "cva_"):  # calibrated CVA
+        return int(detector.cva_.n_samples_)
     return int(detector.pca_.n_samples_)
 
 
