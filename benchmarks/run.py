@@ -65,9 +65,19 @@ def _data(n: int, seed: int) -> np.ndarray:
     return X
 
 
+def _version(name: str) -> str | None:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return None
+
+
 def _blas_info() -> dict[str, Any]:
     info: dict[str, Any] = {
         "numpy": np.__version__,
+        "numba": _version("numba"),
         "python": platform.python_version(),
         "cpu_count": os.cpu_count(),
         "env": {
@@ -111,6 +121,14 @@ def _peer(name: str):
 # ---------------------------------------------------------------------------
 
 
+def _one_blas_thread():
+    """BLAS limited to one thread (threadpoolctl) for faultwatch and its baseline,
+    so both run with the same BLAS threads ("per core")."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1)
+
+
 def bench_scoring(n_fit: int, n_score: int, repeats: int, peer_repeats: int) -> dict:
     train, X = _data(n_fit, 1), _data(n_score, 2)
     model = PCAMonitor(n_components=A).fit(train)
@@ -121,15 +139,17 @@ def bench_scoring(n_fit: int, n_score: int, repeats: int, peer_repeats: int) -> 
         online.reset()
         online.update(X)
 
-    rows = {
-        "bare X @ P": _median_time(lambda: X @ P, repeats),
-        "faultwatch PCAMonitor.evaluate": _median_time(
-            lambda: model.evaluate(X), repeats
-        ),
-        "faultwatch OnlineMonitor.update (one chunk)": _median_time(
-            online_score, repeats
-        ),
-    }
+    model.evaluate(X[:10])  # compiled kernels loaded before timing
+    with _one_blas_thread():
+        rows = {
+            "bare X @ P": _median_time(lambda: X @ P, repeats),
+            "faultwatch PCAMonitor.evaluate": _median_time(
+                lambda: model.evaluate(X), repeats
+            ),
+            "faultwatch OnlineMonitor.update (one chunk)": _median_time(
+                online_score, repeats
+            ),
+        }
     # sanity: the same numbers
     online.reset()
     np.testing.assert_allclose(online.update(X).q, model.evaluate(X).q, rtol=1e-10)
@@ -178,12 +198,14 @@ def bench_fitting(n_fit: int, repeats: int, peer_repeats: int) -> dict:
     def bare():
         return np.linalg.eigh(X.T @ X)
 
-    rows = {
-        "bare X.T @ X + eigh": _median_time(bare, repeats),
-        "faultwatch PCAMonitor.fit": _median_time(
-            lambda: PCAMonitor(n_components=A).fit(X), repeats
-        ),
-    }
+    PCAMonitor(n_components=A).fit(X[:100])  # compiled kernels loaded before timing
+    with _one_blas_thread():
+        rows = {
+            "bare X.T @ X + eigh": _median_time(bare, repeats),
+            "faultwatch PCAMonitor.fit": _median_time(
+                lambda: PCAMonitor(n_components=A).fit(X), repeats
+            ),
+        }
     notes = {}
     pi = _peer("process-improve")
     if isinstance(pi, tuple):
@@ -363,6 +385,67 @@ def bench_cli_start(repeats: int) -> dict:
     return {"seconds": seconds, "repeats": repeats, "how": how}
 
 
+_KERNELS_SNIPPET = textwrap.dedent(
+    """
+    import json, sys, time
+    sys.path.insert(0, {src!r})
+    start = time.perf_counter()
+    import numpy as np
+    from faultwatch import _kernels as K
+    out = {{"import faultwatch._kernels": time.perf_counter() - start}}
+    e = np.random.default_rng(0).normal(size=(10, 3))
+    P = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 2)))[0].copy()
+    calls = {{
+        "cusum_kernel": lambda: K.cusum_kernel(
+            e, 0.5, np.zeros(3), np.zeros(3), np.empty((10, 2, 3)), np.empty(10)
+        ),
+        "quadratic_form_kernel": lambda: K.quadratic_form_kernel(
+            e, np.eye(3), np.empty(10)
+        ),
+        "mewma_norm_kernel": lambda: K.mewma_norm_kernel(
+            e, 0.3, np.zeros(3), np.ones(10), np.empty(10)
+        ),
+        "low_pass_bank": lambda: K.low_pass_bank(
+            e, np.array([0.5, 0.9]), np.zeros(6), np.empty((10, 6)), 0
+        ),
+        "pca_block_statistics": lambda: K.pca_block_statistics(
+            e, np.zeros(3), np.ones(3), P, P.T.copy(), np.ones(2), 4,
+            np.empty(10), np.empty(10)
+        ),
+        "center_block": lambda: K.center_block(
+            e, 0, 10, np.empty(3), np.empty((10, 3))
+        ),
+    }}
+    for name, call in calls.items():
+        start = time.perf_counter()
+        call()
+        out[name] = time.perf_counter() - start
+    print(json.dumps(out))
+    """
+)
+
+
+def bench_kernels() -> dict:
+    """First-call cost of the compiled kernels in fresh processes: compiling
+    (empty numba cache) and loading the cached code (the same cache again)."""
+    import tempfile
+
+    snippet = _KERNELS_SNIPPET.format(src=str(HERE.parent / "src"))
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("compile", "cached"):
+            run = subprocess.run(
+                [sys.executable, "-c", snippet],
+                capture_output=True,
+                text=True,
+                check=True,
+                env=env,
+            )
+            out[label] = json.loads(run.stdout.strip().splitlines()[-1])
+    return out
+
+
 def bench_single_thread_matmul(n_score: int) -> float | None:
     """The bare matmul again with one BLAS thread (context for the ratio)."""
     snippet = textwrap.dedent(
@@ -410,10 +493,10 @@ def evaluate_targets(r: dict) -> list[dict]:
         ratio = s[name] / bare
         targets.append(
             {
-                "target": f"scoring ({name}) within 2.5x of bare X @ P",
+                "target": f"scoring ({name}) within 2x of bare X @ P",
                 "value": f"{ratio:.2f}x",
-                "ok": ratio <= 2.5,
-                "by": None if ratio <= 2.5 else f"{ratio / 2.5:.2f}x over",
+                "ok": ratio <= 2.0,
+                "by": None if ratio <= 2.0 else f"{ratio / 2.0:.2f}x over",
             }
         )
     for ours in (
@@ -421,8 +504,8 @@ def evaluate_targets(r: dict) -> list[dict]:
         "faultwatch OnlineMonitor.update (one chunk)",
     ):
         for peer, need in (
-            ("process-improve PCA.diagnose (T2 + SPE)", 10.0),
-            ("bibmon PCA.test (SPE only)", 20.0),
+            ("process-improve PCA.diagnose (T2 + SPE)", 20.0),
+            ("bibmon PCA.test (SPE only)", 40.0),
         ):
             if peer in s:
                 speedup = s[peer] / s[ours]
@@ -441,10 +524,10 @@ def evaluate_targets(r: dict) -> list[dict]:
     ratio = f["faultwatch PCAMonitor.fit"] / f["bare X.T @ X + eigh"]
     targets.append(
         {
-            "target": "fitting within 2x of X.T @ X + eigh",
+            "target": "fitting within 1.5x of X.T @ X + eigh",
             "value": f"{ratio:.2f}x",
-            "ok": ratio <= 2.0,
-            "by": None if ratio <= 2.0 else f"{ratio / 2.0:.2f}x over",
+            "ok": ratio <= 1.5,
+            "by": None if ratio <= 1.5 else f"{ratio / 1.5:.2f}x over",
         }
     )
     worst = min(r["thresholds"]["samples_per_second"].values())
@@ -485,7 +568,9 @@ def evaluate_targets(r: dict) -> list[dict]:
                     "by": None if sec < 0.3 else f"{sec / 0.3:.2f}x over",
                 }
             )
-    mem = r["memory"]["max_rss_mb"]
+    # VmHWM is this process image's own peak; ru_maxrss also counts the parent's
+    # pages at fork (inflated when this run has just written the Parquet file)
+    mem = r["memory"].get("vm_hwm_mb") or r["memory"]["max_rss_mb"]
     targets.append(
         {
             "target": f"out-of-core fit of {r['memory']['n_rows']:,} x 52 "
@@ -498,6 +583,18 @@ def evaluate_targets(r: dict) -> list[dict]:
     return targets
 
 
+def _loads(values: list[float] | None) -> str:
+    return " ".join(f"{v:.1f}" for v in values or []) or "?"
+
+
+def _cpu_pressure() -> str | None:
+    """Linux PSI: the share of time some task waited for a CPU (other jobs)."""
+    try:
+        return Path("/proc/pressure/cpu").read_text().splitlines()[0]
+    except OSError:
+        return None
+
+
 def to_markdown(r: dict) -> str:
     lines = ["# faultwatch benchmarks", ""]
     if r["quick"]:
@@ -508,8 +605,14 @@ def to_markdown(r: dict) -> str:
     lines += [
         f"Run {r['date']}; command `{r['command']}`.",
         "",
+        f"Load average (1, 5, 15 min) {_loads(r.get('load_before'))} at the start "
+        f"and {_loads(r.get('load_after'))} at the end, on "
+        f"{r['machine']['cpu_count']} CPUs shared with other jobs; CPU pressure at "
+        f"the end `{r.get('cpu_pressure_after')}`.",
+        "",
         f"Machine: {r['machine']['cpu_count']} CPUs, Python {r['machine']['python']}, "
-        f"NumPy {r['machine']['numpy']}, BLAS {r['machine']['blas']}, "
+        f"NumPy {r['machine']['numpy']}, numba {r['machine'].get('numba')}, "
+        f"BLAS {r['machine']['blas']}, "
         f"environment {r['machine']['env']}.",
         "",
         "## Targets",
@@ -534,18 +637,27 @@ def to_markdown(r: dict) -> str:
         lines.append(f"| {name} | {sec:.4f} | {sec / bare:.2f}x |")
     for name, note in sc["notes"].items():
         lines.append(f"| {name} | {note} | |")
+    lines += [
+        "",
+        "faultwatch and the bare product ran with BLAS limited to one thread "
+        '(threadpoolctl), the same for both ("per core"); the peers with the '
+        "machine's default BLAS threads (their best). faultwatch scores in blocks "
+        "of 512 rows, below OpenBLAS' threading size, so one thread is also what "
+        "it uses without a limit.",
+    ]
     if r.get("bare_matmul_one_thread") is not None:
         lines += [
             "",
             f"The same bare `X @ P` with `OPENBLAS_NUM_THREADS=1` (separate "
-            f"process): {r['bare_matmul_one_thread']:.4f} s. A (tall, 9-column) "
-            "product is often slower with several BLAS threads; faultwatch scores "
-            "in blocks of 1024 rows, below OpenBLAS' threading size.",
+            f"process): {r['bare_matmul_one_thread']:.4f} s.",
         ]
     fi = r["fitting"]
     lines += [
         "",
         f"## Fitting on {fi['n_fit']:,} x 52",
+        "",
+        "faultwatch and the bare `X.T @ X + eigh` with one BLAS thread each; the "
+        "peers with the default threads.",
         "",
         "| method | seconds (median) | vs X.T @ X + eigh |",
         "| --- | --- | --- |",
@@ -588,6 +700,29 @@ def to_markdown(r: dict) -> str:
         lines.append(
             f"| {v['threshold']} | {v['chunk']} | {v['rows_per_second']:,.0f} | "
             f"{v['median_us']:.1f} | {v['p99_us']:.1f} |"
+        )
+    kn = r.get("kernels")
+    if kn:
+        lines += [
+            "",
+            "## Compiled kernels (numba): first call in a fresh process",
+            "",
+            "Seconds of the first call of each kernel: with an empty numba cache "
+            "(compiling; once per machine and version, the code is then cached "
+            "in `__pycache__`) and with the cache filled (every later process). "
+            "The first kernel's time includes numba's own start (importing numba "
+            "and its NumPy support).",
+            "",
+            "| step | compile (s) | cached (s) |",
+            "| --- | --- | --- |",
+        ]
+        for name in kn["compile"]:
+            lines.append(
+                f"| `{name}` | {kn['compile'][name]:.3f} | {kn['cached'][name]:.3f} |"
+            )
+        lines.append(
+            f"| total | {sum(kn['compile'].values()):.2f} | "
+            f"{sum(kn['cached'].values()):.2f} |"
         )
     cs = r.get("cli_start")
     if cs:
@@ -671,12 +806,14 @@ def main(argv: list[str] | None = None) -> int:
         "command": "python benchmarks/run.py" + (" --quick" if quick else ""),
         "machine": _blas_info(),
         "sizes": sizes,
+        "load_before": list(os.getloadavg()),
     }
     # the memory step runs first, while this process is small: Linux keeps a
     # process' ru_maxrss across fork + exec, so a big parent would inflate it
     steps = [
         ("memory", lambda: bench_memory(sizes["memory"], work)),
         ("cli_start", lambda: bench_cli_start(3 if quick else 7)),
+        ("kernels", bench_kernels),
         (
             "scoring",
             lambda: bench_scoring(sizes["fit"], sizes["score"], repeats, peer_repeats),
@@ -722,6 +859,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{name}: {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True
         )
     results["bare_matmul_one_thread"] = bench_single_thread_matmul(sizes["score"])
+    results["load_after"] = list(os.getloadavg())
+    results["cpu_pressure_after"] = _cpu_pressure()
     results["targets"] = evaluate_targets(results)
     if "soak" in results:
         results["soak"]["command"] = results["command"]

@@ -122,6 +122,7 @@ def bench_detectors(n_score: int, repeats: int = 3) -> dict:
         for method, cls, params, train, test in cases:
             try:
                 detector = cls(**params).fit(train)
+                detector.evaluate(test.iloc[:1000])  # compiled kernels loaded first
                 seconds = _median(lambda d=detector, t=test: d.evaluate(t), repeats)
             except Exception as exc:  # a detector that cannot run here is reported
                 out["detectors"][method] = {"error": f"{type(exc).__name__}: {exc}"}
@@ -134,6 +135,7 @@ def bench_detectors(n_score: int, repeats: int = 3) -> dict:
         from faultwatch import PCAMonitor
 
         pca = PCAMonitor(n_components=A).fit(wide_train)
+        pca.evaluate(wide_test[:1000])
         seconds = _median(lambda: pca.evaluate(wide_test), repeats)
         out["detectors"]["pca (52 variables)"] = {
             "variables": M,
@@ -142,6 +144,7 @@ def bench_detectors(n_score: int, repeats: int = 3) -> dict:
             "vs_bare_matmul": seconds / out["bare_matmul_52x9_s"],
         }
         eps = np.random.default_rng(5).normal(size=(n_score, 2))
+        cusum(eps[:10], 0.5)
         seconds = _median(lambda: cusum(eps, 0.5), repeats)
         out["detectors"]["cusum kernel (2 channels)"] = {
             "variables": 2,

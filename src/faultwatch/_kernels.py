@@ -245,11 +245,14 @@ def pca_block_statistics(
     ``Z = (X - mean) · inv_scale`` (centring and scaling in one pass), the
     scores ``S = Z P`` and the reconstruction ``S Pᵀ`` (two BLAS products of a
     size that stays single-threaded), then ``T² = Σ S² / λ`` and
-    ``Q = ‖Z - S Pᵀ‖²`` from the buffers. A NaN or inf anywhere in a row makes
-    its Q non-finite, so the return value also checks the input.
+    ``Q = ‖Z - S Pᵀ‖²`` from the buffers. Every block is a full one (the last
+    is padded with zero rows), so each row goes through the same products
+    whatever the number of rows. A NaN or inf anywhere in a row makes its Q
+    non-finite, so the return value also checks the input.
     """
     n, m = X.shape
     a = P.shape[1]
+    block = max(1, min(block, n))
     Z = np.empty((block, m))
     S = np.empty((block, a))
     R = np.empty((block, m))
@@ -257,10 +260,8 @@ def pca_block_statistics(
     for lo in range(0, n, block):
         hi = min(n, lo + block)
         rows = hi - lo
-        if rows < block:  # the last, shorter block: buffers of its size
-            Z = np.empty((rows, m))
-            S = np.empty((rows, a))
-            R = np.empty((rows, m))
+        if rows < block:  # the last, shorter block: the rows after it are zeros
+            Z[rows:] = 0.0
         for i in range(rows):
             for j in range(m):
                 Z[i, j] = (X[lo + i, j] - mean[j]) * inv_scale[j]

@@ -33,6 +33,7 @@ def check_array(
     n_features: int | None = None,
     feature_names: Sequence[str] | None = None,
     min_samples: int = 1,
+    finite: bool = True,
 ) -> np.ndarray:
     """Return ``X`` as a finite 2-D float array, or raise :class:`DataError`.
 
@@ -48,6 +49,11 @@ def check_array(
         Column names used in messages.
     min_samples : int
         Fewest rows accepted.
+    finite : bool, default True
+        Check for NaN and inf. False skips that pass over the data for a caller
+        whose own single pass detects non-finite input (the PCA kernels: a NaN
+        or inf makes a result non-finite) and then calls this function again
+        with the default to raise the same error.
 
     Returns
     -------
@@ -73,7 +79,7 @@ def check_array(
         raise DataError(
             f"{name} has {array.shape[0]} sample(s); at least {min_samples} are needed."
         )
-    if not np.isfinite(array).all():
+    if finite and not np.isfinite(array).all():
         bad_nan = np.isnan(array)
         if bad_nan.any():
             where = _describe_location(bad_nan, feature_names)
@@ -164,7 +170,11 @@ def frame_to_array(frame: object, *, name: str = "X") -> np.ndarray:
 
 
 def as_named_array(
-    X: object, names: Sequence[str] | None = None, *, name: str = "X"
+    X: object,
+    names: Sequence[str] | None = None,
+    *,
+    name: str = "X",
+    finite: bool = True,
 ) -> tuple[np.ndarray, object, list[str]]:
     """A detector's input as a finite float array with its variable names.
 
@@ -179,6 +189,8 @@ def as_named_array(
         else ``x0, x1, ...``).
     name : str
         Name used in messages.
+    finite : bool, default True
+        Check for NaN and inf (see :func:`check_array`).
 
     Returns
     -------
@@ -204,7 +216,10 @@ def as_named_array(
             X = X[expected]
             columns = expected
         array = check_array(
-            frame_to_array(X, name=name), name=name, feature_names=columns
+            frame_to_array(X, name=name),
+            name=name,
+            feature_names=columns,
+            finite=finite,
         )
         return array, X.index, columns
     array = check_array(
@@ -212,5 +227,6 @@ def as_named_array(
         name=name,
         n_features=None if expected is None else len(expected),
         feature_names=expected,
+        finite=finite,
     )
     return array, None, expected or [f"x{i}" for i in range(array.shape[1])]

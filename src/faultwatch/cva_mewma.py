@@ -14,12 +14,13 @@ This module holds
 - :func:`moving_average`: the causal moving average with carried state that the
   optional smoothed charts use.
 
-The MEWMA recursion is :func:`faultwatch.sequential.mewma` (carried state, the
-same floating-point operations whatever the chunking).
+The MEWMA recursion is the one of :func:`faultwatch.sequential.mewma`, run with
+its statistic in one compiled pass (:func:`faultwatch._kernels.mewma_norm_kernel`:
+carried state, the same floating-point operations whatever the chunking).
 
 It may import NumPy, pandas and the library modules :mod:`faultwatch._base`,
 :mod:`faultwatch._validation`, :mod:`faultwatch.cva`, :mod:`faultwatch.dynamic`,
-:mod:`faultwatch.sequential` and :mod:`faultwatch.exceptions`; never
+:mod:`faultwatch._kernels` and :mod:`faultwatch.exceptions`; never
 :mod:`faultwatch.cli` or :mod:`faultwatch.studies`.
 """
 
@@ -32,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from ._base import Detector, Result, register_detector
+from ._kernels import mewma_norm_kernel
 from ._validation import as_named_array, check_int, check_is_fitted
 from .cva import (
     CVAMonitor,
@@ -43,7 +45,6 @@ from .cva import (
 )
 from .dynamic import LagExpander, LagState
 from .exceptions import DataError
-from .sequential import mewma
 
 __all__ = ["CVAMEWMAMonitor", "CVAMEWMAState", "mewma_chart", "moving_average"]
 
@@ -87,10 +88,33 @@ def mewma_chart(
     n = values.shape[0]
     if n == 0:
         return np.zeros(0), np.array(z0, dtype=np.float64)
-    _, z, z_last = mewma(values, lam, z0=z0)
-    t = n_before + np.arange(1, n + 1)
-    c = lam * (1.0 - (1.0 - lam) ** (2 * t)) / (2.0 - lam)
-    return np.einsum("ij,ij->i", z, z) / c, z_last
+    c = _mewma_factor(float(lam), n_before, n)
+    z_last = np.array(z0, dtype=np.float64).reshape(-1)
+    statistic = np.empty(n)
+    mewma_norm_kernel(
+        np.ascontiguousarray(values, dtype=np.float64), float(lam), z_last, c, statistic
+    )
+    return statistic, z_last
+
+
+def _mewma_factor(lam: float, n_before: int, n: int) -> np.ndarray:
+    """``c_t = λ (1 - (1 - λ)^{2t}) / (2 - λ)`` for ``t = n_before + 1 .. + n``.
+
+    Once ``(1 - λ)^{2t} < 2^-60``, ``1 - (1 - λ)^{2t}`` rounds to exactly 1, so
+    the power is evaluated only before that (the same numbers, far fewer calls
+    of ``pow``).
+    """
+    c = np.full(n, lam / (2.0 - lam))
+    decay = 1.0 - lam
+    if decay <= 0.0:
+        return c
+    # (1 - λ)^{2t} < 2^-60 for t > 30 ln 2 / -ln(1 - λ); a margin of 2 samples
+    limit = 30.0 * np.log(2.0) / -np.log(decay) + 2.0
+    count = int(min(n, max(0.0, np.ceil(limit) - n_before)))
+    if count > 0:
+        t = n_before + np.arange(1, count + 1)
+        c[:count] = lam * (1.0 - decay ** (2 * t)) / (2.0 - lam)
+    return c
 
 
 def moving_average(
@@ -390,12 +414,17 @@ class CVAMEWMAMonitor(Detector):
         t2r = np.einsum("ij,ij->i", residual, residual)
         q = np.einsum("ij,ij->i", errors, errors)
         live = ~np.asarray(lagged.warming_up, dtype=bool)
+        # the rows without a full past are the first ones of a stream: the live
+        # rows are the chunk from `first` on
+        first = live.size - int(np.count_nonzero(live))
         n_live_before = max(0, state.n_seen - cva.lags_)
         columns: list[np.ndarray] = []
         recent = state.recent
         if self.window is not None:
             smooth, recent = moving_average(
-                np.column_stack([t2r, q])[live], int(self.window), state.recent
+                np.column_stack([t2r[first:], q[first:]]),
+                int(self.window),
+                state.recent,
             )
             columns += [smooth[:, 0], smooth[:, 1]]
         sources = [residual, errors @ whitener.T]
@@ -404,12 +433,13 @@ class CVAMEWMAMonitor(Detector):
         z_new = []
         for source, z0 in zip(sources, state.z, strict=True):
             values, z_last = mewma_chart(
-                source[live], float(self.lam), z0, n_live_before
+                source[first:], float(self.lam), z0, n_live_before
             )
             columns.append(values)
             z_new.append(z_last)
         charts = np.zeros((array.shape[0], len(columns)))
-        charts[live] = np.column_stack(columns)
+        for j, values in enumerate(columns):
+            charts[first:, j] = values
         n = array.shape[0]
         return _Charts(
             values=charts,

@@ -67,9 +67,9 @@ def _check_order(order: object) -> str:
 
 def _arrange(blocks: list[np.ndarray], order: str) -> np.ndarray:
     """Stack ``blocks[j] = X(t - j)`` (each (n, m)) into the requested column order."""
+    if order == "time":  # [X(t), X(t-1), ...]: the blocks side by side, one copy
+        return np.concatenate(blocks, axis=1)
     stacked = np.stack(blocks, axis=2)  # (n, m, L+1): variable-major when flattened
-    if order == "time":
-        stacked = stacked.transpose(0, 2, 1)
     return stacked.reshape(stacked.shape[0], -1)
 
 

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from . import _kernels
 from . import components as _components
 from ._base import Detector, Result, as_runs, check_columns, register_detector
 from ._validation import as_named_array, check_array, check_is_fitted
@@ -61,6 +62,44 @@ class MonitorState:
 
 #: Earlier name of :class:`faultwatch.Result` for PCA results (kept one release).
 MonitorResult = Result
+
+
+#: Rows per block of the fit's scatter matrix (each block centred in a reused,
+#: cache-sized buffer and added by one BLAS product).
+_SCATTER_BLOCK_ROWS = 1024
+
+
+def _mean_and_scatter(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and scatter ``Σ (x - x̄)(x - x̄)ᵀ`` of ``X`` in one pass, no copy of ``X``.
+
+    Each block is centred on its own mean (the compiled kernel
+    :func:`faultwatch._kernels.center_block`, one read of the rows) and its
+    scatter added by one symmetric BLAS product; the blocks merge exactly
+    (``S = Σ_b S_b + Σ_b n_b (x̄_b - x̄)(x̄_b - x̄)ᵀ``, Chan, Golub and LeVeque
+    1979), as precise as centring on the overall mean first. NaN/inf are not
+    checked: they make the result non-finite.
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    n, m = X.shape
+    rows = _SCATTER_BLOCK_ROWS
+    n_blocks = -(-n // rows)
+    means = np.empty((n_blocks, m))
+    counts = np.empty(n_blocks)
+    buffer = np.empty((min(rows, n), m))
+    part = np.empty((m, m))
+    scatter = np.zeros((m, m))
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN/inf: the caller checks
+        for b, lo in enumerate(range(0, n, rows)):
+            hi = min(n, lo + rows)
+            _kernels.center_block(X, lo, hi, means[b], buffer)
+            counts[b] = hi - lo
+            centred = buffer[: hi - lo]
+            np.matmul(centred.T, centred, out=part)
+            scatter += part
+        mean = counts @ means / n
+        shift = means - mean
+        scatter += (shift.T * counts) @ shift
+    return mean, scatter
 
 
 def _flip_signs(vectors: np.ndarray) -> np.ndarray:
@@ -159,12 +198,19 @@ class PCAMonitor(Detector):
     blame_methods = ("rbc-q", "rbc-t2", "q", "t2", "t2-thesis", "ratio")
 
     # -- input handling -------------------------------------------------------
-    def _input(self, X: object, *, reset: bool) -> tuple[np.ndarray, pd.Index | None]:
+    def _input(
+        self, X: object, *, reset: bool, finite: bool = True
+    ) -> tuple[np.ndarray, pd.Index | None]:
         names = None if reset else list(self.feature_names_in_)
-        array, index, names = as_named_array(X, names)
+        array, index, names = as_named_array(X, names, finite=finite)
         if reset:
             self.feature_names_in_ = np.asarray(names, dtype=object)
         return array, index  # type: ignore[return-value]
+
+    def _check_finite(self, array: np.ndarray) -> None:
+        """Raise the usual :class:`DataError` if ``array`` holds NaN or inf (after
+        a kernel's result was not finite: the data checked only then)."""
+        check_array(array, feature_names=list(self.feature_names_in_))
 
     # -- fitting ----------------------------------------------------------------
     def fit(self, X: object, y: object = None) -> PCAMonitor:
@@ -200,12 +246,16 @@ class PCAMonitor(Detector):
                 X = np.vstack([check_array(r, name="run") for r in runs])
         else:
             X = runs[0]
-        X, _ = self._input(X, reset=True)
+        X, _ = self._input(X, reset=True, finite=False)
         n, m = X.shape
         self._check_shape(n, m)
-        mean = X.mean(axis=0)
-        centered = X - mean
-        scatter = centered.T @ centered
+        mean, scatter = _mean_and_scatter(X)
+        if not (np.isfinite(mean).all() and np.isfinite(scatter).all()):
+            self._check_finite(X)
+            raise DataError(
+                "The training data are too large to square in float64 (the scatter "
+                "matrix overflows); rescale the variables."
+            )
         return self._fit_moments(mean, scatter, n, data=X)
 
     def fit_moments(
@@ -367,34 +417,55 @@ class PCAMonitor(Detector):
     def statistics(self, X: object) -> tuple[np.ndarray, np.ndarray]:
         """T² (3.10) and Q (3.12) of each sample."""
         check_is_fitted(self, "loadings_")
-        array, _ = self._input(X, reset=False)
+        array, _ = self._input(X, reset=False, finite=False)
         return self._raw_statistics(array)
 
-    #: Rows per block when scoring: small blocks stay in cache, and below the size
-    #: at which OpenBLAS starts threads, which slow tall, thin products down.
-    _BLOCK_ROWS = 1024
+    #: Largest rows x variables x components of one block's matrix product:
+    #: OpenBLAS runs a product below 4 x 65536 multiply-adds on one thread, and
+    #: the block's three buffers stay in the core's cache.
+    _BLOCK_WORK = 262_144
+
+    def _block_rows(self) -> int:
+        """Rows per scoring block (512 for 52 variables and 9 components)."""
+        work = self.n_features_in_ * max(int(self.n_components_), 1)
+        rows = self._BLOCK_WORK // work
+        return int(min(512, max(16, 1 << max(rows, 1).bit_length() - 1)))
+
+    def _projection(self) -> tuple[np.ndarray, ...]:
+        """Contiguous float64 operands of the scoring kernel."""
+        a = self.n_components_
+        P = np.ascontiguousarray(self.loadings_[:, :a], dtype=np.float64)
+        return (
+            np.ascontiguousarray(self.mean_, dtype=np.float64),
+            np.ascontiguousarray(1.0 / self.scale_, dtype=np.float64),
+            P,
+            np.ascontiguousarray(P.T),
+            np.ascontiguousarray(1.0 / self.eigenvalues_[:a], dtype=np.float64),
+        )
 
     def _raw_statistics(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """T² (3.10) and Q (3.12) of raw (unscaled) rows, block by block.
+        """T² (3.10) and Q (3.12) of raw (unscaled) rows in one pass over ``X``.
 
         The formulas of :func:`~faultwatch.stats.hotelling_t2` and
-        :func:`~faultwatch.stats.spe`, computed in place on cache-sized blocks
-        with the retained loadings made contiguous once (tests compare the two).
+        :func:`~faultwatch.stats.spe`, computed by the compiled kernel
+        :func:`faultwatch._kernels.pca_block_statistics` on cache-sized blocks:
+        centring and scaling in one pass into a reused buffer, the scores and
+        the reconstruction by two single-threaded BLAS products, T² and Q from
+        the buffers (tests compare it with the formulas). ``X`` need not have
+        been checked for NaN/inf: a non-finite result raises the usual error.
         """
-        a = self.n_components_
-        P = np.ascontiguousarray(self.loadings_[:, :a])
-        PT = np.ascontiguousarray(P.T)
-        lam = self.eigenvalues_[:a]
+        X = np.ascontiguousarray(X, dtype=np.float64)
         n = X.shape[0]
         t2 = np.empty(n)
         q = np.empty(n)
-        for lo in range(0, n, self._BLOCK_ROWS):
-            Z = X[lo : lo + self._BLOCK_ROWS] - self.mean_
-            Z /= self.scale_
-            scores = Z @ P
-            t2[lo : lo + self._BLOCK_ROWS] = np.einsum("ij,ij->i", scores, scores / lam)
-            Z -= scores @ PT
-            q[lo : lo + self._BLOCK_ROWS] = np.einsum("ij,ij->i", Z, Z)
+        if n == 0:
+            return t2, q
+        mean, inv_scale, P, PT, inv_lam = self._projection()
+        finite = _kernels.pca_block_statistics(
+            X, mean, inv_scale, P, PT, inv_lam, self._block_rows(), t2, q
+        )
+        if not finite:
+            self._check_finite(X)
         return t2, q
 
     def _statistics(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -459,7 +530,7 @@ class PCAMonitor(Detector):
             )
         if missing != "error":
             raise DataError(f"missing must be 'error' or 'score'; got {missing!r}.")
-        array, index = self._input(X, reset=False)
+        array, index = self._input(X, reset=False, finite=False)
         t2, q = self._raw_statistics(array)
         return self.evaluate_statistics(
             t2,

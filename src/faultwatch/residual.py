@@ -47,6 +47,7 @@ import pandas as pd
 from scipy.signal import lfilter
 
 from ._base import Detector, Result, register_detector
+from ._kernels import low_pass_bank
 from ._validation import check_array, check_is_fitted, frame_to_array
 from .alarms import hysteresis
 from .exceptions import DataError
@@ -122,27 +123,33 @@ class _Design:
 
 
 def _low_pass_bank(
-    columns: np.ndarray, poles: np.ndarray, filters: np.ndarray | None, out: np.ndarray
+    columns: np.ndarray,
+    poles: np.ndarray,
+    filters: np.ndarray | None,
+    out: np.ndarray,
+    offset: int = 0,
 ) -> np.ndarray:
     """Low-pass every column with every pole, ``y[t] = a y[t-1] + (1 - a) x[t]``.
 
-    Writes column ``j`` filtered with pole ``i`` into ``out[:, j * k + i]`` and
-    returns the final filter states in the same order. ``filters`` holds the
+    Writes column ``j`` filtered with pole ``i`` into ``out[:, offset + j * k + i]``
+    and returns the final filter states in the same order. ``filters`` holds the
     states carried from the previous chunk (None: start steady at the first row).
+    One compiled pass over the rows (:func:`faultwatch._kernels.low_pass_bank`),
+    with the floating-point steps of ``scipy.signal.lfilter`` on each column.
     """
-    n, p = columns.shape
+    columns = np.ascontiguousarray(columns, dtype=np.float64)
+    poles = np.ascontiguousarray(poles, dtype=np.float64)
     k = poles.size
-    new_state = np.empty(p * k)
-    for j in range(p):
-        for i, a in enumerate(poles):
-            index = j * k + i
-            previous = columns[0, j] if filters is None else filters[index]
-            filtered, _ = lfilter(
-                [1.0 - a], [1.0, -a], columns[:, j], zi=[a * previous]
-            )
-            out[:, index] = filtered
-            new_state[index] = filtered[-1] if n else previous
-    return new_state
+    if filters is None:
+        state = (
+            np.repeat(columns[0], k)
+            if columns.shape[0]
+            else np.zeros(columns.shape[1] * k)
+        )
+    else:
+        state = np.array(filters, dtype=np.float64).reshape(columns.shape[1] * k)
+    low_pass_bank(columns, poles, state, out, int(offset))
+    return state
 
 
 @register_detector
@@ -345,7 +352,7 @@ class ResidualMonitor(Detector):
         out = np.empty((n, 1 + p + p * k + m * k))
         out[:, 0] = 1.0
         out[:, 1 : 1 + p] = phi
-        new_state = _low_pass_bank(phi, poles, filters, out[:, 1 + p : 1 + p + p * k])
+        new_state = _low_pass_bank(phi, poles, filters, out, 1 + p)
         # Wiener terms: z is column j = 0 .. m-1 of phi (inputs first)
         base = 1 + p + p * k
         for j in range(m):
@@ -378,18 +385,37 @@ class ResidualMonitor(Detector):
     def _predict(
         self, u: np.ndarray, y: np.ndarray, filters: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Model outputs and the new filter state (commands, then outputs)."""
+        """Model outputs and the new filter state (commands, then outputs).
+
+        The feature matrix is built and multiplied block by block of
+        :attr:`_PREDICT_ROWS` rows with the filter states carried (the streaming
+        path within one call), so it is never held whole: the same numbers
+        as one block, in cache-sized pieces.
+        """
         n_cmd = self.design_.poles.size * (1 + self.knots_.shape[0]) * len(self.inputs_)
         cmd_state = None if filters is None else filters[:n_cmd]
-        F, cmd_new = self._features(u, cmd_state)
-        prediction = F @ self.weights_
-        if not self.cross_outputs:
-            return prediction, cmd_new
         out_state = (
-            None if filters is None or filters.size == n_cmd else filters[n_cmd:]
+            None
+            if filters is None or not self.cross_outputs or filters.size == n_cmd
+            else filters[n_cmd:]
         )
-        X, out_new = self._cross_features(y, out_state)
-        return prediction + X @ self.cross_weights_, np.concatenate([cmd_new, out_new])
+        n = u.shape[0]
+        rows = self._PREDICT_ROWS if n else 1
+        parts = []
+        for lo in range(0, max(n, 1), rows):
+            F, cmd_state = self._features(u[lo : lo + rows], cmd_state)
+            part = F @ self.weights_
+            if self.cross_outputs:
+                X, out_state = self._cross_features(y[lo : lo + rows], out_state)
+                part = part + X @ self.cross_weights_
+            parts.append(part)
+        prediction = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        if not self.cross_outputs:
+            return prediction, cmd_state
+        return prediction, np.concatenate([cmd_state, out_state])
+
+    #: Rows per block of :meth:`_predict` (features of 4096 rows stay in cache).
+    _PREDICT_ROWS = 4096
 
     def _fit_cross(self, arrays, starts) -> list[np.ndarray]:
         """Fit command + cross-output models; return out-of-fold residuals per run."""

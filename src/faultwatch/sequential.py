@@ -17,7 +17,12 @@ the streaming call on one chunk).
 
 The recursions of :func:`mewma` run through :func:`scipy.signal.lfilter` with the
 carried filter state, which performs the same floating-point operations whatever
-the chunking; :func:`cusum` is a loop over samples (the ``max(0, ·)`` is not linear).
+the chunking; :func:`cusum` is a loop over samples (the ``max(0, ·)`` is not
+linear), compiled by numba (:func:`faultwatch._kernels.cusum_kernel`), and so is
+:func:`quadratic_form`.
+
+It may import NumPy, SciPy and the library modules :mod:`faultwatch._kernels`,
+:mod:`faultwatch.alarms` and :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations
@@ -28,12 +33,14 @@ from typing import Any
 import numpy as np
 from scipy.signal import lfilter
 
+from ._kernels import cusum_kernel, quadratic_form_kernel
 from .alarms import hysteresis as _alarm_hysteresis
 from .exceptions import DataError
 
 __all__ = [
     "HysteresisState",
     "cusum",
+    "ewma_filter",
     "hysteresis",
     "mewma",
     "moving_sums",
@@ -90,21 +97,58 @@ def mewma(
     W = np.asarray(precision, dtype=np.float64)
     if e.shape[0] == 0:
         return np.zeros(0), np.zeros((0, p)), start.copy()
-    z, _ = lfilter(
-        [lam], [1.0, lam - 1.0], e, axis=0, zi=((1.0 - lam) * start)[None, :]
-    )
+    z = ewma_filter(e, lam, start)
     return quadratic_form(z, W), z, z[-1].copy()
+
+
+def ewma_filter(e: np.ndarray, lam: float, z0: np.ndarray) -> np.ndarray:
+    """``z_k = (1 - λ) z_{k-1} + λ e_k`` down the rows of ``e`` from ``z0``.
+
+    The recursion of :func:`mewma` without its statistic (for callers that
+    compute their own), through :func:`scipy.signal.lfilter` with the carried
+    state: the same floating-point operations whatever the chunking.
+
+    Parameters
+    ----------
+    e : ndarray of shape (n, p)
+    lam : float
+        Weight λ in (0, 1] (not checked here).
+    z0 : ndarray of shape (p,)
+        ``z`` before the first row.
+
+    Returns
+    -------
+    ndarray of shape (n, p)
+    """
+    z, _ = lfilter([lam], [1.0, lam - 1.0], e, axis=0, zi=((1.0 - lam) * z0)[None, :])
+    return z
 
 
 def quadratic_form(z: np.ndarray, W: np.ndarray) -> np.ndarray:
     """``z_k' W z_k`` for each row, from elementwise products only, so that the
     result of a row does not depend on how many rows are computed together (a
-    matrix product may take another summation path for one row than for many)."""
-    p = z.shape[1]
-    out = np.zeros(z.shape[0])
-    for i in range(p):
-        for j in range(p):
-            out += W[i, j] * (z[:, i] * z[:, j])
+    matrix product may take another summation path for one row than for many).
+
+    Summed as ``Σ_i Σ_j W_ij (z_ki z_kj)`` in that order, in one compiled pass
+    (:func:`faultwatch._kernels.quadratic_form_kernel`).
+
+    Parameters
+    ----------
+    z : ndarray of shape (n, p)
+    W : ndarray of shape (p, p)
+
+    Returns
+    -------
+    ndarray of shape (n,)
+    """
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    W = np.ascontiguousarray(W, dtype=np.float64)
+    if z.ndim != 2 or W.shape != (z.shape[1], z.shape[1]):
+        raise DataError(
+            f"quadratic_form needs z (n, p) and W (p, p); got {z.shape} and {W.shape}."
+        )
+    out = np.empty(z.shape[0])
+    quadratic_form_kernel(z, W, out)
     return out
 
 
@@ -139,21 +183,11 @@ def cusum(
         np.zeros((2, p)) if g0 is None else np.array(g0, dtype=np.float64).reshape(2, p)
     )
     g = np.empty((n, 2, p))
-    up = state[0].tolist()
-    down = state[1].tolist()
-    rows = e.tolist()
-    for k in range(n):
-        row = rows[k]
-        for j in range(p):
-            a = up[j] + row[j] - nu
-            b = down[j] - row[j] - nu
-            up[j] = a if a > 0.0 else 0.0
-            down[j] = b if b > 0.0 else 0.0
-        g[k, 0] = up
-        g[k, 1] = down
-    last = np.array([up, down])
-    statistic = g.max(axis=(1, 2)) if n else np.zeros(0)
-    return statistic, g, last
+    statistic = np.empty(n)
+    up = np.ascontiguousarray(state[0])
+    down = np.ascontiguousarray(state[1])
+    cusum_kernel(np.ascontiguousarray(e), nu, up, down, g, statistic)
+    return statistic, g, np.array([up, down])
 
 
 @dataclass
