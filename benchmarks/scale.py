@@ -190,9 +190,29 @@ def _write_partitions(root: Path, n_rows: int) -> Path:
 
 
 def _peak_rss_mb() -> float:
+    """This process's own peak resident memory (MB): ``VmHWM`` of
+    ``/proc/self/status`` where there is one. ``ru_maxrss`` is no good for a Dask
+    worker: the nanny forks it from the benchmark's process, and Linux keeps the
+    parent's high-water mark through the fork and the exec (measured: a worker
+    "peaking" at 1.8 GB before its first task)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024
+    except OSError:
+        pass
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _reset_peak() -> None:
+    """Start the high-water mark again from the current resident memory (Linux:
+    ``5`` to ``/proc/self/clear_refs``); nothing elsewhere."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
 
 
 def _warm() -> None:
@@ -204,6 +224,8 @@ def _warm() -> None:
     import faultwatch.fleet
     import faultwatch.io
     import faultwatch.monitor  # noqa: F401
+
+    _reset_peak()
 
 
 def _timed_job(workers: int, job: Any) -> dict:
@@ -433,8 +455,25 @@ def to_markdown(r: dict) -> str:
             f"52 variables, partitions of {sc['part_rows']:,} rows (one Parquet file "
             "each, Hive layout); PCA with 9 components; scoring with the combined "
             "threshold (window state carried across partitions). A fresh cluster "
-            "per job; worker peak = `ru_maxrss` of each worker process after the "
+            "per job; worker peak = `VmHWM` of each worker process after the "
             "job. The machine has 2 cores shared with other jobs.",
+        ]
+        if sc.get("command"):
+            loads = " ".join(f"{v:.1f}" for v in sc.get("load_before") or [])
+            after = " ".join(f"{v:.1f}" for v in sc.get("load_after") or [])
+            lines += [
+                "",
+                f"This table was measured on its own: {sc.get('date', '')}, "
+                f"`{sc['command']}`; load average {loads} before and {after} after.",
+            ]
+        if sc.get("note"):
+            lines += ["", str(sc["note"])]
+        lines += [
+            "",
+            "Targets: 2 workers >= 1.7x one on the largest fit; peak memory per "
+            "worker < 1 GB, flat as the rows grow.",
+        ]
+        lines += [
             "",
             "| rows | data | job | workers | seconds | M rows/s | peak RSS per "
             "worker (MB) | speed-up 2 vs 1 |",
