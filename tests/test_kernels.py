@@ -235,8 +235,12 @@ def test_fit_equals_the_eigendecomposition_of_the_correlation_matrix():
 # the numba conventions
 # ---------------------------------------------------------------------------
 def test_kernels_compile_on_first_call_and_cache_inside_the_tree():
+    e = np.zeros((3, 1))
+    _kernels.cusum_kernel(
+        e, 0.5, np.zeros(1), np.zeros(1), np.empty((3, 2, 1)), np.empty(3)
+    )  # compiled (or loaded) here, on first call
     dispatcher = _kernels.cusum_kernel.dispatcher
-    assert dispatcher.signatures  # compiled by the tests above
+    assert dispatcher.signatures
     cache_path = dispatcher._cache._cache_path
     package = str(__import__("pathlib").Path(_kernels.__file__).parent)
     import numba
