@@ -108,13 +108,7 @@ def _cmd_fleet_monitor(args: argparse.Namespace) -> int:
         f"scored {len(summary)} asset(s); {len(alarmed)} with alarms, "
         f"{len(report.events)} alarm event(s)"
     )
-    for row in alarmed.head(10).itertuples():
-        when = row.first_alarm_time
-        when = row.first_alarm_row if when is None or when != when else when
-        print(
-            f"  {row.rank}. {row.asset}: first alarm at {when}, "
-            f"{100 * row.alarm_share:.2f} % of {row.rows} rows, {row.events} event(s)"
-        )
+    _print_ranked(alarmed)
     if report.missing:
         print(f"  no data for {len(report.missing)} asset(s): {_some(report.missing)}")
     if report.extra:
@@ -174,13 +168,7 @@ def _cmd_fleet_watch(args: argparse.Namespace) -> int:
         f"{len(alarmed)} with alarms; {report.events} event(s) and "
         f"{report.bad_rows} bad row(s) recorded this run in {args.alarms}"
     )
-    for row in alarmed.head(10).itertuples():
-        when = row.first_alarm_time
-        when = row.first_alarm_row if when is None or when != when else when
-        print(
-            f"  {row.rank}. {row.asset}: first alarm at {when}, "
-            f"{100 * row.alarm_share:.2f} % of {row.rows} rows, {row.events} event(s)"
-        )
+    _print_ranked(alarmed)
     if report.unknown:
         counts = [f"{a} ({n} rows)" for a, n in report.unknown.items()]
         print(
@@ -203,6 +191,17 @@ def _cmd_fleet_watch(args: argparse.Namespace) -> int:
 def _some(names: list[str], limit: int = 8) -> str:
     shown = ", ".join(names[:limit])
     return shown + (f", ... ({len(names) - limit} more)" if len(names) > limit else "")
+
+
+def _print_ranked(alarmed: Any) -> None:
+    """The ten assets that alarmed first (a fleet summary's ranked rows)."""
+    for row in alarmed.head(10).itertuples():
+        when = row.first_alarm_time
+        when = row.first_alarm_row if when is None or when != when else when
+        print(
+            f"  {row.rank}. {row.asset}: first alarm at {when}, "
+            f"{100 * row.alarm_share:.2f} % of {row.rows} rows, {row.events} event(s)"
+        )
 
 
 def _add_common(parser: argparse.ArgumentParser) -> None:
