@@ -141,6 +141,30 @@ def _lagged(z: np.ndarray, order: int) -> np.ndarray:
     return np.stack([z[order - k : n - k] for k in range(1, order + 1)], axis=2)
 
 
+def _core(
+    mean: np.ndarray,
+    scale: np.ndarray,
+    intercept: np.ndarray,
+    coef: np.ndarray,
+    cov_s: np.ndarray,
+    cov_u: np.ndarray,
+) -> _Core:
+    """The fitted core from the residual and level covariances (their
+    precisions, and variances floored at ``_EIGEN_FLOOR`` of the largest)."""
+    floor_s = _EIGEN_FLOOR * max(float(np.diag(cov_s).max()), 1e-300)
+    floor_u = _EIGEN_FLOOR * max(float(np.diag(cov_u).max()), 1e-300)
+    return _Core(
+        mean=mean,
+        scale=scale,
+        intercept=intercept,
+        coef=coef,
+        residual_precision=_precision(cov_s),
+        level_precision=_precision(cov_u),
+        residual_var=np.maximum(np.diag(cov_s).copy(), floor_s),
+        level_var=np.maximum(np.diag(cov_u).copy(), floor_u),
+    )
+
+
 def _fit_core(
     segments: list[np.ndarray], order: int, window: int, ridge: float, names: list[str]
 ) -> _Core:
@@ -190,18 +214,7 @@ def _fit_core(
     u = np.vstack(smooth_u)
     cov_s = np.cov(s, rowvar=False).reshape(m, m)
     cov_u = np.cov(u, rowvar=False).reshape(m, m)
-    floor_s = _EIGEN_FLOOR * max(float(np.diag(cov_s).max()), 1e-300)
-    floor_u = _EIGEN_FLOOR * max(float(np.diag(cov_u).max()), 1e-300)
-    return _Core(
-        mean=mean,
-        scale=scale,
-        intercept=intercept,
-        coef=coef,
-        residual_precision=_precision(cov_s),
-        level_precision=_precision(cov_u),
-        residual_var=np.maximum(np.diag(cov_s).copy(), floor_s),
-        level_var=np.maximum(np.diag(cov_u).copy(), floor_u),
-    )
+    return _core(mean, scale, intercept, coef, cov_s, cov_u)
 
 
 def _check_lengths(lengths: list[int], params: dict[str, Any]) -> None:
@@ -314,18 +327,7 @@ def _core_from_moments(
     cov_u = level_map @ covariance @ level_map.T
     cov_s = (cov_s + cov_s.T) / 2
     cov_u = (cov_u + cov_u.T) / 2
-    floor_s = _EIGEN_FLOOR * max(float(np.diag(cov_s).max()), 1e-300)
-    floor_u = _EIGEN_FLOOR * max(float(np.diag(cov_u).max()), 1e-300)
-    return _Core(
-        mean=mean,
-        scale=scale,
-        intercept=intercept,
-        coef=coef,
-        residual_precision=_precision(cov_s),
-        level_precision=_precision(cov_u),
-        residual_var=np.maximum(np.diag(cov_s).copy(), floor_s),
-        level_var=np.maximum(np.diag(cov_u).copy(), floor_u),
-    )
+    return _core(mean, scale, intercept, coef, cov_s, cov_u)
 
 
 # ---------------------------------------------------------------------------
