@@ -485,3 +485,19 @@ def test_detectors_that_need_the_data_in_one_place_are_refused(train):
         fd.check_fittable(KalmanMonitor())
     with pytest.raises(DataError, match="window must be"):
         fd.fit_partitions(root, CalibratedCVAMonitor(lags=2, window=0))
+
+
+def test_partition_readers_switch_pyarrow_to_the_system_allocator(tmp_path):
+    """Workers read partition after partition; pyarrow's own pool would keep the
+    freed pages (a scoring worker grew to 967 MB instead of 741 MB)."""
+    import pyarrow as pa
+
+    from faultwatch.dask import _read_partition, system_memory_pool
+    from faultwatch.io import ReadOptions
+
+    path = tmp_path / "part.parquet"
+    pd.DataFrame({"a": [1.0, 2.0], "b": [3.0, 4.0]}).to_parquet(path)
+    _read_partition(str(path), ReadOptions())
+    assert pa.default_memory_pool().backend_name == "system"
+    system_memory_pool()  # idempotent
+    assert pa.default_memory_pool().backend_name == "system"

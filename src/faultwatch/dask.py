@@ -337,6 +337,7 @@ def partition_moments(
     RunMoments
     """
     options = _read_options() if options is None else options
+    system_memory_pool()
     accumulator: RunMomentsAccumulator | None = None
     for names, values in iter_table_batches(
         path,
@@ -487,6 +488,7 @@ def _explicit_lags(detector: Any) -> int:
 
 
 def _batches(path: str, options: Any) -> Iterator[np.ndarray]:
+    system_memory_pool()
     for _, values in iter_table_batches(
         path,
         batch_rows=options.batch_rows,
@@ -1030,7 +1032,23 @@ def _model_data(
     return table.data[present]
 
 
+def system_memory_pool() -> None:
+    """Let pyarrow allocate with the system allocator in this process.
+
+    pyarrow's default pool (jemalloc or mimalloc) keeps the pages of freed
+    buffers for reuse, so a worker that reads partition after partition grows:
+    with the system allocator (and ``MALLOC_ARENA_MAX``) a scoring worker of the
+    10 M x 52 benchmark peaked at 741 MB instead of 967 MB (`VmHWM`). Called by
+    every task that reads a partition; a no-op once set.
+    """
+    import pyarrow as pa
+
+    if pa.default_memory_pool().backend_name != "system":
+        pa.set_memory_pool(pa.system_memory_pool())
+
+
 def _read_partition(path: str, options: Any) -> Any:
+    system_memory_pool()
     return options.read(path)
 
 
