@@ -488,8 +488,8 @@ def test_detectors_that_need_the_data_in_one_place_are_refused(train):
 
 
 def test_partition_readers_switch_pyarrow_to_the_system_allocator(tmp_path):
-    """Workers read partition after partition; pyarrow's own pool would keep the
-    freed pages (a scoring worker grew to 967 MB instead of 741 MB)."""
+    """Workers read partition after partition; pyarrow's own pool keeps the freed
+    pages (docs/scale-out.md: per-worker memory)."""
     import pyarrow as pa
 
     from faultwatch.dask import _read_partition, system_memory_pool

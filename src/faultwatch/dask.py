@@ -1036,10 +1036,12 @@ def system_memory_pool() -> None:
     """Let pyarrow allocate with the system allocator in this process.
 
     pyarrow's default pool (jemalloc or mimalloc) keeps the pages of freed
-    buffers for reuse, so a worker that reads partition after partition grows:
-    with the system allocator (and ``MALLOC_ARENA_MAX``) a scoring worker of the
-    10 M x 52 benchmark peaked at 741 MB instead of 967 MB (`VmHWM`). Called by
-    every task that reads a partition; a no-op once set.
+    buffers for reuse, so a worker that reads partition after partition grows.
+    Measured (`VmHWM` of a scoring worker, 10 M x 52 benchmark): 967 MB with the
+    default pool, 924 MB with this switch at the first read, 741 MB with
+    ``ARROW_DEFAULT_MEMORY_POOL=system`` in the worker's environment from its
+    start (set it when starting ``dask worker``); 1 138 MB at 100 M rows with the
+    switch. Called by every task that reads a partition; a no-op once set.
     """
     import pyarrow as pa
 
