@@ -59,7 +59,8 @@ def _write(root: Path, frames: list[pd.DataFrame], csv_at: int | None = None) ->
         if k == csv_at:
             frame.to_csv(folder / "part-0.csv", index=False)
         else:
-            frame.to_parquet(folder / "part-0.parquet", index=False)
+            # several row groups: the readers go row group by row group
+            frame.to_parquet(folder / "part-0.parquet", index=False, row_group_size=97)
 
 
 def _split(frame: pd.DataFrame, rng: np.random.Generator, parts: int) -> list:
@@ -216,9 +217,13 @@ def test_parallel_scoring_equals_one_process(client, scoring, tmp_path, name, se
     detector = detectors[name]
     rng = np.random.default_rng(seed)
     parts = _split(test, rng, int(rng.integers(2, 9)))
-    _write(tmp_path / "data", parts)
+    _write(tmp_path / "data", parts, csv_at=1 if seed % 2 else None)
     report = fd.score_partitions(
-        detector, tmp_path / "data", tmp_path / "out", client=client
+        detector,
+        tmp_path / "data",
+        tmp_path / "out",
+        client=client,
+        batch_rows=int(rng.integers(5, 400)),  # blocks inside a partition
     )
     expected = _expected(detector, test)
     _assert_same(_scored(tmp_path / "out"), expected)
@@ -501,3 +506,44 @@ def test_partition_readers_switch_pyarrow_to_the_system_allocator(tmp_path):
     assert pa.default_memory_pool().backend_name == "system"
     system_memory_pool()  # idempotent
     assert pa.default_memory_pool().backend_name == "system"
+
+
+def test_parquet_partitions_are_read_in_blocks_equal_to_one_read(tmp_path):
+    """A scoring task holds ``batch_rows`` rows at a time, and the blocks hold
+    the rows, numbers and times of one read_table call (missing values dropped,
+    date-times kept); CSV and text times are read whole."""
+    from faultwatch.dask import _partition_blocks, _reads_in_batches
+    from faultwatch.io import ReadOptions, read_table
+
+    rng = np.random.default_rng(3)
+    frame = pd.DataFrame(rng.normal(size=(1000, 3)), columns=["a", "b", "extra"])
+    frame.loc[[5, 400, 401, 999], "b"] = np.nan
+    frame.loc[17, "extra"] = np.nan  # a row dropped for a column not modelled
+    frame.insert(0, "time", pd.date_range("2026-12-15", periods=1000, freq="s"))
+    path = tmp_path / "part.parquet"
+    frame.to_parquet(path, index=False, row_group_size=300)
+    detector = PCAMonitor(n_components=1).fit(frame[["a", "b"]].dropna())
+    options = ReadOptions(nan_policy="drop", batch_rows=128)
+    assert _reads_in_batches(str(path), options)
+    blocks = list(_partition_blocks(str(path), detector, {}, options, True))
+    assert max(len(b.data) for b in blocks) <= 128 and len(blocks) > 1
+    whole = read_table(path, nan_policy="drop")
+    data = pd.concat([b.data for b in blocks], ignore_index=True)
+    time = pd.concat([b.time for b in blocks], ignore_index=True)
+    assert len(data) == 1000 - 5
+    pd.testing.assert_frame_equal(data, whole.data[["a", "b"]])
+    pd.testing.assert_series_equal(time, whole.time, check_names=False)
+    assert {b.time_name for b in blocks} == {"time"}
+    with pytest.raises(DataError, match="extra"):
+        list(_partition_blocks(str(path), detector, {}, options, False))
+
+    frame.to_csv(tmp_path / "part.csv", index=False)
+    assert not _reads_in_batches(str(tmp_path / "part.csv"), options)
+    text = frame.assign(time=frame["time"].astype(str))
+    text.to_parquet(tmp_path / "text.parquet", index=False)
+    assert not _reads_in_batches(str(tmp_path / "text.parquet"), options)
+    assert not _reads_in_batches(str(path), ReadOptions(nan_policy="score"))
+    (block,) = _partition_blocks(
+        str(tmp_path / "text.parquet"), detector, {}, options, True
+    )
+    pd.testing.assert_series_equal(block.time, whole.time, check_names=False)

@@ -1013,23 +1013,99 @@ class _PartOutcome:
     threshold: str
 
 
-def _model_data(
-    detector: Any, metadata: dict, table: Any, ignore_extra: bool
-) -> pd.DataFrame:
-    """The model's variables of one partition (as ``faultwatch monitor`` takes
-    them, :func:`faultwatch.io.model_columns`): excluded columns left out, missing
-    ones refused, extra ones refused unless ``ignore_extra``."""
+def _model_columns(
+    detector: Any,
+    metadata: dict,
+    columns: Sequence[str],
+    ignore_extra: bool,
+    source: str,
+) -> list[str]:
+    """The model's variables among a partition's columns (as ``faultwatch
+    monitor`` takes them, :func:`faultwatch.io.model_columns`): excluded columns
+    left out, missing ones refused, extra ones refused unless ``ignore_extra``."""
     from .io import model_columns
 
     present, _ = model_columns(
-        list(table.data.columns),
+        list(columns),
         list(detector.variables_),
         left_out=set(metadata.get("excluded_columns", [])),
         optional=set(getattr(detector, "optional_variables_", ())),
         ignore_extra=ignore_extra,
-        source=table.source,
+        source=source,
     )
-    return table.data[present]
+    return present
+
+
+@dataclass(frozen=True)
+class _Block:
+    """Consecutive rows of one partition: the model's variables and the time."""
+
+    data: pd.DataFrame
+    time: pd.Series | None
+    time_name: str | None
+
+
+def _reads_in_batches(path: str, options: Any) -> bool:
+    """Whether a partition can be read in batches with the rows and numbers of
+    one :func:`faultwatch.io.read_table` call: a wide Parquet file (no long
+    layout to pivot), a time column of numbers or date-times (no text to sniff a
+    format from), missing values refused or dropped row by row and text refused.
+    CSV files and the other options are read whole."""
+    if Path(path).suffix.lower() != ".parquet":
+        return False
+    if options.nan_policy not in ("error", "drop") or options.non_numeric != "error":
+        return False
+    import pyarrow.parquet as pq
+    import pyarrow.types as pat
+
+    from .io import _is_long  # the layout test read_table applies
+    from .moments import table_columns
+
+    schema = pq.read_schema(path)
+    if _is_long(schema.names):
+        return False
+    time_name, _ = table_columns(
+        path, time_column=options.time_column, exclude=options.exclude
+    )
+    if time_name is None:
+        return True
+    kind = schema.field(time_name).type
+    return bool(pat.is_integer(kind) or pat.is_floating(kind) or pat.is_timestamp(kind))
+
+
+def _partition_blocks(
+    path: str, detector: Any, metadata: dict, options: Any, ignore_extra: bool
+) -> Iterator[_Block]:
+    """The model's variables of one partition, in blocks of
+    ``options.batch_rows`` rows where the file allows (:func:`_reads_in_batches`),
+    else as one block: a worker's memory is one block, not one partition."""
+    if not _reads_in_batches(path, options):
+        table = _read_partition(path, options)
+        present = _model_columns(
+            detector, metadata, table.data.columns, ignore_extra, table.source
+        )
+        yield _Block(table.data[present], table.time, table.time_name)
+        return
+    from .moments import iter_timed_batches, table_columns
+
+    system_memory_pool()
+    time_name, names = table_columns(
+        path, time_column=options.time_column, exclude=options.exclude
+    )
+    present = _model_columns(detector, metadata, names, ignore_extra, path)
+    index = [names.index(c) for c in present]
+    for _, values, time in iter_timed_batches(
+        path,
+        batch_rows=options.batch_rows,
+        time_column=options.time_column,
+        exclude=options.exclude,
+        nan_policy=options.nan_policy,
+    ):
+        yield _Block(
+            pd.DataFrame(values[:, index], columns=present),
+            None if time is None else time.reset_index(drop=True),
+            time_name,
+        )
 
 
 def system_memory_pool() -> None:
@@ -1060,37 +1136,85 @@ def _write_atomic(frame: pd.DataFrame, path: Path) -> None:
     write_atomic(path, lambda temporary: frame.to_parquet(temporary, index=False))
 
 
-def _outcome(result: Any, time: Any) -> _PartOutcome:
-    from .alarms import alarm_events
+def _write_frames(frames: Iterator[pd.DataFrame], path: Path) -> None:
+    """Write consecutive frames as one Parquet file (a row group each), replacing
+    ``path`` only when complete; the frames are made while writing."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
-    events = alarm_events(result.alarm, result.severity, name=result.rule)
-    runs = [
-        (int(e.start), int(e.end), float(e.peak), int(e.peak_index)) for e in events
-    ]
-    times: list[Any] = []
-    first = last = None
-    if time is not None and len(time):
-        values = time.to_numpy()
-        first, last = values[0], values[-1]
-        for start, end, _, _ in runs:
-            times += [values[start], values[end - 1]]
-    return _PartOutcome(
-        rows=int(result.alarm.size),
-        alarms=int(result.alarm.sum()),
-        exceed={k: int(v.sum()) for k, v in result.exceed.items()},
-        runs=runs,
-        first_time=first,
-        last_time=last,
-        times=times,
-        rule=str(result.rule),
-        threshold=str(result.threshold),
-    )
+    from .io import write_atomic
+
+    def write(temporary: Path) -> None:
+        writer = schema = None
+        try:
+            for frame in frames:
+                table = pa.Table.from_pandas(frame, schema=schema, preserve_index=False)
+                if writer is None:
+                    schema = table.schema
+                    writer = pq.ParquetWriter(temporary, schema)
+                writer.write_table(table)
+        finally:
+            if writer is not None:
+                writer.close()
+        if writer is None:  # _partition_blocks yields at least one block
+            raise DataError(f"{path}: nothing to write.")
+
+    write_atomic(path, write)
 
 
-def _frame(result: Any, table: Any) -> pd.DataFrame:
+@dataclass
+class _Trace:
+    """What a partition's outcome needs of its results, gathered block by block."""
+
+    alarm: list[np.ndarray] = field(default_factory=list)
+    severity: list[np.ndarray] = field(default_factory=list)
+    exceed: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    time: list[np.ndarray] = field(default_factory=list)
+    rule: str = ""
+    threshold: str = ""
+
+    def add(self, result: Any, time: pd.Series | None) -> None:
+        self.alarm.append(np.asarray(result.alarm, dtype=bool))
+        self.severity.append(np.asarray(result.severity, dtype=float))
+        for key, value in result.exceed.items():
+            self.exceed.setdefault(key, []).append(np.asarray(value, dtype=bool))
+        if time is not None:
+            self.time.append(time.to_numpy())
+        self.rule, self.threshold = str(result.rule), str(result.threshold)
+
+    def outcome(self) -> _PartOutcome:
+        from .alarms import alarm_events
+
+        alarm = np.concatenate(self.alarm)
+        events = alarm_events(alarm, np.concatenate(self.severity), name=self.rule)
+        runs = [
+            (int(e.start), int(e.end), float(e.peak), int(e.peak_index)) for e in events
+        ]
+        times: list[Any] = []
+        first = last = None
+        if self.time:
+            values = np.concatenate(self.time)
+            if values.size:
+                first, last = values[0], values[-1]
+                for start, end, _, _ in runs:
+                    times += [values[start], values[end - 1]]
+        return _PartOutcome(
+            rows=int(alarm.size),
+            alarms=int(alarm.sum()),
+            exceed={k: int(np.concatenate(v).sum()) for k, v in self.exceed.items()},
+            runs=runs,
+            first_time=first,
+            last_time=last,
+            times=times,
+            rule=self.rule,
+            threshold=self.threshold,
+        )
+
+
+def _frame(result: Any, block: _Block) -> pd.DataFrame:
     out = result.to_frame().reset_index(drop=True)
-    if table.time is not None:
-        out.insert(0, table.time_name, table.time.to_numpy())
+    if block.time is not None:
+        out.insert(0, block.time_name, block.time.to_numpy())
     return out
 
 
@@ -1103,12 +1227,20 @@ def _score_chained(
     options: Any,
     ignore_extra: bool,
 ) -> tuple[Any, _PartOutcome]:
-    """Score one partition continuing ``state``; write it; return the new state."""
-    table = _read_partition(path, options)
-    data = _model_data(detector, metadata, table, ignore_extra)
-    result = detector.evaluate(data, state=state)
-    _write_atomic(_frame(result, table), Path(target))
-    return result.state, _outcome(result, table.time)
+    """Score one partition block by block continuing ``state``; write it; return
+    the new state."""
+    trace = _Trace()
+
+    def frames() -> Iterator[pd.DataFrame]:
+        nonlocal state
+        for block in _partition_blocks(path, detector, metadata, options, ignore_extra):
+            result = detector.evaluate(block.data, state=state)
+            state = result.state
+            trace.add(result, block.time)
+            yield _frame(result, block)
+
+    _write_frames(frames(), Path(target))
+    return state, trace.outcome()
 
 
 def _pca_statistics(
@@ -1120,21 +1252,26 @@ def _pca_statistics(
     ignore_extra: bool,
     tail: int,
 ) -> tuple[int, np.ndarray, np.ndarray]:
-    """PCA phase 1: T² and Q of one partition, kept in a scratch file; returns
-    the row count and the last ``tail`` statistics (for the window state)."""
-    table = _read_partition(path, options)
-    data = _model_data(detector, metadata, table, ignore_extra)
-    t2, q = detector.statistics(data)
-    columns = {"t2": t2, "q": q}
-    frame = pd.DataFrame(columns)
-    if table.time is not None:
-        frame.insert(0, table.time_name, table.time.to_numpy())
-    _write_atomic(frame, Path(scratch))
-    return (
-        t2.size,
-        t2[max(0, t2.size - tail) :].copy(),
-        q[max(0, q.size - tail) :].copy(),
-    )
+    """PCA phase 1: T² and Q of one partition (block by block), kept in a
+    scratch file; returns the row count and the last ``tail`` statistics (for
+    the window state)."""
+    rows = 0
+    t2_tail = q_tail = np.empty(0)
+
+    def frames() -> Iterator[pd.DataFrame]:
+        nonlocal rows, t2_tail, q_tail
+        for block in _partition_blocks(path, detector, metadata, options, ignore_extra):
+            t2, q = detector.statistics(block.data)
+            rows += t2.size
+            t2_tail = np.concatenate([t2_tail, t2])[-tail:] if tail else t2_tail
+            q_tail = np.concatenate([q_tail, q])[-tail:] if tail else q_tail
+            frame = pd.DataFrame({"t2": t2, "q": q})
+            if block.time is not None:
+                frame.insert(0, block.time_name, block.time.to_numpy())
+            yield frame
+
+    _write_frames(frames(), Path(scratch))
+    return rows, t2_tail.copy(), q_tail.copy()
 
 
 def _pca_thresholds(
@@ -1145,15 +1282,15 @@ def _pca_thresholds(
     t2 = stats["t2"].to_numpy()
     q = stats["q"].to_numpy()
     result = detector.evaluate_statistics(t2, q, state=state)
-    out = result.to_frame().reset_index(drop=True)
     time = None
     if time_name is not None and time_name in stats.columns:
         time = stats[time_name]
-        out.insert(0, time_name, time.to_numpy())
-    _write_atomic(out, Path(target))
+    _write_atomic(_frame(result, _Block(stats, time, time_name)), Path(target))
     # the scratch file stays until the job is done: a re-run of this task
     # (its worker died before reporting) reads it again
-    return _outcome(result, time)
+    trace = _Trace()
+    trace.add(result, time)
+    return trace.outcome()
 
 
 def _window_state_at(history: np.ndarray, n_seen: int, window: int) -> Any:
@@ -1262,6 +1399,7 @@ def score_partitions(
     non_numeric: str = "error",
     sep: str | None = None,
     ignore_extra: bool = False,
+    batch_rows: int = 32768,
 ) -> ScoreReport:
     """Score partitioned data with a saved model; one Parquet file per partition.
 
@@ -1286,6 +1424,13 @@ def score_partitions(
         How each partition is read (:func:`faultwatch.io.read_table`);
         ``nan_policy="ffill"`` would fill across partition starts differently
         from one process and is refused.
+    batch_rows : int, default 32768
+        Rows a task holds at once: a Parquet partition is read, scored and
+        written in blocks of this many rows (its row groups read one at a time),
+        so a worker's memory does not grow with the partition's size. CSV
+        partitions, text time columns and ``nan_policy``/``non_numeric`` other
+        than ``"error"``/``"drop"`` are read whole (as ``faultwatch monitor``
+        reads them).
 
     Returns
     -------
@@ -1330,6 +1475,7 @@ def score_partitions(
         nan_policy=nan_policy,
         non_numeric=non_numeric,
         sep=sep,
+        batch_rows=batch_rows,
     )
     output = Path(output)
     from .io import publish_dir, staging_dir

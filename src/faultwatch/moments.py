@@ -62,6 +62,7 @@ __all__ = [
     "fit_from_moments",
     "fit_table_out_of_core",
     "iter_table_batches",
+    "iter_timed_batches",
     "merge_drift_moments",
     "merge_moments",
     "merge_run_moments",
@@ -256,6 +257,36 @@ def iter_table_batches(
 ) -> Iterator[tuple[list[str], np.ndarray]]:
     """Read a CSV or Parquet file in batches of rows, validating each.
 
+    As :func:`iter_timed_batches` without the time.
+
+    Yields
+    ------
+    names : list of str
+    values : ndarray of shape (n_batch, m)
+    """
+    for names, values, _ in iter_timed_batches(
+        path,
+        batch_rows=batch_rows,
+        time_column=time_column,
+        exclude=exclude,
+        nan_policy=nan_policy,
+        sep=sep,
+    ):
+        yield names, values
+
+
+def iter_timed_batches(
+    path: str | Path,
+    *,
+    batch_rows: int = 32768,
+    time_column: str | None = "auto",
+    exclude: Sequence[str] = (),
+    nan_policy: str = "error",
+    sep: str | None = None,
+) -> Iterator[tuple[list[str], np.ndarray, pd.Series | None]]:
+    """Read a CSV or Parquet file in batches of rows, validating each, with the
+    time of each kept row.
+
     CSV is read with pandas ``chunksize``; Parquet by record batches with
     pyarrow, reading only the variable columns. Memory stays bounded by one
     batch.
@@ -282,6 +313,9 @@ def iter_table_batches(
     ------
     names : list of str
     values : ndarray of shape (n_batch, m)
+    time : Series of length n_batch, or None
+        The time column as :func:`faultwatch.io.check_block` parses it (None
+        without a time column).
     """
     path = Path(path)
     source = str(path)
@@ -358,7 +392,7 @@ def _validated_batches(
     time_name: str | None,
     source: str,
     nan_policy: str,
-) -> Iterator[tuple[list[str], np.ndarray]]:
+) -> Iterator[tuple[list[str], np.ndarray, pd.Series | None]]:
     """Each frame checked by :func:`faultwatch.io.check_block`; stops at a problem."""
     first_row = 0
     last_time: TimeMark | None = None
@@ -378,11 +412,15 @@ def _validated_batches(
         )
         check.raise_first(_OUT_OF_CORE_HINTS)
         last_time = check.last_time
-        values = check.values if check.complete.all() else check.values[check.complete]
+        time = check.time
+        values = check.values
+        if not check.complete.all():
+            values = values[check.complete]
+            time = None if time is None else time[check.complete]
         first_row += n
         if values.shape[0]:
             any_rows = True
-            yield variables, values
+            yield variables, values, time
     if not any_rows:
         raise DataError(f"{source}: the table has no (complete) rows.")
 
