@@ -271,3 +271,22 @@ def test_a_kernel_without_a_writable_cache_compiles_in_memory(monkeypatch):
     add_one(np.arange(3.0), out)
     assert out.tolist() == [1.0, 2.0, 3.0]
     assert add_one.py_func.__name__ == "add_one"
+
+
+def test_run_peaks_is_the_argmax_of_each_run():
+    """The peak of every alarm run equals np.argmax of its slice (a NaN wins)."""
+    from faultwatch.alarms import alarm_runs
+
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        n = int(rng.integers(1, 300))
+        severity = np.round(rng.normal(size=n), 1)  # ties: the first one counts
+        severity[rng.random(n) < 0.03] = np.nan
+        starts, ends = alarm_runs(rng.random(n) < 0.6)
+        peak = np.empty(starts.size)
+        where = np.empty(starts.size, dtype=np.int64)
+        _kernels.run_peaks(severity, starts.astype(np.int64), ends, peak, where)
+        for i, (s, e) in enumerate(zip(starts, ends, strict=True)):
+            k = int(np.argmax(severity[s:e]))
+            assert where[i] == k
+            np.testing.assert_equal(peak[i], severity[s + k])

@@ -301,3 +301,37 @@ def center_block(
     for i in range(rows):
         for j in range(m):
             out[i, j] = X[lo + i, j] - mean[j]
+
+
+# ---------------------------------------------------------------------------
+# alarm events
+# ---------------------------------------------------------------------------
+
+
+@kernel
+def run_peaks(
+    severity: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    peak: np.ndarray,
+    where: np.ndarray,
+) -> None:
+    """The largest ``severity`` of each run ``starts[i]:ends[i]`` into
+    ``peak[i]`` and its first position (relative to the run's start) into
+    ``where[i]``: ``np.argmax`` of each slice, a NaN counting as the largest."""
+    for i in range(starts.shape[0]):
+        s = starts[i]
+        best = severity[s]
+        k = 0
+        if best == best:
+            for j in range(s + 1, ends[i]):
+                v = severity[j]
+                if v != v:
+                    best = v
+                    k = j - s
+                    break
+                if v > best:
+                    best = v
+                    k = j - s
+        peak[i] = best
+        where[i] = k

@@ -14,7 +14,7 @@ detector may offer a single-row fast path through
 same numbers as :meth:`~faultwatch._base.Detector.evaluate`.
 
 May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch.alarms`,
-:mod:`faultwatch._validation`. Out-of-core fitting moved to
+:mod:`faultwatch._kernels`, :mod:`faultwatch._validation`. Out-of-core fitting moved to
 :mod:`faultwatch.moments` (its names are re-exported here for one release).
 """
 
@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from ._base import Detector, Result, check_columns
+from ._kernels import run_peaks
 from ._validation import check_array, check_int, frame_to_array
 from .alarms import _delays_kernel, alarm_runs
 from .exceptions import DataError
@@ -505,12 +506,24 @@ class OnlineMonitor:
         closed = []
         starts, ends = alarm_runs(alarm)
         n = alarm.size
-        severity = result.severity if starts.size else None
+        peaks = np.empty(starts.size)
+        where = np.empty(starts.size, dtype=np.int64)
+        if starts.size:
+            severity = np.ascontiguousarray(result.severity, dtype=np.float64)
+            run_peaks(
+                severity,
+                np.ascontiguousarray(starts, dtype=np.int64),
+                np.ascontiguousarray(ends, dtype=np.int64),
+                peaks,
+                where,
+            )
         if self._open is not None and (starts.size == 0 or starts[0] > 0):
             self._open["end"] = first
             closed.append(self._close(self._open))
             self._open = None
-        for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
+        for s, e, peak, k in zip(
+            starts.tolist(), ends.tolist(), peaks.tolist(), where.tolist(), strict=True
+        ):
             if self._open is None:
                 self._open = {
                     "start": first + s,
@@ -527,10 +540,8 @@ class OnlineMonitor:
                     else None,
                 }
             event = self._open
-            segment = severity[s:e]
-            k = int(np.argmax(segment))
-            if float(segment[k]) > event["peak"]:
-                event["peak"] = float(segment[k])
+            if peak > event["peak"]:
+                event["peak"] = peak
                 event["peak_row"] = first + s + k
             event["n_rows"] += e - s
             if time is not None:
