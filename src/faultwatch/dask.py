@@ -17,7 +17,9 @@ scheduler address), and on Dask's local schedulers:
   model from their merge, and the held-out statistics scored in parallel where
   each partition is read (only they come back).
 - :func:`score_partitions` scores every partition with a saved model and writes
-  one Parquet file per partition. Statistics with memory carry their state
+  one Parquet file per partition; a Parquet partition is read, scored and
+  written in blocks of rows (its row groups one at a time), so a worker holds
+  one block, not one partition. Statistics with memory carry their state
   across partitions: PCA computes T² and Q of all partitions in parallel, then
   the moving-window thresholds with the window state rebuilt at each partition's
   start from the previous statistics; any other detector runs a sequential
@@ -1000,15 +1002,21 @@ class ScoreReport:
 
 @dataclass(frozen=True)
 class _PartOutcome:
-    """A scored partition's summary (small: it travels to the client)."""
+    """A scored partition's summary. It waits on the worker until the job ends
+    and then travels to the client, so its alarm runs are arrays (a 250 000-row
+    partition of a 1 % false-alarm rate has thousands: as Python tuples they took
+    1.2 MB per partition, and a worker's memory grew with the partitions it
+    scored)."""
 
     rows: int
     alarms: int
     exceed: dict[str, int]
-    runs: list[tuple[int, int, float, int]]  # start, end, peak, peak row (local)
+    runs: np.ndarray  # (n, 2) int64: start, end (local rows)
+    peaks: np.ndarray  # (n,) float64: largest severity of each run
+    peak_rows: np.ndarray  # (n,) int64: where (local row)
     first_time: Any
     last_time: Any
-    times: list[Any]  # time at each run's start and end - 1
+    times: np.ndarray | None  # (n, 2): time at each run's start and end - 1
     rule: str
     threshold: str
 
@@ -1183,26 +1191,34 @@ class _Trace:
         self.rule, self.threshold = str(result.rule), str(result.threshold)
 
     def outcome(self) -> _PartOutcome:
-        from .alarms import alarm_events
+        from ._kernels import run_peaks
+        from .alarms import alarm_runs
 
         alarm = np.concatenate(self.alarm)
-        events = alarm_events(alarm, np.concatenate(self.severity), name=self.rule)
-        runs = [
-            (int(e.start), int(e.end), float(e.peak), int(e.peak_index)) for e in events
-        ]
-        times: list[Any] = []
+        starts, ends = alarm_runs(alarm)
+        starts = starts.astype(np.int64)
+        ends = ends.astype(np.int64)
+        peaks = np.empty(starts.size)
+        where = np.empty(starts.size, dtype=np.int64)
+        if starts.size:
+            severity = np.ascontiguousarray(
+                np.concatenate(self.severity), dtype=np.float64
+            )
+            run_peaks(severity, starts, ends, peaks, where)
+        times = None
         first = last = None
         if self.time:
             values = np.concatenate(self.time)
             if values.size:
                 first, last = values[0], values[-1]
-                for start, end, _, _ in runs:
-                    times += [values[start], values[end - 1]]
+                times = np.column_stack([values[starts], values[ends - 1]])
         return _PartOutcome(
             rows=int(alarm.size),
             alarms=int(alarm.sum()),
             exceed={k: int(np.concatenate(v).sum()) for k, v in self.exceed.items()},
-            runs=runs,
+            runs=np.column_stack([starts, ends]),
+            peaks=peaks,
+            peak_rows=starts + where,
             first_time=first,
             last_time=last,
             times=times,
@@ -1342,14 +1358,20 @@ def _join_events(outcomes: list[_PartOutcome], offsets: list[int]) -> pd.DataFra
     partition boundary are one event)."""
     rows: list[dict[str, Any]] = []
     for outcome, offset in zip(outcomes, offsets, strict=True):
-        for i, (start, end, peak, peak_row) in enumerate(outcome.runs):
-            start_time = outcome.times[2 * i] if outcome.times else None
-            end_time = outcome.times[2 * i + 1] if outcome.times else None
+        times = outcome.times
+        for i, ((start, end), peak, peak_row) in enumerate(
+            zip(
+                outcome.runs.tolist(),
+                outcome.peaks.tolist(),
+                outcome.peak_rows.tolist(),
+                strict=True,
+            )
+        ):
             event = {
                 "start": start + offset,
                 "end": end + offset,
-                "start_time": start_time,
-                "end_time": end_time,
+                "start_time": None if times is None else times[i, 0],
+                "end_time": None if times is None else times[i, 1],
                 "peak": peak,
                 "peak_row": peak_row + offset,
             }
