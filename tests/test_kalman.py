@@ -444,39 +444,94 @@ def test_compiled_kalman_loop_matches_the_matrix_form_and_chunks(nf):
     np.testing.assert_array_equal(np.concatenate([a[0], b[0]]), eps)
 
 
+def _reference_ekf(y, v, alt, split, anchor, skip, theta, floor, q, r, need):
+    """The documented recursion of _ekf_kernel written out in plain Python: one
+    filter, and a second driver hypothesis where ``split`` is True."""
+    a, b, c = theta
+    hyp = [[4.0, 1.0, 0], [4.0, 1.0, 0]]  # x, P, re-anchoring run
+    score, active, out = [0.0, 0.0], False, []
+    for k in range(y.size):
+        if split[k] and not active:
+            hyp[1], score, active = list(hyp[0]), [0.0, 0.0], True
+        elif active and not split[k]:
+            if score[1] < score[0]:
+                hyp[0] = list(hyp[1])
+            active = False
+        ws = []
+        for h in range(2 if active else 1):
+            x, P, count = hyp[h]
+            S = P + r
+            w = (y[k] - x) / np.sqrt(S)
+            ws.append(w)
+            if not skip[k]:
+                score[h] += (w * w - score[h]) / need
+                if abs(w) <= 4.0:
+                    x, P, count = x + P / S * (y[k] - x), P - P / S * P, 0
+                elif anchor[k]:
+                    count += 1
+                    if count >= need:
+                        x, P, count = y[k], r, 0
+                else:
+                    count = 0
+            F = 1.0 + 0.5 * b / np.sqrt(max(x, floor))
+            drive = v[k] if h == 0 else alt[k]
+            x = x + a * drive + b * np.sqrt(max(x, 0.0)) + c
+            hyp[h] = [x, F * F * P + q, count]
+        out.append(ws[1] if active and score[1] < score[0] else ws[0])
+    return np.array(out), hyp[0]
+
+
 def test_compiled_ekf_loop_matches_a_plain_python_reference():
     from faultwatch.kalman import _ekf_loop
 
     rng = np.random.default_rng(5)
     n = 4000
-    a, b, c = 3.7e-4, -4.5e-4, 1.5e-5
+    theta = (3.7e-4, -4.5e-4, 1.5e-5)
     v = rng.uniform(0.0, 5.0, n)
+    alt = v + rng.choice([0.0, 300.0], n, p=[0.7, 0.3])  # a hypothesis far off
     y = 5.0 + 0.1 * rng.normal(size=n)
     y[2000:2600] += 2.0  # a jump: protection, then re-anchoring
     anchor, skip = rng.random(n) < 0.9, rng.random(n) < 0.05
-    x, P, count = 4.0, 1.0, 0
-    ref = np.empty(n)
-    for k in range(n):  # the documented recursion, written out
-        S = P + 1e-3
-        ref[k] = w = (y[k] - x) / np.sqrt(S)
-        if skip[k]:
-            pass
-        elif abs(w) <= 4.0:
-            x, P, count = x + P / S * (y[k] - x), P - P / S * P, 0
-        elif anchor[k]:
-            count += 1
-            if count >= 3:
-                x, P, count = y[k], 1e-3, 0
-        else:
-            count = 0
-        F = 1.0 + 0.5 * b / np.sqrt(max(x, 0.5))
-        x = x + a * v[k] + b * np.sqrt(max(x, 0.0)) + c
-        P = F * F * P + 1e-6
-    eps, _, x_end, P_end, n_end = _ekf_loop(
-        y, v, (a, b, c), 0.5, 1e-6, 1e-3, 4.0, 4.0, 1.0, anchor, 3, 0, skip
+    split = np.zeros(n, dtype=bool)
+    split[500:900] = split[2100:2300] = split[3000:3010] = True
+    args = (y, v, alt, split, anchor, skip, theta, 0.5, 1e-6, 1e-3, 3)
+    ref, (x, P, count) = _reference_ekf(*args)
+    eps, _, x_end, P_end, n_end, _ = _ekf_loop(
+        y, v, theta, 0.5, 1e-6, 1e-3, 4.0, 4.0, 1.0, anchor, 3, 0, skip, split, alt
     )
     np.testing.assert_allclose(eps, ref, rtol=1e-9, atol=1e-12)
     assert (x_end, P_end, n_end) == pytest.approx((x, P, count), rel=1e-9)
+    # chunked with the carried state: the same numbers
+    parts, state = [], (4.0, 1.0, 0, ())
+    for lo, hi in ((0, 700), (700, 2150), (2150, n)):
+        e, _, x1, P1, c1, doubt = _ekf_loop(
+            y[lo:hi], v[lo:hi], theta, 0.5, 1e-6, 1e-3, 4.0, *state[:2],
+            anchor[lo:hi], 3, state[2], skip[lo:hi], split[lo:hi], alt[lo:hi],
+            state[3],
+        )  # fmt: skip
+        parts.append(e)
+        state = (x1, P1, c1, doubt)
+    np.testing.assert_array_equal(np.concatenate(parts), eps)
+
+
+def test_a_closed_loop_flow_sensor_bias_is_told_from_a_pump_fault(tank):
+    """In closed loop a flow-sensor bias and a pump fault both lock the flow
+    channel out; the level agrees with the command-driven flow in the first case
+    and with the measured flow in the second, and follows that one: the alarm of
+    the sensor bias ends with it, and the compensated pump fault leaves no alarm
+    once the plant has settled."""
+    model, plant, _ = tank
+    bias = P.SensorBias(signal="flow", bias=0.25, start=60.0, duration=40.0)
+    run = _record(plant, 160.0, 12, faults=[bias], setpoint=6.0)
+    result = model.evaluate(_data(run))
+    blame = result.blame.iloc[13000:20000].abs().median()
+    assert blame["level"] < 0.2 * blame["flow"]  # the flow sensor is blamed
+    assert result.alarm[12100:20000].mean() > 0.95
+    assert not result.alarm[20200:].any()  # ended within 1 s of the bias
+    pump = P.ActuatorOffset(offset=-0.8, start=60.0, duration=40.0)
+    run = _record(plant, 160.0, 13, faults=[pump], setpoint=6.0)
+    alarm = model.evaluate(_data(run)).alarm
+    assert not alarm[21000:].any()
 
 
 def test_closed_loop_test_matches_a_filtered_reference_and_chunks(tank):

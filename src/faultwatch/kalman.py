@@ -24,7 +24,10 @@ from cross-validated training statistics.
    better, an output gets the physics-shaped model
    ``y(k+1) = y(k) + a ŷ_l(k) + b sqrt(y(k)) + c`` instead (a level fed by another
    output's prediction and drained through a valve), run as an extended Kalman
-   filter; see docs/detector.md for the re-anchoring and closed-loop rules.
+   filter; in closed loop, while its driver's channel is in doubt, two filters run
+   (driver reading right: an actuator fault the controller compensates; driver
+   reading wrong: a sensor fault) and the one the output agrees with is used. See
+   docs/detector.md for these and the re-anchoring rules.
 2. **Set-points are not plant inputs.** A command that an output tracks (a
    set-point given with ``--commands setpoint,u_cmd``) is recognised (the output
    stays within 2 % of its range of it on the median sample, and it is piecewise
@@ -449,6 +452,7 @@ def _kalman_loop(
 def _ekf_kernel(
     y: np.ndarray,
     v: np.ndarray,
+    alt: np.ndarray,
     a: float,
     b: float,
     c: float,
@@ -458,47 +462,81 @@ def _ekf_kernel(
     protect: float,
     anchor: np.ndarray,
     skip: np.ndarray,
+    split: np.ndarray,
     need: int,
+    forget: float,
     state: np.ndarray,
     eps: np.ndarray,
     innov: np.ndarray,
 ) -> None:
-    """Extended Kalman filter of a physics-shaped output, per sample (compiled).
+    """Extended Kalman filter of a physics-shaped output, per sample (compiled),
+    with a second hypothesis about its driver where ``split`` is True.
 
-    ``state`` = (x, P, count) before the first sample, overwritten after the last
-    (see :func:`_ekf_loop`)."""
+    ``state`` = (x, P, count, x', P', count', score, score', split) before the
+    first sample, overwritten after the last (see :func:`_ekf_loop`)."""
     n = y.shape[0]
-    x = state[0]
-    P = state[1]
-    count = int(state[2])
+    xs = np.empty(2)
+    Ps = np.empty(2)
+    counts = np.zeros(2, dtype=np.int64)
+    scores = np.empty(2)
+    ws = np.empty(2)
+    es = np.empty(2)
+    xs[0], Ps[0], counts[0] = state[0], state[1], int(state[2])
+    xs[1], Ps[1], counts[1] = state[3], state[4], int(state[5])
+    scores[0], scores[1] = state[6], state[7]
+    active = state[8] > 0.5
     for k in range(n):
-        e = y[k] - x
-        S = P + r
-        w = e / math.sqrt(S)
-        innov[k] = e
-        eps[k] = w
-        if skip[k]:
-            pass
-        elif -protect <= w <= protect:
-            g = P / S
-            x += g * e
-            P -= g * P
-            count = 0
-        elif anchor[k]:
-            count += 1
-            if count >= need:
-                x = y[k]
-                P = r
-                count = 0
-        else:
-            count = 0
-        root = math.sqrt(x if x > floor else floor)
-        F = 1.0 + 0.5 * b / root
-        x = x + a * v[k] + b * (math.sqrt(x) if x > 0.0 else 0.0) + c
-        P = F * F * P + q
-    state[0] = x
-    state[1] = P
-    state[2] = count
+        if split[k] and not active:  # the second hypothesis starts from the first
+            xs[1], Ps[1], counts[1] = xs[0], Ps[0], counts[0]
+            scores[0] = 0.0
+            scores[1] = 0.0
+            active = True
+        elif active and not split[k]:  # the better hypothesis continues alone
+            if scores[1] < scores[0]:
+                xs[0], Ps[0], counts[0] = xs[1], Ps[1], counts[1]
+            active = False
+        hypotheses = 2 if active else 1
+        for h in range(hypotheses):
+            x = xs[h]
+            P = Ps[h]
+            count = counts[h]
+            e = y[k] - x
+            S = P + r
+            w = e / math.sqrt(S)
+            es[h] = e
+            ws[h] = w
+            if skip[k]:
+                pass
+            else:
+                scores[h] += forget * (w * w - scores[h])
+                if -protect <= w <= protect:
+                    g = P / S
+                    x += g * e
+                    P -= g * P
+                    count = 0
+                elif anchor[k]:
+                    count += 1
+                    if count >= need:
+                        x = y[k]
+                        P = r
+                        count = 0
+                else:
+                    count = 0
+            drive = v[k] if h == 0 else alt[k]
+            root = math.sqrt(x if x > floor else floor)
+            F = 1.0 + 0.5 * b / root
+            x = x + a * drive + b * (math.sqrt(x) if x > 0.0 else 0.0) + c
+            P = F * F * P + q
+            xs[h] = x
+            Ps[h] = P
+            counts[h] = count
+        chosen = 1 if active and scores[1] < scores[0] else 0
+        eps[k] = ws[chosen]
+        innov[k] = es[chosen]
+    state[0], state[1], state[2] = xs[0], Ps[0], counts[0]
+    state[3], state[4], state[5] = xs[1], Ps[1], counts[1]
+    state[6], state[7] = scores[0], scores[1]
+    state[8] = 1.0 if active else 0.0
 
 
 def _ekf_loop(
@@ -515,7 +553,10 @@ def _ekf_loop(
     need: int = 1,
     count: int = 0,
     skip: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, float, float, int]:
+    split: np.ndarray | None = None,
+    alt: np.ndarray | None = None,
+    doubt: Sequence[float] = (),
+) -> tuple[np.ndarray, np.ndarray, float, float, int, list[float]]:
     """Extended Kalman filter of a physics-shaped output (see :func:`_ekf_kernel`).
 
     State equation ``x(k+1) = x(k) + a v(k) + b sqrt(max(x(k), 0)) + c`` (an outflow
@@ -525,15 +566,28 @@ def _ekf_loop(
     (the plant found consistent again by a memoryless check), the state is
     re-anchored at the measurement. ``count`` carries that run length. A sample in
     ``skip`` (missing measurement) is predicted only and leaves ``count`` as it is.
+
+    Two hypotheses about the driver where ``split`` is True: the filter above,
+    driven by ``v``, and a copy of it (started from its state when a split
+    begins) driven by ``alt``. Each keeps a running mean of its squared
+    whitened innovations (forgetting ``1 / need`` per sample); the one with the
+    smaller mean gives the output, and when the split ends it continues alone.
+    ``doubt`` carries the copy's state and the two means across chunks
+    (``[x', P', count', score, score', split]``; empty: no split yet).
     """
     a, b, c = (float(t) for t in theta)
     n = y.size
     eps = np.empty(n)
     innov = np.empty(n)
-    state = np.array([float(x), float(P), float(count)])
+    second = (
+        list(doubt) if len(doubt) == 6 else [float(x), float(P), 0.0, 0.0, 0.0, 0.0]
+    )
+    state = np.array([float(x), float(P), float(count), *map(float, second)])
+    none = np.zeros(n, dtype=np.bool_)
     _ekf_kernel(
         np.ascontiguousarray(y, dtype=np.float64),
         np.ascontiguousarray(v, dtype=np.float64),
+        np.ascontiguousarray(v if alt is None else alt, dtype=np.float64),
         a,
         b,
         c,
@@ -541,18 +595,23 @@ def _ekf_loop(
         float(q),
         float(r),
         float(protect),
-        np.zeros(n, dtype=np.bool_)
-        if anchor is None
-        else np.ascontiguousarray(anchor, dtype=np.bool_),
-        np.zeros(n, dtype=np.bool_)
-        if skip is None
-        else np.ascontiguousarray(skip, dtype=np.bool_),
+        none if anchor is None else np.ascontiguousarray(anchor, dtype=np.bool_),
+        none if skip is None else np.ascontiguousarray(skip, dtype=np.bool_),
+        none if split is None else np.ascontiguousarray(split, dtype=np.bool_),
         int(need),
+        1.0 / max(int(need), 1),
         state,
         eps,
         innov,
     )
-    return eps, innov, float(state[0]), float(state[1]), int(state[2])
+    return (
+        eps,
+        innov,
+        float(state[0]),
+        float(state[1]),
+        int(state[2]),
+        [float(t) for t in state[3:]],
+    )
 
 
 def _simulate_physics(
@@ -604,6 +663,29 @@ def _process_noise(poles: np.ndarray, r: float, retention: float) -> np.ndarray:
         else:
             hi = mid
     return shape * 10**lo
+
+
+def _run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
+    """The length of the run of True ending at each sample (0 where False),
+    counting ``carry`` True samples before the first."""
+    index = np.arange(1, flags.size + 1)
+    last_false = np.maximum.accumulate(np.where(flags, 0, index))
+    runs = index - last_false
+    return np.where(last_false == 0, runs + carry, runs)
+
+
+#: The auxiliary state of a physics output (``KalmanState.aux[j]``): the two
+#: low-passes of the equilibrium check, the re-anchoring run, the second driver
+#: hypothesis (x, P, run, the two mean squared innovations, split flag) and the
+#: samples since the driver's channel was last locked out. Shorter lists come
+#: from states saved before the later fields (their defaults apply).
+_COUNT, _QUIET = 2, 9
+_DOUBT = slice(3, 9)
+
+
+def _aux(values: list[float], index: int, default: float) -> float:
+    """One field of a physics output's auxiliary state, or its default."""
+    return float(values[index]) if len(values) > index else float(default)
 
 
 def _robust_noise(r: np.ndarray) -> float:
@@ -1484,18 +1566,19 @@ class KalmanMonitor(Detector):
                 v = y[:, m.driver] - innov[:, m.driver]  # the driver's prediction
                 if closed is None:
                     closed, loop = self._closed_loop(u, y, state.loop)
-                # in closed loop, while the driver's channel is locked out, follow its
-                # measurement: the controller compensates an actuator fault, so the
-                # command-driven prediction is wrong and the plant is not (unless the
-                # command is saturated: then nothing is compensated)
+                # in closed loop, while the driver's channel is (or was, within the
+                # last `need` samples) locked out, two hypotheses run: the driver's
+                # reading is right (an actuator fault the controller compensates:
+                # follow the measurement) or wrong (a sensor fault on the driver:
+                # keep the command-driven prediction); the output is given by the
+                # one it agrees with (_ekf_kernel), and that one continues after
                 locked = np.abs(eps[:, m.driver]) > float(self.protect)
-                command = u[:, self.plant_index_]
-                saturated = np.any(
-                    (command <= self.input_range_[0])
-                    | (command >= self.input_range_[1]),
-                    axis=1,
-                )
-                v = np.where(closed & locked & ~saturated, y[:, m.driver], v)
+                need = int(np.ceil(3.0 * m.rho_tau))
+                quiet = _run_lengths(~locked, int(_aux(state.aux[j], _QUIET, 10**9)))
+                split = closed & (quiet < need)
+                predicted = v
+                reading = split if skip is None else split & ~skip[:, m.driver]
+                v = np.where(reading, y[:, m.driver], v)
                 others = [
                     i for i in range(p) if i != j and self.models_[i].kind != "physics"
                 ]
@@ -1505,12 +1588,11 @@ class KalmanMonitor(Detector):
                 )
                 # re-anchor only after 3 low-pass time constants of consistency while
                 # locked out (the low-pass lags a new fault's onset)
-                carry = int(state.aux[j][2]) if len(state.aux[j]) > 2 else 0
-                need = int(np.ceil(3.0 * m.rho_tau))
+                carry = int(_aux(state.aux[j], _COUNT, 0))
                 # consistent: within the band the filter could not protect anyway
                 band = max(3.0 * m.rho_scale, float(self.protect) * m.noise)
                 anchor = normal & (np.abs(rho) <= band)
-                e, r, x1, P1, count = _ekf_loop(
+                e, r, x1, P1, count, doubt = _ekf_loop(
                     y[:, j],
                     v,
                     tuple(m.theta),
@@ -1524,8 +1606,16 @@ class KalmanMonitor(Detector):
                     need,
                     carry,
                     None if skip is None else skip[:, j],
+                    split,
+                    predicted,
+                    state.aux[j][_DOUBT],
                 )
-                aux[j] = [*lp, float(count)]
+                last_quiet = (
+                    float(quiet[-1])
+                    if quiet.size
+                    else _aux(state.aux[j], _QUIET, 10**9)
+                )
+                aux[j] = [*lp, float(count), *doubt, last_quiet]
                 eps[:, j] = e
                 innov[:, j] = r
                 xs[j] = [x1]
