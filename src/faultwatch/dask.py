@@ -268,12 +268,29 @@ def open_client(
         cluster.close()
 
 
-def _compute(*graphs: Any, client: Any = None) -> tuple[Any, ...]:
+def _compute(
+    *graphs: Any, client: Any = None, collect: bool = False
+) -> tuple[Any, ...]:
     """``dask.compute`` on ``client`` (None: Dask's default), with Dask's own
-    failures (a task's worker died too often) turned into one clear error."""
+    failures (a task's worker died too often) turned into one clear error.
+
+    ``collect``: on a ``distributed`` client, fetch each result as soon as its
+    task finishes and release it on the worker (``as_completed``), so results
+    that wait for the whole job (one per partition) do not pile up in a
+    worker's memory; the order of the results is kept."""
     try:
         if client is None:
             return dask.compute(*graphs)
+        if collect and hasattr(client, "compute"):
+            from distributed import as_completed
+
+            futures = client.compute(list(graphs))
+            where = {future.key: k for k, future in enumerate(futures)}
+            results: list[Any] = [None] * len(futures)
+            for future, result in as_completed(futures, with_results=True):
+                results[where[future.key]] = result
+                future.release()
+            return tuple(results)
         return dask.compute(*graphs, scheduler=client)
     except FaultwatchError:
         raise
@@ -1588,7 +1605,7 @@ def _score_sequential(
             part.path, model, metadata, state, target, options, ignore_extra
         )
         outcomes.append(outcome)
-    return list(_compute(*outcomes, client=client))
+    return list(_compute(*outcomes, client=client, collect=True))
 
 
 def _score_pca(
@@ -1611,7 +1628,7 @@ def _score_pca(
         first(p.path, model, metadata, s, options, ignore_extra, tail)
         for p, s in zip(parts, scratch, strict=True)
     ]
-    summaries = _compute(*phase1, client=client)
+    summaries = _compute(*phase1, client=client, collect=True)
     counts = [int(s[0]) for s in summaries]
     tails = [(s[1], s[2]) for s in summaries]
     states = _pca_states(detector, counts, tails)
@@ -1621,7 +1638,7 @@ def _score_pca(
         second(s, model, state, t, time_name)
         for s, state, t in zip(scratch, states, targets, strict=True)
     ]
-    return list(_compute(*phase2, client=client))
+    return list(_compute(*phase2, client=client, collect=True))
 
 
 def _time_name(part: Partition, options: Any) -> str | None:
