@@ -512,7 +512,7 @@ def test_parquet_partitions_are_read_in_blocks_equal_to_one_read(tmp_path):
     """A scoring task holds ``batch_rows`` rows at a time, and the blocks hold
     the rows, numbers and times of one read_table call (missing values dropped,
     date-times kept); CSV and text times are read whole."""
-    from faultwatch.dask import _partition_blocks, _reads_in_batches
+    from faultwatch.dask import _batch_columns, _partition_blocks
     from faultwatch.io import ReadOptions, read_table
 
     rng = np.random.default_rng(3)
@@ -524,7 +524,7 @@ def test_parquet_partitions_are_read_in_blocks_equal_to_one_read(tmp_path):
     frame.to_parquet(path, index=False, row_group_size=300)
     detector = PCAMonitor(n_components=1).fit(frame[["a", "b"]].dropna())
     options = ReadOptions(nan_policy="drop", batch_rows=128)
-    assert _reads_in_batches(str(path), options)
+    assert _batch_columns(str(path), options)
     blocks = list(_partition_blocks(str(path), detector, {}, options, True))
     assert max(len(b.data) for b in blocks) <= 128 and len(blocks) > 1
     whole = read_table(path, nan_policy="drop")
@@ -538,11 +538,11 @@ def test_parquet_partitions_are_read_in_blocks_equal_to_one_read(tmp_path):
         list(_partition_blocks(str(path), detector, {}, options, False))
 
     frame.to_csv(tmp_path / "part.csv", index=False)
-    assert not _reads_in_batches(str(tmp_path / "part.csv"), options)
+    assert not _batch_columns(str(tmp_path / "part.csv"), options)
     text = frame.assign(time=frame["time"].astype(str))
     text.to_parquet(tmp_path / "text.parquet", index=False)
-    assert not _reads_in_batches(str(tmp_path / "text.parquet"), options)
-    assert not _reads_in_batches(str(path), ReadOptions(nan_policy="score"))
+    assert not _batch_columns(str(tmp_path / "text.parquet"), options)
+    assert not _batch_columns(str(path), ReadOptions(nan_policy="score"))
     (block,) = _partition_blocks(
         str(tmp_path / "text.parquet"), detector, {}, options, True
     )

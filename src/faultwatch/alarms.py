@@ -26,6 +26,7 @@ __all__ = [
     "AlarmEvent",
     "KOfNFilter",
     "alarm_events",
+    "alarm_run_peaks",
     "alarm_runs",
     "apply_alarm_delays",
     "combine_alarms",
@@ -158,6 +159,42 @@ class AlarmEvent:
     def to_dict(self) -> dict[str, Any]:
         """Return the event as a JSON-able dict of plain Python values."""
         return asdict(self)
+
+
+def alarm_run_peaks(
+    severity: np.ndarray, starts: np.ndarray, ends: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The largest ``severity`` of each run ``starts[i]:ends[i]`` and its row.
+
+    One compiled pass (:func:`faultwatch._kernels.run_peaks`): ``np.argmax``
+    of each slice, the first of equal values, a NaN counting as the largest.
+
+    Parameters
+    ----------
+    severity : ndarray of shape (n_samples,)
+    starts, ends : ndarray of int
+        The runs, as :func:`alarm_runs` gives them.
+
+    Returns
+    -------
+    peaks : ndarray of float
+    rows : ndarray of int
+        The sample of each peak.
+    """
+    from ._kernels import run_peaks
+
+    starts = np.ascontiguousarray(starts, dtype=np.int64)
+    peaks = np.empty(starts.size)
+    where = np.empty(starts.size, dtype=np.int64)
+    if starts.size:
+        run_peaks(
+            np.ascontiguousarray(severity, dtype=np.float64),
+            starts,
+            np.ascontiguousarray(ends, dtype=np.int64),
+            peaks,
+            where,
+        )
+    return peaks, starts + where
 
 
 def alarm_events(

@@ -1070,16 +1070,17 @@ class _Block:
     time_name: str | None
 
 
-def _reads_in_batches(path: str, options: Any) -> bool:
-    """Whether a partition can be read in batches with the rows and numbers of
-    one :func:`faultwatch.io.read_table` call: a wide Parquet file (no long
-    layout to pivot), a time column of numbers or date-times (no text to sniff a
-    format from), missing values refused or dropped row by row and text refused.
-    CSV files and the other options are read whole."""
+def _batch_columns(path: str, options: Any) -> tuple[str | None, list[str]] | None:
+    """The time column and the variables of a partition that can be read in
+    batches with the rows and numbers of one :func:`faultwatch.io.read_table`
+    call, else None: a wide Parquet file (no long layout to pivot), a time
+    column of numbers or date-times (no text to sniff a format from), missing
+    values refused or dropped row by row and text refused. CSV files and the
+    other options are read whole."""
     if Path(path).suffix.lower() != ".parquet":
-        return False
+        return None
     if options.nan_policy not in ("error", "drop") or options.non_numeric != "error":
-        return False
+        return None
     import pyarrow.parquet as pq
     import pyarrow.types as pat
 
@@ -1088,35 +1089,37 @@ def _reads_in_batches(path: str, options: Any) -> bool:
 
     schema = pq.read_schema(path)
     if _is_long(schema.names):
-        return False
-    time_name, _ = table_columns(
+        return None
+    time_name, names = table_columns(
         path, time_column=options.time_column, exclude=options.exclude
     )
-    if time_name is None:
-        return True
-    kind = schema.field(time_name).type
-    return bool(pat.is_integer(kind) or pat.is_floating(kind) or pat.is_timestamp(kind))
+    if time_name is not None:
+        kind = schema.field(time_name).type
+        if not (
+            pat.is_integer(kind) or pat.is_floating(kind) or pat.is_timestamp(kind)
+        ):
+            return None
+    return time_name, names
 
 
 def _partition_blocks(
     path: str, detector: Any, metadata: dict, options: Any, ignore_extra: bool
 ) -> Iterator[_Block]:
     """The model's variables of one partition, in blocks of
-    ``options.batch_rows`` rows where the file allows (:func:`_reads_in_batches`),
+    ``options.batch_rows`` rows where the file allows (:func:`_batch_columns`),
     else as one block: a worker's memory is one block, not one partition."""
-    if not _reads_in_batches(path, options):
+    columns = _batch_columns(path, options)
+    if columns is None:
         table = _read_partition(path, options)
         present = _model_columns(
             detector, metadata, table.data.columns, ignore_extra, table.source
         )
         yield _Block(table.data[present], table.time, table.time_name)
         return
-    from .moments import iter_timed_batches, table_columns
+    from .moments import iter_timed_batches
 
     system_memory_pool()
-    time_name, names = table_columns(
-        path, time_column=options.time_column, exclude=options.exclude
-    )
+    time_name, names = columns
     present = _model_columns(detector, metadata, names, ignore_extra, path)
     index = [names.index(c) for c in present]
     for _, values, time in iter_timed_batches(
@@ -1208,20 +1211,11 @@ class _Trace:
         self.rule, self.threshold = str(result.rule), str(result.threshold)
 
     def outcome(self) -> _PartOutcome:
-        from ._kernels import run_peaks
-        from .alarms import alarm_runs
+        from .alarms import alarm_run_peaks, alarm_runs
 
         alarm = np.concatenate(self.alarm)
-        starts, ends = alarm_runs(alarm)
-        starts = starts.astype(np.int64)
-        ends = ends.astype(np.int64)
-        peaks = np.empty(starts.size)
-        where = np.empty(starts.size, dtype=np.int64)
-        if starts.size:
-            severity = np.ascontiguousarray(
-                np.concatenate(self.severity), dtype=np.float64
-            )
-            run_peaks(severity, starts, ends, peaks, where)
+        starts, ends = (a.astype(np.int64) for a in alarm_runs(alarm))
+        peaks, peak_rows = alarm_run_peaks(np.concatenate(self.severity), starts, ends)
         times = None
         first = last = None
         if self.time:
@@ -1235,7 +1229,7 @@ class _Trace:
             exceed={k: int(np.concatenate(v).sum()) for k, v in self.exceed.items()},
             runs=np.column_stack([starts, ends]),
             peaks=peaks,
-            peak_rows=starts + where,
+            peak_rows=peak_rows,
             first_time=first,
             last_time=last,
             times=times,

@@ -90,6 +90,7 @@ from scipy.signal import lfilter
 from ._base import Detector, Result, as_runs, register_detector
 from ._kernels import kernel
 from ._validation import check_array, frame_to_array
+from .alarms import _run_lengths
 from .exceptions import DataError
 from .sequential import HysteresisState, hysteresis, mewma, quadratic_form
 
@@ -663,15 +664,6 @@ def _process_noise(poles: np.ndarray, r: float, retention: float) -> np.ndarray:
         else:
             hi = mid
     return shape * 10**lo
-
-
-def _run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
-    """The length of the run of True ending at each sample (0 where False),
-    counting ``carry`` True samples before the first."""
-    index = np.arange(1, flags.size + 1)
-    last_false = np.maximum.accumulate(np.where(flags, 0, index))
-    runs = index - last_false
-    return np.where(last_false == 0, runs + carry, runs)
 
 
 #: The auxiliary state of a physics output (``KalmanState.aux[j]``): the two

@@ -14,7 +14,7 @@ detector may offer a single-row fast path through
 same numbers as :meth:`~faultwatch._base.Detector.evaluate`.
 
 May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch.alarms`,
-:mod:`faultwatch._kernels`, :mod:`faultwatch._validation`. Out-of-core fitting moved to
+:mod:`faultwatch._validation`. Out-of-core fitting moved to
 :mod:`faultwatch.moments` (its names are re-exported here for one release).
 """
 
@@ -30,9 +30,8 @@ import numpy as np
 import pandas as pd
 
 from ._base import Detector, Result, check_columns
-from ._kernels import run_peaks
 from ._validation import check_array, check_int, frame_to_array
-from .alarms import _delays_kernel, alarm_runs
+from .alarms import _delays_kernel, alarm_run_peaks, alarm_runs
 from .exceptions import DataError
 
 __all__ = [
@@ -506,23 +505,17 @@ class OnlineMonitor:
         closed = []
         starts, ends = alarm_runs(alarm)
         n = alarm.size
-        peaks = np.empty(starts.size)
-        where = np.empty(starts.size, dtype=np.int64)
-        if starts.size:
-            severity = np.ascontiguousarray(result.severity, dtype=np.float64)
-            run_peaks(
-                severity,
-                np.ascontiguousarray(starts, dtype=np.int64),
-                np.ascontiguousarray(ends, dtype=np.int64),
-                peaks,
-                where,
-            )
+        peaks, rows = (
+            alarm_run_peaks(result.severity, starts, ends)
+            if starts.size
+            else (np.empty(0), np.empty(0, dtype=np.int64))
+        )
         if self._open is not None and (starts.size == 0 or starts[0] > 0):
             self._open["end"] = first
             closed.append(self._close(self._open))
             self._open = None
-        for s, e, peak, k in zip(
-            starts.tolist(), ends.tolist(), peaks.tolist(), where.tolist(), strict=True
+        for s, e, peak, row in zip(
+            starts.tolist(), ends.tolist(), peaks.tolist(), rows.tolist(), strict=True
         ):
             if self._open is None:
                 self._open = {
@@ -542,7 +535,7 @@ class OnlineMonitor:
             event = self._open
             if peak > event["peak"]:
                 event["peak"] = peak
-                event["peak_row"] = first + s + k
+                event["peak_row"] = first + row
             event["n_rows"] += e - s
             if time is not None:
                 event["end_time"] = _plain(time[e - 1])
