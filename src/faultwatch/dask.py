@@ -1019,11 +1019,10 @@ class ScoreReport:
 
 @dataclass(frozen=True)
 class _PartOutcome:
-    """A scored partition's summary. It waits on the worker until the job ends
-    and then travels to the client, so its alarm runs are arrays (a 250 000-row
-    partition of a 1 % false-alarm rate has thousands: as Python tuples they took
-    1.2 MB per partition, and a worker's memory grew with the partitions it
-    scored)."""
+    """A scored partition's summary; it travels to the client, which gathers
+    one per partition, so its alarm runs are arrays (a 250 000-row partition of a
+    1 % false-alarm rate has thousands: as Python tuples they took 1.2 MB per
+    partition)."""
 
     rows: int
     alarms: int
