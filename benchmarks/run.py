@@ -129,6 +129,19 @@ def _one_blas_thread():
     return threadpool_limits(1)
 
 
+#: Suffix of a peer's row measured with the machine's default BLAS threads; the
+#: row without it is the same call with one BLAS thread, as faultwatch runs.
+DEFAULT_THREADS = " [default BLAS threads]"
+
+
+def _peer_times(name: str, func: Callable[[], Any], repeats: int) -> dict:
+    """A peer's median time with one BLAS thread (the same as faultwatch and the
+    baseline: the targets' row) and with the machine's default threads."""
+    with _one_blas_thread():
+        one = _median_time(func, repeats)
+    return {name: one, name + DEFAULT_THREADS: _median_time(func, repeats)}
+
+
 def bench_scoring(n_fit: int, n_score: int, repeats: int, peer_repeats: int) -> dict:
     train, X = _data(n_fit, 1), _data(n_score, 2)
     model = PCAMonitor(n_components=A).fit(train)
@@ -166,8 +179,10 @@ def bench_scoring(n_fit: int, n_score: int, repeats: int, peer_repeats: int) -> 
                 out = pca.diagnose(scaler.transform(X))
                 return out.hotellings_t2.iloc[:, -1], out.spe
 
-            rows["process-improve PCA.diagnose (T2 + SPE)"] = _median_time(
-                pi_score, peer_repeats
+            rows.update(
+                _peer_times(
+                    "process-improve PCA.diagnose (T2 + SPE)", pi_score, peer_repeats
+                )
             )
     else:
         notes["process-improve"] = pi
@@ -186,7 +201,9 @@ def bench_scoring(n_fit: int, n_score: int, repeats: int, peer_repeats: int) -> 
                 peer.test()
                 return peer.SPE_test
 
-            rows["bibmon PCA.test (SPE only)"] = _median_time(bm_score, peer_repeats)
+            rows.update(
+                _peer_times("bibmon PCA.test (SPE only)", bm_score, peer_repeats)
+            )
     else:
         notes["bibmon"] = bm
     return {"seconds": rows, "notes": notes, "n_fit": n_fit, "n_score": n_score}
@@ -212,9 +229,12 @@ def bench_fitting(n_fit: int, repeats: int, peer_repeats: int) -> dict:
         PCA, MCUVScaler = pi
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            rows["process-improve MCUVScaler + PCA.fit"] = _median_time(
-                lambda: PCA(n_components=A).fit(MCUVScaler().fit_transform(X)),
-                peer_repeats,
+            rows.update(
+                _peer_times(
+                    "process-improve MCUVScaler + PCA.fit",
+                    lambda: PCA(n_components=A).fit(MCUVScaler().fit_transform(X)),
+                    peer_repeats,
+                )
             )
     else:
         notes["process-improve"] = pi
@@ -229,7 +249,7 @@ def bench_fitting(n_fit: int, repeats: int, peer_repeats: int) -> dict:
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            rows["bibmon pre_train + train"] = _median_time(bm_fit, peer_repeats)
+            rows.update(_peer_times("bibmon pre_train + train", bm_fit, peer_repeats))
     else:
         notes["bibmon"] = bm
     return {"seconds": rows, "notes": notes, "n_fit": n_fit}
@@ -520,6 +540,17 @@ def evaluate_targets(r: dict) -> list[dict]:
                         else f"{need / speedup:.2f}x short",
                     }
                 )
+            if peer + DEFAULT_THREADS in s:  # context: the peer on every core
+                speedup = s[peer + DEFAULT_THREADS] / s[ours]
+                targets.append(
+                    {
+                        "target": f"(context, no target) {ours} vs {peer}"
+                        f"{DEFAULT_THREADS}",
+                        "value": f"{speedup:.1f}x",
+                        "ok": None,
+                        "by": None,
+                    }
+                )
     f = r["fitting"]["seconds"]
     ratio = f["faultwatch PCAMonitor.fit"] / f["bare X.T @ X + eigh"]
     targets.append(
@@ -621,7 +652,13 @@ def to_markdown(r: dict) -> str:
         "| --- | --- | --- |",
     ]
     for t in r["targets"]:
-        result = "met" if t["ok"] else f"**missed** by {t['by']}"
+        result = (
+            "context"
+            if t["ok"] is None
+            else "met"
+            if t["ok"]
+            else f"**missed** by {t['by']}"
+        )
         lines.append(f"| {t['target']} | {t['value']} | {result} |")
     sc = r["scoring"]
     lines += [
@@ -639,9 +676,11 @@ def to_markdown(r: dict) -> str:
         lines.append(f"| {name} | {note} | |")
     lines += [
         "",
-        "faultwatch and the bare product ran with BLAS limited to one thread "
-        '(threadpoolctl), the same for both ("per core"); the peers with the '
-        "machine's default BLAS threads (their best). faultwatch scores in blocks "
+        "faultwatch, the bare product and the peers ran with BLAS limited to one "
+        'thread (threadpoolctl), the same for all ("per core": the rows the '
+        "targets use); the peers once more with the machine's default BLAS "
+        f"threads (rows marked{DEFAULT_THREADS}), where they may use every core "
+        "while faultwatch uses one. faultwatch scores in blocks "
         "of 512 rows, below OpenBLAS' threading size, so one thread is also what "
         "it uses without a limit.",
     ]
@@ -656,8 +695,9 @@ def to_markdown(r: dict) -> str:
         "",
         f"## Fitting on {fi['n_fit']:,} x 52",
         "",
-        "faultwatch and the bare `X.T @ X + eigh` with one BLAS thread each; the "
-        "peers with the default threads.",
+        "faultwatch, the bare `X.T @ X + eigh` and the peers with one BLAS thread "
+        "each; the peers again with the default threads (rows marked"
+        f"{DEFAULT_THREADS}).",
         "",
         "| method | seconds (median) | vs X.T @ X + eigh |",
         "| --- | --- | --- |",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -93,6 +94,36 @@ def test_chunked_equals_batch(kind, rule, window, sizes, delays):
         spans.append((online.open_event["start"], len(TEST)))
     assert spans == [(e.start, e.end) for e in alarm_events(alarm)]
     assert online.n_rows == len(TEST)
+
+
+@pytest.mark.parametrize("contributions", [False, True])
+def test_events_of_one_chunk_equal_the_events_of_small_chunks(contributions):
+    # many short alarm runs in one chunk (the events built at once) against the
+    # same rows in chunks of 2-6 (most runs opened, extended and closed across
+    # chunks); chunks of two or more rows score with the same floats
+    model = PCAMonitor(n_components=2, threshold="fixed", confidence=0.8).fit(TRAIN)
+    stamps = [f"t{i}" for i in range(len(TEST))]
+    whole = OnlineMonitor(model, contributions=contributions)
+    events = list(whole.update(TEST, time=stamps).closed_events)
+    small = OnlineMonitor(model, contributions=contributions)
+    bounds = np.cumsum([0] + [2 + i % 5 for i in range(len(TEST))])
+    bounds = [int(b) for b in bounds[bounds < len(TEST) - 1]] + [len(TEST)]
+    in_pieces = [
+        e
+        for lo, hi in itertools.pairwise(bounds)
+        for e in small.update(TEST[lo:hi], time=stamps[lo:hi]).closed_events
+    ]
+    assert len(events) > 20
+    # blame sums add the pieces' sums: equal to rounding, the rest exactly
+    summed = ("blame_sum", "top")
+    for a, b in zip(events, in_pieces, strict=True):
+        if contributions:
+            np.testing.assert_allclose(a["blame_sum"], b["blame_sum"], rtol=1e-12)
+            assert [name for name, _ in a["top"]] == [name for name, _ in b["top"]]
+        strip = [{k: v for k, v in e.items() if k not in summed} for e in (a, b)]
+        assert json.dumps(strip[0]) == json.dumps(strip[1])  # every field, in order
+    assert len(events) == len(in_pieces)
+    assert (whole.open_event is None) == (small.open_event is None)
 
 
 def test_single_rows_equal_batch_for_every_threshold():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -140,3 +141,53 @@ def test_bad_arguments():
         WindowState.from_dict(
             {"window": 4, "n_seen": 3, "block": [], "previous_block": []}
         )
+
+
+def _numpy_window_moments(values, window):
+    """The block-aligned window sums in plain NumPy (the form the compiled
+    kernel replaced): prefix sums of each block plus suffix sums of the block
+    before, then (3.15)-(3.16)."""
+    w = window
+    n_blocks = -(-values.size // w)
+    blocks = np.zeros(n_blocks * w)
+    blocks[: values.size] = values
+    blocks = blocks.reshape(n_blocks, w)
+    sums = []
+    for power in (1, 2):
+        current = blocks**power
+        before = np.concatenate([np.zeros((1, w)), current[:-1]])
+        suffix = np.zeros_like(before)
+        suffix[:, :-1] = np.cumsum(before[:, :0:-1], axis=1)[:, ::-1]
+        sums.append((np.cumsum(current, axis=1) + suffix).ravel()[: values.size])
+    count = np.minimum(np.arange(values.size) + 1, w).astype(float)
+    mean = sums[0] / count
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var = np.where(count > 1, (sums[1] - count * mean**2) / (count - 1), 0.0)
+    return mean, np.sqrt(np.maximum(var, 0.0)), count
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(1, 400),
+    window=st.integers(2, 37),
+    cuts=st.lists(st.integers(0, 400), max_size=6),
+    seed=st.integers(0, 2**16),
+)
+def test_compiled_window_moments_equal_the_numpy_form_bit_for_bit(
+    n, window, cuts, seed
+):
+    x = np.random.default_rng(seed).chisquare(3, size=n) * 7.0
+    expected = _numpy_window_moments(x, window)
+    bounds = sorted({0, n, *(c for c in cuts if c < n)})
+    state = WindowState(window=window)
+    parts = []
+    for lo, hi in itertools.pairwise(bounds):
+        mean, std, count, state = moving_window_stats(x[lo:hi], window, state)
+        parts.append((mean, std, count))
+    for got, want in zip(zip(*parts, strict=True), expected, strict=True):
+        np.testing.assert_array_equal(np.concatenate(got), want)
+    assert state.n_seen == n
+    np.testing.assert_array_equal(state.block, x[n - n % window :])
+    full = n - n % window
+    want_previous = x[full - window : full] if full >= window else np.empty(0)
+    np.testing.assert_array_equal(state.previous_block, want_previous)

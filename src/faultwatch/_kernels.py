@@ -53,6 +53,7 @@ __all__ = [
     "mewma_norm_kernel",
     "pca_block_statistics",
     "quadratic_form_kernel",
+    "window_moments",
 ]
 
 
@@ -301,6 +302,80 @@ def center_block(
     for i in range(rows):
         for j in range(m):
             out[i, j] = X[lo + i, j] - mean[j]
+
+
+# ---------------------------------------------------------------------------
+# moving windows
+# ---------------------------------------------------------------------------
+
+
+@kernel
+def window_moments(
+    values: np.ndarray,
+    block: np.ndarray,
+    previous: np.ndarray,
+    n_seen: int,
+    window: int,
+    mean: np.ndarray,
+    std: np.ndarray,
+    count: np.ndarray,
+) -> None:
+    """Moving-window mean, sample std and count of each of ``values`` (3.15)-(3.16).
+
+    The stream so far has ``n_seen`` values; ``block`` holds the last
+    ``n_seen % window`` of them (the current, incomplete block, aligned to the
+    absolute sample index) and ``previous`` the complete block before it
+    (``window`` values, or empty at the start). The sum over the window ending
+    at a value is the prefix sum of its block plus the suffix sum of the block
+    before (zeros before the first): each a sequential sum in the order
+    ``np.cumsum`` adds, so the floats equal the NumPy form whatever the
+    chunking. Variance ``(Σx² - n μ²)/(n - 1)``, 0 for one value.
+    """
+    w = window
+    offset = block.shape[0]
+    total = offset + values.shape[0]
+    before = np.zeros(w)
+    if previous.shape[0] == w:
+        before[:] = previous
+    suffix1 = np.zeros(w)
+    suffix2 = np.zeros(w)
+    for start in range(0, total, w):
+        if start > 0:  # the block before is the complete one just passed
+            for p in range(w):
+                k = start - w + p
+                before[p] = block[k] if k < offset else values[k - offset]
+        acc1 = before[w - 1]
+        acc2 = before[w - 1] * before[w - 1]
+        suffix1[w - 1] = 0.0
+        suffix2[w - 1] = 0.0
+        for p in range(w - 2, -1, -1):
+            suffix1[p] = acc1
+            suffix2[p] = acc2
+            if p > 0:
+                acc1 += before[p]
+                acc2 += before[p] * before[p]
+        prefix1 = 0.0
+        prefix2 = 0.0
+        for p in range(min(w, total - start)):
+            k = start + p
+            x = block[k] if k < offset else values[k - offset]
+            if p == 0:
+                prefix1 = x
+                prefix2 = x * x
+            else:
+                prefix1 += x
+                prefix2 += x * x
+            if k >= offset:
+                i = k - offset
+                c = float(min(n_seen + i + 1, w))
+                m = (prefix1 + suffix1[p]) / c
+                mean[i] = m
+                count[i] = c
+                if c > 1.0:
+                    var = ((prefix2 + suffix2[p]) - c * (m * m)) / (c - 1.0)
+                    std[i] = np.sqrt(var) if var > 0.0 else 0.0
+                else:
+                    std[i] = 0.0
 
 
 # ---------------------------------------------------------------------------

@@ -502,9 +502,8 @@ class OnlineMonitor:
         first: int,
         time: Sequence[Any] | None,
     ) -> tuple[dict[str, Any], ...]:
-        closed = []
+        closed: list[dict[str, Any]] = []
         starts, ends = alarm_runs(alarm)
-        n = alarm.size
         peaks, rows = (
             alarm_run_peaks(result.severity, starts, ends)
             if starts.size
@@ -514,39 +513,84 @@ class OnlineMonitor:
             self._open["end"] = first
             closed.append(self._close(self._open))
             self._open = None
-        for s, e, peak, row in zip(
-            starts.tolist(), ends.tolist(), peaks.tolist(), rows.tolist(), strict=True
-        ):
-            if self._open is None:
-                self._open = {
+        runs = list(
+            zip(
+                starts.tolist(),
+                ends.tolist(),
+                peaks.tolist(),
+                rows.tolist(),
+                strict=True,
+            )
+        )
+        statistic = str(result.rule)
+        if self._open is not None and runs:  # the first run continues an open event
+            self._extend(runs.pop(0), alarm.size, result, X, first, time, closed)
+        if not self.contributions and len(runs) > 1:
+            # every run but the last ends inside the chunk: a whole event, built
+            # at once (a chunk with many short alarm runs spends its time here)
+            closed.extend(
+                {
                     "start": first + s,
-                    "end": None,
+                    "end": first + e,
                     "start_time": None if time is None else _plain(time[s]),
-                    "end_time": None,
-                    "statistic": str(result.rule),
-                    "peak": -math.inf,
-                    "peak_row": None,
-                    "n_rows": 0,
-                    "blame": self._blame_label if self.contributions else None,
-                    "blame_sum": [0.0] * len(self._blame_names)
-                    if self.contributions
-                    else None,
+                    "end_time": None if time is None else _plain(time[e - 1]),
+                    "statistic": statistic,
+                    "peak": peak if peak > -math.inf else -math.inf,
+                    "peak_row": first + row if peak > -math.inf else None,
+                    "n_rows": e - s,
+                    "blame": None,
+                    "blame_sum": None,
                 }
-            event = self._open
-            if peak > event["peak"]:
-                event["peak"] = peak
-                event["peak_row"] = first + row
-            event["n_rows"] += e - s
-            if time is not None:
-                event["end_time"] = _plain(time[e - 1])
-            if self.contributions:
-                part = self._blame_sum(result, X, s, e)
-                event["blame_sum"] = (np.asarray(event["blame_sum"]) + part).tolist()
-            if e < n:
-                event["end"] = first + e
-                closed.append(self._close(event))
-                self._open = None
+                for s, e, peak, row in runs[:-1]
+            )
+            runs = runs[-1:]
+        for run in runs:
+            self._extend(run, alarm.size, result, X, first, time, closed)
         return tuple(closed)
+
+    def _extend(
+        self,
+        run: tuple[int, int, float, int],
+        n: int,
+        result: Result,
+        X: np.ndarray,
+        first: int,
+        time: Sequence[Any] | None,
+        closed: list[dict[str, Any]],
+    ) -> None:
+        """Add the alarm run ``s:e`` of this chunk to the open event (opening one
+        if none is open); close the event into ``closed`` if the run ends before
+        the chunk does."""
+        s, e, peak, row = run
+        if self._open is None:
+            self._open = {
+                "start": first + s,
+                "end": None,
+                "start_time": None if time is None else _plain(time[s]),
+                "end_time": None,
+                "statistic": str(result.rule),
+                "peak": -math.inf,
+                "peak_row": None,
+                "n_rows": 0,
+                "blame": self._blame_label if self.contributions else None,
+                "blame_sum": [0.0] * len(self._blame_names)
+                if self.contributions
+                else None,
+            }
+        event = self._open
+        if peak > event["peak"]:
+            event["peak"] = peak
+            event["peak_row"] = first + row
+        event["n_rows"] += e - s
+        if time is not None:
+            event["end_time"] = _plain(time[e - 1])
+        if self.contributions:
+            part = self._blame_sum(result, X, s, e)
+            event["blame_sum"] = (np.asarray(event["blame_sum"]) + part).tolist()
+        if e < n:
+            event["end"] = first + e
+            closed.append(self._close(event))
+            self._open = None
 
 
 def _plain(value: Any) -> Any:

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _kernels
 from ._validation import check_statistic
 from .exceptions import DataError
 
@@ -101,33 +102,6 @@ def _check_window(window: int) -> int:
     return int(window)
 
 
-def _window_sums(
-    values: np.ndarray, state: WindowState
-) -> tuple[np.ndarray, np.ndarray]:
-    """Sums of values and of squares over the window ending at each new sample."""
-    w = state.window
-    offset = state.block.size
-    joined = np.concatenate([state.block, values])
-    n_blocks = -(-joined.size // w)
-    padded = np.zeros(n_blocks * w)
-    padded[: joined.size] = joined
-    blocks = padded.reshape(n_blocks, w)
-    previous = np.zeros((1, w))
-    if state.previous_block.size:
-        previous[0] = state.previous_block
-    sums = []
-    for power in (1, 2):
-        current = blocks**power
-        before = np.concatenate([previous**power, current[:-1]])
-        prefix = np.cumsum(current, axis=1)
-        # suffix[b, p] = sum of block b-1 from position p+1 to its end
-        suffix = np.zeros_like(before)
-        suffix[:, :-1] = np.cumsum(before[:, :0:-1], axis=1)[:, ::-1]
-        total = (prefix + suffix).ravel()
-        sums.append(total[offset : offset + values.size])
-    return sums[0], sums[1]
-
-
 def moving_window_stats(
     values: np.ndarray,
     window: int = DEFAULT_WINDOW,
@@ -167,25 +141,34 @@ def moving_window_stats(
     if values.size == 0:
         empty = np.empty(0)
         return empty, empty, empty, state
-    sum1, sum2 = _window_sums(values, state)
-    index = state.n_seen + np.arange(values.size)
-    count = np.minimum(index + 1, w).astype(np.float64)
-    mean = sum1 / count
-    with np.errstate(invalid="ignore", divide="ignore"):
-        var = np.where(count > 1, (sum2 - count * mean**2) / (count - 1), 0.0)
-    std = np.sqrt(np.maximum(var, 0.0))
-    # new state: last complete block and the incomplete tail
-    joined = np.concatenate([state.block, values])
-    n_total = state.n_seen + values.size
-    tail = n_total % w
-    tail_start = joined.size - tail
+    n = values.size
+    mean, std, count = np.empty(n), np.empty(n), np.empty(n)
+    _kernels.window_moments(
+        np.ascontiguousarray(values, dtype=np.float64),
+        np.ascontiguousarray(state.block, dtype=np.float64),
+        np.ascontiguousarray(state.previous_block, dtype=np.float64),
+        state.n_seen,
+        w,
+        mean,
+        std,
+        count,
+    )
+    # new state: the last complete block and the incomplete tail, taken from
+    # the last (tail + window) values of block + values
+    n_joined = state.block.size + n
+    tail = (state.n_seen + n) % w
+    keep = min(n_joined, tail + w)
+    if n >= keep:
+        last = values[n - keep :]
+    else:
+        last = np.concatenate([state.block, values])[n_joined - keep :]
     previous = state.previous_block
-    if tail_start >= w:
-        previous = joined[tail_start - w : tail_start].copy()
+    if n_joined - tail >= w:
+        previous = last[:w].copy()
     new_state = WindowState(
         window=w,
-        n_seen=n_total,
-        block=joined[tail_start:].copy(),
+        n_seen=state.n_seen + n,
+        block=last[keep - tail :].copy(),
         previous_block=previous,
     )
     return mean, std, count, new_state
