@@ -791,14 +791,17 @@ def to_markdown(r: dict) -> str:
         "(see the two bare-matmul figures).",
         "",
     ]
-    if r.get("scale_out"):
-        import scale
-
-        lines.append(scale.wrap_markdown(scale.to_markdown(r["scale_out"])))
-    if r.get("soak"):
-        import soak
-
-        lines.append(soak.wrap_markdown(soak.to_markdown(r["soak"])))
+    for name, module in (("scale_out", "scale"), ("soak", "soak")):
+        if not r.get(name):
+            continue
+        section = __import__(module)
+        if r[name].get("carried_from"):
+            lines += [
+                "",
+                f"*The next section was not re-run: its figures are those of the "
+                f"run of {r[name]['carried_from']}.*",
+            ]
+        lines.append(section.wrap_markdown(section.to_markdown(r[name])))
     return "\n".join(lines)
 
 
@@ -813,7 +816,10 @@ def main(argv: list[str] | None = None) -> int:
         "2000000,10000000; benchmarks/scale.py runs that section alone)",
     )
     parser.add_argument(
-        "--skip-scale", action="store_true", help="leave the scale-out section out"
+        "--skip-scale",
+        action="store_true",
+        help="leave the scale-out section out (the previous run's figures "
+        "are kept, marked)",
     )
     parser.add_argument(
         "--soak-rows",
@@ -823,7 +829,10 @@ def main(argv: list[str] | None = None) -> int:
         "benchmarks/soak.py runs that section alone)",
     )
     parser.add_argument(
-        "--skip-soak", action="store_true", help="leave the watch soak section out"
+        "--skip-soak",
+        action="store_true",
+        help="leave the watch soak section out (the previous run's figures "
+        "are kept, marked)",
     )
     args = parser.parse_args(argv)
     out_dir = Path(args.out_dir)
@@ -898,6 +907,16 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{name}: {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True
         )
+    # a section left out keeps the figures of the previous full run, marked so
+    previous_file = out_dir / "results.json"
+    if not quick and previous_file.exists():
+        previous = json.loads(previous_file.read_text())
+        for name in ("scale_out", "soak"):
+            if name not in results and previous.get(name):
+                results[name] = previous[name]
+                results[name]["carried_from"] = previous[name].get(
+                    "carried_from", previous.get("date")
+                )
     results["bare_matmul_one_thread"] = bench_single_thread_matmul(sizes["score"])
     results["load_after"] = list(os.getloadavg())
     results["cpu_pressure_after"] = _cpu_pressure()

@@ -253,6 +253,7 @@ def pca_block_statistics(
     """
     n, m = X.shape
     a = P.shape[1]
+    m4 = m - m % 4
     block = max(1, min(block, n))
     Z = np.empty((block, m))
     S = np.empty((block, a))
@@ -274,10 +275,22 @@ def pca_block_statistics(
                 v = S[i, c]
                 acc += v * v * inv_lam[c]
             t2[lo + i] = acc
-            acc = 0.0
-            for j in range(m):
-                r = Z[i, j] - R[i, j]
-                acc += r * r
+            # Q in four interleaved partial sums (the CPU adds them side by
+            # side; a fixed order, so a row's Q does not depend on its block)
+            a0 = a1 = a2 = a3 = 0.0
+            for j in range(0, m4, 4):
+                r0 = Z[i, j] - R[i, j]
+                r1 = Z[i, j + 1] - R[i, j + 1]
+                r2 = Z[i, j + 2] - R[i, j + 2]
+                r3 = Z[i, j + 3] - R[i, j + 3]
+                a0 += r0 * r0
+                a1 += r1 * r1
+                a2 += r2 * r2
+                a3 += r3 * r3
+            for j in range(m4, m):
+                r0 = Z[i, j] - R[i, j]
+                a0 += r0 * r0
+            acc = (a0 + a1) + (a2 + a3)
             q[lo + i] = acc
             if not np.isfinite(acc):
                 finite = False
