@@ -49,6 +49,19 @@ def _median_time(func: Callable[[], Any], repeats: int) -> float:
     return statistics.median(times)
 
 
+def _median_times(funcs: dict[str, Callable[[], Any]], repeats: int) -> dict:
+    """Median time of each function, the functions run in turn in every repeat
+    (so that a change of the machine's speed during the run, as other jobs start
+    or stop, falls on all of them alike and their ratios stay fair)."""
+    times: dict[str, list[float]] = {name: [] for name in funcs}
+    for _ in range(repeats):
+        for name, func in funcs.items():
+            start = time.perf_counter()
+            func()
+            times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
 def _data(n: int, seed: int) -> np.ndarray:
     """Correlated process-like data: 9 latent factors plus noise, offset and scaled."""
     rng = np.random.default_rng(seed)
@@ -154,15 +167,14 @@ def bench_scoring(n_fit: int, n_score: int, repeats: int, peer_repeats: int) -> 
 
     model.evaluate(X[:10])  # compiled kernels loaded before timing
     with _one_blas_thread():
-        rows = {
-            "bare X @ P": _median_time(lambda: X @ P, repeats),
-            "faultwatch PCAMonitor.evaluate": _median_time(
-                lambda: model.evaluate(X), repeats
-            ),
-            "faultwatch OnlineMonitor.update (one chunk)": _median_time(
-                online_score, repeats
-            ),
-        }
+        rows = _median_times(
+            {
+                "bare X @ P": lambda: X @ P,
+                "faultwatch PCAMonitor.evaluate": lambda: model.evaluate(X),
+                "faultwatch OnlineMonitor.update (one chunk)": online_score,
+            },
+            repeats,
+        )
     # sanity: the same numbers
     online.reset()
     np.testing.assert_allclose(online.update(X).q, model.evaluate(X).q, rtol=1e-10)
@@ -217,12 +229,13 @@ def bench_fitting(n_fit: int, repeats: int, peer_repeats: int) -> dict:
 
     PCAMonitor(n_components=A).fit(X[:100])  # compiled kernels loaded before timing
     with _one_blas_thread():
-        rows = {
-            "bare X.T @ X + eigh": _median_time(bare, repeats),
-            "faultwatch PCAMonitor.fit": _median_time(
-                lambda: PCAMonitor(n_components=A).fit(X), repeats
-            ),
-        }
+        rows = _median_times(
+            {
+                "bare X.T @ X + eigh": bare,
+                "faultwatch PCAMonitor.fit": lambda: PCAMonitor(n_components=A).fit(X),
+            },
+            3 * repeats,  # a fit of 100 000 rows takes 20 ms: more repeats
+        )
     notes = {}
     pi = _peer("process-improve")
     if isinstance(pi, tuple):
