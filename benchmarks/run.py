@@ -532,38 +532,47 @@ def evaluate_targets(r: dict) -> list[dict]:
                 "by": None if ratio <= 2.0 else f"{ratio / 2.0:.2f}x over",
             }
         )
-    for ours in (
-        "faultwatch PCAMonitor.evaluate",
-        "faultwatch OnlineMonitor.update (one chunk)",
+    # the peers compute the statistics only: PCAMonitor.evaluate is the like-for-
+    # like call (the targets); the online monitor also builds the alarm events
+    # (19 551 of them in this chunk), so its ratios are context
+    for ours, target in (
+        ("faultwatch PCAMonitor.evaluate", True),
+        ("faultwatch OnlineMonitor.update (one chunk)", False),
     ):
         for peer, need in (
             ("process-improve PCA.diagnose (T2 + SPE)", 20.0),
             ("bibmon PCA.test (SPE only)", 40.0),
         ):
-            if peer in s:
-                speedup = s[peer] / s[ours]
-                targets.append(
-                    {
-                        "target": f"scoring ({ours}) at least {need:g}x faster "
-                        f"than {peer}",
-                        "value": f"{speedup:.1f}x",
-                        "ok": speedup >= need,
-                        "by": None
-                        if speedup >= need
-                        else f"{need / speedup:.2f}x short",
-                    }
-                )
-            if peer + DEFAULT_THREADS in s:  # context: the peer on every core
-                speedup = s[peer + DEFAULT_THREADS] / s[ours]
-                targets.append(
-                    {
-                        "target": f"(context, no target) {ours} vs {peer}"
-                        f"{DEFAULT_THREADS}",
-                        "value": f"{speedup:.1f}x",
-                        "ok": None,
-                        "by": None,
-                    }
-                )
+            for suffix in ("", DEFAULT_THREADS):
+                if peer + suffix not in s:
+                    continue
+                speedup = s[peer + suffix] / s[ours]
+                if target and not suffix:
+                    targets.append(
+                        {
+                            "target": f"scoring ({ours}) at least {need:g}x faster "
+                            f"than {peer}",
+                            "value": f"{speedup:.1f}x",
+                            "ok": speedup >= need,
+                            "by": None
+                            if speedup >= need
+                            else f"{need / speedup:.2f}x short",
+                        }
+                    )
+                else:
+                    why = (
+                        "the peer on every core"
+                        if suffix
+                        else "events built besides the statistics"
+                    )
+                    targets.append(
+                        {
+                            "target": f"(context: {why}) {ours} vs {peer}{suffix}",
+                            "value": f"{speedup:.1f}x",
+                            "ok": None,
+                            "by": None,
+                        }
+                    )
     f = r["fitting"]["seconds"]
     ratio = f["faultwatch PCAMonitor.fit"] / f["bare X.T @ X + eigh"]
     targets.append(
