@@ -398,17 +398,24 @@ def test_regions_judge_innovations_by_their_own_normal_spread():
     )
 
 
-def _matrix_kalman(y, base, drive, poles, q, r, protect, x, P, skip):
-    """The textbook filter in matrix form (A = diag(poles), C = 1'), for reference."""
+def _matrix_kalman(
+    y, base, drive, poles, q, r, protect, x, P, skip, lam=0.2, gate=np.inf
+):
+    """The textbook filter in matrix form (A = diag(poles), C = 1'), for reference;
+    no update while the EWMA (weight ``lam``) of the whitened innovations of the
+    measured samples is beyond ``gate``."""
     A, C, Q = np.diag(poles), np.ones((1, len(poles))), np.diag(q)
     nf = len(poles)
     x, P = np.array(x, float), np.array(P, float).reshape(nf, nf)
     eps = np.empty(y.size)
+    smooth = 0.0
     for k in range(y.size):
         e = y[k] - base[k] - (C @ x).item()
         S = (C @ P @ C.T).item() + r
         eps[k] = e / np.sqrt(S)
-        if not skip[k] and abs(eps[k]) <= protect:
+        if not skip[k]:
+            smooth = (1 - lam) * smooth + lam * eps[k]
+        if not skip[k] and abs(eps[k]) <= protect and abs(smooth) <= gate:
             K = (P @ C.T).ravel() / S
             x = x + K * e
             P = P - np.outer(K, C @ P)
@@ -417,8 +424,9 @@ def _matrix_kalman(y, base, drive, poles, q, r, protect, x, P, skip):
     return eps, x, P
 
 
+@pytest.mark.parametrize("gate", [np.inf, 0.5])
 @pytest.mark.parametrize("nf", [0, 1, 2, 3])
-def test_compiled_kalman_loop_matches_the_matrix_form_and_chunks(nf):
+def test_compiled_kalman_loop_matches_the_matrix_form_and_chunks(nf, gate):
     from faultwatch.kalman import _kalman_loop
 
     rng = np.random.default_rng(nf)
@@ -426,22 +434,30 @@ def test_compiled_kalman_loop_matches_the_matrix_form_and_chunks(nf):
     poles = list(rng.uniform(0.8, 0.99, nf))
     q = list(rng.uniform(1e-3, 1e-2, nf))
     y, base = rng.normal(size=n), 0.1 * rng.normal(size=n)
+    y[1000:1400] += 1.0  # a persistent bias under `protect`: the EWMA gate shuts
     drive = 0.1 * rng.normal(size=(n, nf))
     skip = rng.random(n) < 0.1
     x0, P0 = list(rng.normal(size=nf)), (2.0 * np.eye(nf)).tolist()
-    eps, _, x, P = _kalman_loop(y, base, drive, poles, q, 0.5, 2.0, x0, P0, skip)
-    ref, x_ref, P_ref = _matrix_kalman(y, base, drive, poles, q, 0.5, 2.0, x0, P0, skip)
+    args = (poles, q, 0.5, 2.0)
+    eps, _, x, P, g = _kalman_loop(y, base, drive, *args, x0, P0, skip, 0.0, 0.2, gate)
+    ref, x_ref, P_ref = _matrix_kalman(
+        y, base, drive, *args, x0, P0, skip, lam=0.2, gate=gate
+    )
     np.testing.assert_allclose(eps, ref, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(np.reshape(P, (nf, nf)), P_ref, rtol=1e-9, atol=1e-12)
+    if nf and np.isfinite(gate):  # the gate changed the filter
+        free = _kalman_loop(y, base, drive, *args, x0, P0, skip)
+        assert not np.allclose(free[0], eps)
     cut = 1234
     a = _kalman_loop(
-        y[:cut], base[:cut], drive[:cut], poles, q, 0.5, 2.0, x0, P0, skip[:cut]
+        y[:cut], base[:cut], drive[:cut], *args, x0, P0, skip[:cut], 0.0, 0.2, gate
     )
     b = _kalman_loop(
-        y[cut:], base[cut:], drive[cut:], poles, q, 0.5, 2.0, a[2], a[3], skip[cut:]
+        y[cut:], base[cut:], drive[cut:], *args, a[2], a[3], skip[cut:], a[4], 0.2, gate
     )
     np.testing.assert_array_equal(np.concatenate([a[0], b[0]]), eps)
+    assert b[4] == g
 
 
 def _reference_ekf(y, v, alt, split, anchor, skip, theta, floor, q, r, need):
@@ -532,6 +548,30 @@ def test_a_closed_loop_flow_sensor_bias_is_told_from_a_pump_fault(tank):
     run = _record(plant, 160.0, 13, faults=[pump], setpoint=6.0)
     alarm = model.evaluate(_data(run)).alarm
     assert not alarm[21000:].any()
+
+
+def test_a_moderate_persistent_fault_is_not_absorbed_by_the_filter(tank):
+    """A flow-sensor bias of 3-4 noise standard deviations passes the per-sample
+    protection; without the EWMA gate the filter absorbs about a fifth of it
+    (retention 0.8), with it the innovation keeps the whole bias to its end and
+    no alarm outlasts it."""
+    model, plant, _ = tank
+    assert model.smooth_protect == 6.0
+    free = KalmanMonitor(inputs=["u_cmd"], smooth_protect=None)
+    free.fit(_frames(family_training(FAMILY, "tank", scale=0.2)["envelope"]))
+    noise = model.models_[model.outputs_.index("flow")].noise
+    bias = P.SensorBias(signal="flow", bias=3.5 * noise, start=60.0, duration=60.0)
+    data = _data(_record(plant, 160.0, 21, faults=[bias], u=7.5))
+    late = slice(22000, 24000)  # the last 10 s of the bias
+    kept = {}
+    for name, monitor in (("gated", model), ("free", free)):
+        result = monitor.evaluate(data)
+        kept[name] = result.columns["innovation_flow"][late].mean() / (3.5 * noise)
+        if name == "gated":
+            assert result.alarm[12200:24000].mean() > 0.98
+            assert not result.alarm[24200:].any()  # ended within 1 s of the bias
+    assert kept["gated"] > 0.95
+    assert kept["free"] < 0.9
 
 
 def test_closed_loop_test_matches_a_filtered_reference_and_chunks(tank):

@@ -43,7 +43,10 @@ from cross-validated training statistics.
    steady-state filter keeps ``retention`` (80 %) of a persistent bias in the
    innovation, i.e. the measurements correct the model only as much as a fault can
    afford. The update is skipped for an innovation beyond ``protect`` standard
-   deviations (its covariance then grows), so a fault does not pull the state.
+   deviations (its covariance then grows), so a fault does not pull the state, and
+   for an identified output also while the EWMA of its whitened innovations is
+   beyond ``smooth_protect`` times its white-noise spread (a moderate persistent
+   fault, under ``protect`` per sample, is not absorbed either).
 4. **Statistic.** The innovations divided by their predicted standard deviation
    and by the normal spread of their operating region (quantile bins of the plant
    input; the spread from the cross-validated training innovations, at least 1)
@@ -360,13 +363,18 @@ def _kalman_kernel(
     P: np.ndarray,
     eps: np.ndarray,
     innov: np.ndarray,
+    smooth: np.ndarray,
+    lam: float,
+    gate: float,
 ) -> None:
     """Time-varying Kalman filter of one output's model, per sample (compiled).
 
     The model: states ``x_i(k+1) = p_i x_i(k) + drive_i(k)``, measurement
     ``y(k) = base(k) + Σ x_i(k) + noise`` (variance ``r``), process noise ``q_i``
     on each state. The measurement update is done only where the whitened
-    innovation is within ``±level[k]`` (a level below 0 predicts only). ``x``
+    innovation is within ``±level[k]`` (a level below 0 predicts only) and its
+    EWMA ``smooth[0]`` (weight ``lam``, updated on every measured sample first)
+    within ``±gate``; ``smooth`` carries the EWMA across chunks. ``x``
     (nf,) and ``P`` (nf, nf) hold the predicted state before the first sample
     and are overwritten with it after the last; ``eps`` and ``innov`` are filled.
     """
@@ -388,7 +396,9 @@ def _kalman_kernel(
         w = e / math.sqrt(S)
         innov[k] = e
         eps[k] = w
-        if -level[k] <= w <= level[k]:
+        if level[k] >= 0.0:
+            smooth[0] += lam * (w - smooth[0])
+        if -level[k] <= w <= level[k] and -gate <= smooth[0] <= gate:
             for i in range(nf):
                 x[i] += c[i] / S * e
             for i in range(nf):  # symmetric: the upper triangle, mirrored
@@ -414,13 +424,18 @@ def _kalman_loop(
     x: list[float],
     P: list[list[float]],
     skip: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, list[float], list[list[float]]]:
+    smooth: float = 0.0,
+    lam: float = 0.2,
+    gate: float = math.inf,
+) -> tuple[np.ndarray, np.ndarray, list[float], list[list[float]], float]:
     """Time-varying Kalman filter of one output's model (see :func:`_kalman_kernel`).
 
     ``y`` (n,) measurements, ``base`` (n,) known part of the prediction, ``drive``
     (n, nf) input to each state at each sample, ``skip`` (n,) samples whose
-    measurement is missing (predict only). Returns the whitened innovations,
-    the innovations and the final predicted state and covariance.
+    measurement is missing (predict only), ``smooth`` the EWMA of the whitened
+    innovations so far (weight ``lam``; no update while it is beyond
+    ``±gate``). Returns the whitened innovations, the innovations, the final
+    predicted state and covariance, and the EWMA.
     """
     n = y.size
     nf = len(poles)
@@ -433,6 +448,7 @@ def _kalman_loop(
     Pa = np.array(P, dtype=np.float64).reshape(nf, nf)
     eps = np.empty(n)
     innov = np.empty(n)
+    g = np.array([float(smooth)])
     _kalman_kernel(
         np.ascontiguousarray(y, dtype=np.float64),
         np.ascontiguousarray(base, dtype=np.float64),
@@ -445,8 +461,11 @@ def _kalman_loop(
         Pa,
         eps,
         innov,
+        g,
+        float(lam),
+        float(gate),
     )
-    return eps, innov, xa.tolist(), Pa.tolist()
+    return eps, innov, xa.tolist(), Pa.tolist(), float(g[0])
 
 
 @kernel
@@ -670,7 +689,9 @@ def _process_noise(poles: np.ndarray, r: float, retention: float) -> np.ndarray:
 #: low-passes of the equilibrium check, the re-anchoring run, the second driver
 #: hypothesis (x, P, run, the two mean squared innovations, split flag) and the
 #: samples since the driver's channel was last locked out. Shorter lists come
-#: from states saved before the later fields (their defaults apply).
+#: from states saved before the later fields (their defaults apply). An
+#: identified output's is one number: the EWMA of its whitened innovations
+#: (``smooth_protect``; empty in older states: 0).
 _COUNT, _QUIET = 2, 9
 _DOUBT = slice(3, 9)
 
@@ -721,6 +742,13 @@ class KalmanMonitor(Detector):
     protect : float, default 4.0
         Skip the measurement update of an output whose whitened innovation is
         beyond this many standard deviations.
+    smooth_protect : float or None, default 6.0
+        Also skip it while the EWMA (weight ``ewma``) of an identified output's
+        whitened innovations is beyond this many times its white-noise spread
+        ``sqrt(λ / (2 - λ))``: a moderate persistent fault (below ``protect``
+        per sample) is then not absorbed into the state, so it leaves no tail
+        when it ends. None: per-sample protection only. (Not applied to a
+        physics-shaped output, which has its own recovery logic.)
     clip : float, default 8.0
         Whitened innovations enter the MEWMA limited to this many standard
         deviations (times the channel's normal MEWMA spread relative to white
@@ -794,6 +822,7 @@ class KalmanMonitor(Detector):
         ewma: float = 0.2,
         retention: float = 0.8,
         protect: float = 4.0,
+        smooth_protect: float | None = 6.0,
         clip: float = 8.0,
         quantile: float = 0.999,
         margin: float = 1.0,
@@ -812,6 +841,7 @@ class KalmanMonitor(Detector):
         self.ewma = ewma
         self.retention = retention
         self.protect = protect
+        self.smooth_protect = smooth_protect
         self.clip = clip
         self.quantile = quantile
         self.margin = margin
@@ -996,6 +1026,10 @@ class KalmanMonitor(Detector):
             raise DataError("max_poles and n_knots must be >= 0.")
         if float(self.protect) <= 0:
             raise DataError(f"protect must be > 0; got {self.protect}.")
+        if self.smooth_protect is not None and not float(self.smooth_protect) > 0:
+            raise DataError(
+                f"smooth_protect must be > 0 or None; got {self.smooth_protect}."
+            )
         if self.envelope_margin is not None and not float(self.envelope_margin) >= 0:
             raise DataError(
                 f"envelope_margin must be >= 0 or None; got {self.envelope_margin}."
@@ -1621,7 +1655,7 @@ class KalmanMonitor(Detector):
                 if poles.size
                 else np.zeros((phi.shape[0], 0))
             )
-            e, r, x, P = _kalman_loop(
+            e, r, x, P, g = _kalman_loop(
                 y[:, j],
                 base,
                 drive,
@@ -1632,12 +1666,25 @@ class KalmanMonitor(Detector):
                 state.x[j],
                 state.P[j],
                 None if skip is None else skip[:, j],
+                _aux(state.aux[j], 0, 0.0),
+                float(self.ewma),
+                self._smooth_gate(),
             )
+            aux[j] = [g]
             eps[:, j] = e
             innov[:, j] = r
             xs[j] = x
             Ps[j] = P
         return eps, innov, xs, Ps, phi[-1].tolist(), aux, loop, z_hist
+
+    def _smooth_gate(self) -> float:
+        """Largest |EWMA of the whitened innovation| at which an identified
+        output's measurement update is still done (``smooth_protect`` times the
+        EWMA's spread on white noise, ``sqrt(λ / (2 - λ))``)."""
+        if self.smooth_protect is None:
+            return math.inf
+        lam = float(self.ewma)
+        return float(self.smooth_protect) * math.sqrt(lam / (2.0 - lam))
 
     def _closed_loop(
         self, u: np.ndarray, y: np.ndarray, loop: list[float]
