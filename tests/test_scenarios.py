@@ -52,7 +52,7 @@ def test_closed_loop_offset_is_mostly_unobservable():
 
 @pytest.mark.slow
 def test_recommended_meets_relaxed_targets_on_the_sub_suite(tmp_path):
-    result = run_suite(tmp_path, quick=True, progress=lambda line: None)
+    result = run_suite(tmp_path, quick=True, families=True, progress=lambda line: None)
     table = result["table"].set_index(["detector", "plant"])
     motor = table.loc[("recommended", "motor")]
     assert motor.far_transient <= 0.01
@@ -74,3 +74,10 @@ def test_recommended_meets_relaxed_targets_on_the_sub_suite(tmp_path):
     for name in ("scores.csv", "runs.csv", "report.html"):
         assert (tmp_path / name).stat().st_size > 0
     assert len(list((tmp_path / "runs").glob("*.csv"))) == 7
+    # the held-out families study beside it: development, held-out and the gap
+    families = result["families"]
+    assert {"development", "held-out", "gap"} <= set(families.family)
+    assert (tmp_path / "families" / "families.csv").exists()
+    report = (tmp_path / "report.html").read_text()
+    assert "Development family vs held-out families" in report
+    assert report.count("held-out") >= 2

@@ -167,16 +167,33 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
             f"metrics: {paths['metrics']}"
         )
         return 0
+    if args.which == "families":
+        from ..studies.families import run_families
+
+        result = run_families(
+            args.out,
+            detectors=("kalman",),
+            quick=args.scale < 1,
+            progress=lambda line: print(line, flush=True),
+        )
+        table = result["table"]
+        print(table[table.plant == "all"].to_string(index=False))
+        print(f"table: {result['csv']}; chart: {result['chart']}")
+        return 0
     from ..studies.suite import run_suite
 
     paths = run_suite(
         args.out,
         quick=args.scale < 1,
         seed=args.seed,
+        families=not args.no_families,
         progress=lambda line: print(line, flush=True),
     )
     print(f"report: {paths['report']}")
     print(f"scores: {paths['scores']}")
+    if "families" in paths:
+        table = paths["families"]
+        print(table[table.plant == "all"].to_string(index=False))
     return 0
 
 
@@ -266,9 +283,16 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "experiment",
         help="re-run the thesis' experiments or the scenario suite",
         description="'thesis' re-runs chapter 5 on the simulators; 'suite' runs the "
-        "scenario suite comparing the thesis' detectors with faultwatch's default.",
+        "scenario suite comparing the thesis' detectors with faultwatch's default, "
+        "and the held-out families study of the default (development vs held-out "
+        "families and their gap); 'families' runs that study alone.",
     )
-    experiment.add_argument("which", choices=("thesis", "suite"))
+    experiment.add_argument("which", choices=("thesis", "suite", "families"))
+    experiment.add_argument(
+        "--no-families",
+        action="store_true",
+        help="suite: leave the held-out families study out (it adds about 5 min)",
+    )
     experiment.add_argument("--out", required=True, help="output folder")
     experiment.add_argument(
         "--scale",

@@ -753,6 +753,7 @@ def run_suite(
     *,
     quick: bool = False,
     seed: int = 0,
+    families: bool = False,
     progress: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Run the scenario suite for every detector; write scores, per-run CSVs, report.
@@ -765,12 +766,18 @@ def run_suite(
     quick : bool
         The small fixed sub-suite (for tests).
     seed : int
+    families : bool
+        Also run the held-out families study
+        (:func:`faultwatch.studies.families.run_families`, the recommended
+        detector, both training settings) into ``out/families`` and report its
+        development vs held-out table and their gap beside the suite's.
     progress : callable
 
     Returns
     -------
     dict
-        Paths and the pooled score table (``"table"``).
+        Paths and the pooled score table (``"table"``); with ``families``, also
+        ``"families"`` (that study's table).
     """
     from pathlib import Path
 
@@ -837,6 +844,28 @@ def run_suite(
         caption="Targets (issue 4)",
         index=False,
     )
+    held_out = None
+    if families:
+        from .families import run_families
+
+        progress("held-out families (the recommended detector)")
+        held_out = run_families(
+            out / "families", detectors=("kalman",), quick=quick, progress=progress
+        )["table"]
+        report.add_heading("Development family vs held-out families", 2)
+        report.add_paragraph(
+            "Each family is its own plant instance (parameters perturbed 10-20 %) "
+            "with its own profiles, levels, noise, fault sizes and fault-free "
+            "training runs; methods and defaults were chosen on the development "
+            "family only. 'gap' is held-out minus development. Per family: "
+            "families/families.csv."
+        )
+        report.add_table(
+            held_out[held_out.family.isin(["development", "held-out", "gap"])],
+            caption="The recommended detector: development, held-out (pooled) and "
+            "the gap",
+            index=False,
+        )
     for detector in (RECOMMENDED, RESIDUAL, *THESIS_DETECTORS):
         mine = runs_frame[runs_frame.detector == detector].copy()
         mine["badness"] = (
@@ -876,9 +905,12 @@ def run_suite(
             )
             report.add_figure(fig, caption=f"{name} ({run.scenario.description})")
     report.write(out / "report.html")
-    return {
+    result = {
         "scores": out / "scores.csv",
         "runs": out / "runs.csv",
         "report": out / "report.html",
         "table": table,
     }
+    if held_out is not None:
+        result["families"] = held_out
+    return result
