@@ -648,6 +648,22 @@ def _cpu_pressure() -> str | None:
         return None
 
 
+def _rows_measured_alone(r: dict) -> dict | None:
+    """The partitioned fit/score rows of ``scale.json`` (``scale_rows.py``) if they
+    go beyond this run's own scale-out rows, else None."""
+    path = HERE / "scale.json"
+    if r.get("quick") or not path.exists():
+        return None
+    alone = json.loads(path.read_text()).get("scale") or {}
+    ours = (r.get("scale_out") or {}).get("scale") or {}
+    largest = max((run["rows"] for run in ours.get("runs", [])), default=0)
+    if not alone.get("command") or not any(
+        run["rows"] > largest for run in alone.get("runs", [])
+    ):
+        return None
+    return alone
+
+
 def to_markdown(r: dict) -> str:
     lines = ["# faultwatch benchmarks", ""]
     if r["quick"]:
@@ -813,6 +829,10 @@ def to_markdown(r: dict) -> str:
         "(see the two bare-matmul figures).",
         "",
     ]
+    # the 100 M-row partitioned run (benchmarks/scale_rows.py, 45 min, 50 GB) is
+    # measured on its own into scale.json: shown here when it is larger than this
+    # run's own scale-out rows
+    measured_alone = _rows_measured_alone(r)
     for name, module in (("scale_out", "scale"), ("soak", "soak")):
         if not r.get(name):
             continue
@@ -824,6 +844,14 @@ def to_markdown(r: dict) -> str:
                 f"run of {r[name]['carried_from']}.*",
             ]
         lines.append(section.wrap_markdown(section.to_markdown(r[name])))
+        if name == "scale_out" and measured_alone:
+            lines.append(
+                section.to_markdown({"scale": measured_alone}).replace(
+                    "## Scale-out:",
+                    "## Scale-out to the largest rows (`benchmarks/scale_rows.py`):",
+                    1,
+                )
+            )
     return "\n".join(lines)
 
 
