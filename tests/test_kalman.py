@@ -214,6 +214,11 @@ def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
     np.testing.assert_array_equal(first.alarm, second.alarm)
     assert copy.fingerprint() == before
     assert list(first.blame.columns) == ["level", "flow"]
+    # a model saved before the EWMA gate (no smooth_protect) keeps scoring without it
+    old = model.to_dict()
+    old["params"] = {k: v for k, v in old["params"].items() if k != "smooth_protect"}
+    assert KalmanMonitor.from_dict(old).smooth_protect is None
+    assert copy.smooth_protect == model.smooth_protect == 6.0
 
 
 def test_retention_rule_against_a_simulated_bias():

@@ -2231,7 +2231,9 @@ class KalmanMonitor(Detector):
     def from_dict(cls, data: dict[str, Any]) -> KalmanMonitor:
         """Rebuild a fitted detector from :meth:`to_dict` output."""
         try:
-            monitor = cls(**data["params"])
+            # a model saved before the EWMA gate was calibrated without it
+            params = {"smooth_protect": None, **data["params"]}
+            monitor = cls(**params)
             monitor.inputs_ = list(data["inputs"])
             monitor.outputs_ = list(data["outputs"])
             monitor.plant_index_ = np.asarray(data["plant_index"], dtype=int)
