@@ -40,15 +40,6 @@ from faultwatch.wavelets import CausalWaveletDenoiser, WaveletDenoiser  # noqa: 
 M, A = 52, 9
 
 
-def _median_time(func: Callable[[], Any], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        func()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
 def _median_times(funcs: dict[str, Callable[[], Any]], repeats: int) -> dict:
     """Median time of each function, the functions run in turn in every repeat
     (so that a change of the machine's speed during the run, as other jobs start
@@ -60,6 +51,11 @@ def _median_times(funcs: dict[str, Callable[[], Any]], repeats: int) -> dict:
             func()
             times[name].append(time.perf_counter() - start)
     return {name: statistics.median(t) for name, t in times.items()}
+
+
+def _median_time(func: Callable[[], Any], repeats: int) -> float:
+    """Median time of one function over ``repeats`` calls."""
+    return _median_times({"": func}, repeats)[""]
 
 
 def _data(n: int, seed: int) -> np.ndarray:

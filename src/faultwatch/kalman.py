@@ -690,14 +690,15 @@ def _process_noise(poles: np.ndarray, r: float, retention: float) -> np.ndarray:
 #: hypothesis (x, P, run, the two mean squared innovations, split flag) and the
 #: samples since the driver's channel was last locked out. Shorter lists come
 #: from states saved before the later fields (their defaults apply). An
-#: identified output's is one number: the EWMA of its whitened innovations
-#: (``smooth_protect``; empty in older states: 0).
+#: identified output's is one number, ``_SMOOTH``: the EWMA of its whitened
+#: innovations (``smooth_protect``; empty in older states: 0).
 _COUNT, _QUIET = 2, 9
 _DOUBT = slice(3, 9)
+_SMOOTH = 0
 
 
 def _aux(values: list[float], index: int, default: float) -> float:
-    """One field of a physics output's auxiliary state, or its default."""
+    """One field of an output's auxiliary state, or its default."""
     return float(values[index]) if len(values) > index else float(default)
 
 
@@ -1666,7 +1667,7 @@ class KalmanMonitor(Detector):
                 state.x[j],
                 state.P[j],
                 None if skip is None else skip[:, j],
-                _aux(state.aux[j], 0, 0.0),
+                _aux(state.aux[j], _SMOOTH, 0.0),
                 float(self.ewma),
                 self._smooth_gate(),
             )

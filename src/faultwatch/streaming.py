@@ -527,7 +527,8 @@ class OnlineMonitor:
             self._extend(runs.pop(0), alarm.size, result, X, first, time, closed)
         if not self.contributions and len(runs) > 1:
             # every run but the last ends inside the chunk: a whole event, built
-            # at once (a chunk with many short alarm runs spends its time here)
+            # at once (a chunk with many short alarm runs spends its time here);
+            # a NaN peak is not recorded, as in _extend (NaN > -inf is False)
             closed.extend(
                 {
                     "start": first + s,
