@@ -214,11 +214,17 @@ def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
     np.testing.assert_array_equal(first.alarm, second.alarm)
     assert copy.fingerprint() == before
     assert list(first.blame.columns) == ["level", "flow"]
-    # a model saved before the EWMA gate (no smooth_protect) keeps scoring without it
+    # a model saved before the EWMA gate and the step hold (neither parameter in
+    # its JSON) keeps scoring without them, as it was calibrated
     old = model.to_dict()
-    old["params"] = {k: v for k, v in old["params"].items() if k != "smooth_protect"}
-    assert KalmanMonitor.from_dict(old).smooth_protect is None
+    later = ("smooth_protect", "step_hold")
+    old["params"] = {k: v for k, v in old["params"].items() if k not in later}
+    loaded = KalmanMonitor.from_dict(old)
+    assert loaded.smooth_protect is None and loaded.step_hold is None
     assert copy.smooth_protect == model.smooth_protect == 6.0
+    assert copy.step_hold == model.step_hold == 1.0
+    with pytest.raises(DataError, match="step_hold"):
+        KalmanMonitor(step_hold=-1.0).fit(frame)
 
 
 def test_retention_rule_against_a_simulated_bias():
@@ -465,11 +471,16 @@ def test_compiled_kalman_loop_matches_the_matrix_form_and_chunks(nf, gate):
     assert b[4] == g
 
 
-def _reference_ekf(y, v, alt, split, anchor, skip, theta, floor, q, r, need):
+def _reference_ekf(
+    y, v, alt, split, anchor, skip, theta, floor, q, r, need, pole=0.0, moved=-1.0
+):
     """The documented recursion of _ekf_kernel written out in plain Python: one
-    filter, and a second driver hypothesis where ``split`` is True."""
+    filter, and a second driver hypothesis where ``split`` is True; with
+    ``moved >= 0`` re-anchoring also needs the locked-out innovation, low-passed
+    from its first value, to have left the value it had after ``need`` samples."""
     a, b, c = theta
-    hyp = [[4.0, 1.0, 0], [4.0, 1.0, 0]]  # x, P, re-anchoring run
+    # x, P, re-anchoring run, locked-out run, low-passed innovation, reference
+    hyp = [[4.0, 1.0, 0, 0, 0.0, 0.0], [4.0, 1.0, 0, 0, 0.0, 0.0]]
     score, active, out = [0.0, 0.0], False, []
     for k in range(y.size):
         if split[k] and not active:
@@ -480,29 +491,37 @@ def _reference_ekf(y, v, alt, split, anchor, skip, theta, floor, q, r, need):
             active = False
         ws = []
         for h in range(2 if active else 1):
-            x, P, count = hyp[h]
+            x, P, count, locked, low, ref = hyp[h]
             S = P + r
             w = (y[k] - x) / np.sqrt(S)
             ws.append(w)
             if not skip[k]:
                 score[h] += (w * w - score[h]) / need
                 if abs(w) <= 4.0:
-                    x, P, count = x + P / S * (y[k] - x), P - P / S * P, 0
-                elif anchor[k]:
-                    count += 1
-                    if count >= need:
-                        x, P, count = y[k], r, 0
+                    x, P, count, locked = x + P / S * (y[k] - x), P - P / S * P, 0, 0
                 else:
-                    count = 0
+                    locked += 1
+                    e = y[k] - x
+                    low = e if locked == 1 else low + (1.0 - pole) * (e - low)
+                    if locked == need:
+                        ref = low
+                    evolved = moved < 0 or (locked > need and abs(low - ref) > moved)
+                    if anchor[k] and evolved:
+                        count += 1
+                        if count >= need:
+                            x, P, count, locked = y[k], r, 0, 0
+                    else:
+                        count = 0
             F = 1.0 + 0.5 * b / np.sqrt(max(x, floor))
             drive = v[k] if h == 0 else alt[k]
             x = x + a * drive + b * np.sqrt(max(x, 0.0)) + c
-            hyp[h] = [x, F * F * P + q, count]
+            hyp[h] = [x, F * F * P + q, count, locked, low, ref]
         out.append(ws[1] if active and score[1] < score[0] else ws[0])
-    return np.array(out), hyp[0]
+    return np.array(out), hyp[0][:3]
 
 
-def test_compiled_ekf_loop_matches_a_plain_python_reference():
+@pytest.mark.parametrize("moved", [-1.0, 0.3])
+def test_compiled_ekf_loop_matches_a_plain_python_reference(moved):
     from faultwatch.kalman import _ekf_loop
 
     rng = np.random.default_rng(5)
@@ -515,11 +534,13 @@ def test_compiled_ekf_loop_matches_a_plain_python_reference():
     anchor, skip = rng.random(n) < 0.9, rng.random(n) < 0.05
     split = np.zeros(n, dtype=bool)
     split[500:900] = split[2100:2300] = split[3000:3010] = True
-    args = (y, v, alt, split, anchor, skip, theta, 0.5, 1e-6, 1e-3, 3)
+    y[3200:3500] += np.linspace(0.0, 3.0, 300)  # an evolving discrepancy
+    args = (y, v, alt, split, anchor, skip, theta, 0.5, 1e-6, 1e-3, 3, 0.9, moved)
     ref, (x, P, count) = _reference_ekf(*args)
     eps, _, x_end, P_end, n_end, _ = _ekf_loop(
-        y, v, theta, 0.5, 1e-6, 1e-3, 4.0, 4.0, 1.0, anchor, 3, 0, skip, split, alt
-    )
+        y, v, theta, 0.5, 1e-6, 1e-3, 4.0, 4.0, 1.0, anchor, 3, 0, skip, split, alt,
+        (), 0.9, moved,
+    )  # fmt: skip
     np.testing.assert_allclose(eps, ref, rtol=1e-9, atol=1e-12)
     assert (x_end, P_end, n_end) == pytest.approx((x, P, count), rel=1e-9)
     # chunked with the carried state: the same numbers
@@ -528,7 +549,7 @@ def test_compiled_ekf_loop_matches_a_plain_python_reference():
         e, _, x1, P1, c1, doubt = _ekf_loop(
             y[lo:hi], v[lo:hi], theta, 0.5, 1e-6, 1e-3, 4.0, *state[:2],
             anchor[lo:hi], 3, state[2], skip[lo:hi], split[lo:hi], alt[lo:hi],
-            state[3],
+            state[3], 0.9, moved,
         )  # fmt: skip
         parts.append(e)
         state = (x1, P1, c1, doubt)
@@ -609,3 +630,58 @@ def test_closed_loop_test_matches_a_filtered_reference_and_chunks(tank):
     second, end = model._closed_loop(u[1700:], y[1700:], mid)
     np.testing.assert_array_equal(np.concatenate([first, second]), closed)
     assert end == state
+
+
+def test_a_sensor_step_is_not_re_anchored_while_an_evolving_discrepancy_is():
+    """Re-anchoring (``step_hold``) asks the locked-out innovation to have moved
+    since the lockout settled: a constant step of the measurement (a sensor
+    bias) stays in the innovation, while a discrepancy that keeps changing (a
+    filter that drifted from the plant) is re-anchored as before."""
+    from faultwatch.kalman import _ekf_loop
+
+    rng = np.random.default_rng(3)
+    n, need = 3000, 20
+    y = 5.0 + 0.01 * rng.normal(size=n)
+    step = y.copy()
+    step[1000:] += 1.0
+    drift = y.copy()
+    drift[1000:] += 1.0 + 0.002 * np.arange(n - 1000)
+    anchor = np.ones(n, dtype=bool)  # the memoryless check always passes
+    v = np.zeros(n)
+
+    def whitened(record, moved):
+        return _ekf_loop(
+            record, v, (0.0, 0.0, 0.0), 0.5, 1e-8, 1e-4, 4.0, 5.0, 1e-4,
+            anchor, need, 0, None, None, None, (), np.exp(-1.0 / 10), moved,
+        )[0]  # fmt: skip
+
+    assert np.abs(whitened(step, -1.0)[1000 + 2 * need :]).max() < 6.0  # re-anchored
+    held = whitened(step, 0.05)
+    assert (np.abs(held[1000:]) > 4.0).all()  # the step stays in the innovation
+    moving = whitened(drift, 0.05)
+    assert (np.abs(moving[1000 + 4 * need :]) < 4.0).any()  # re-anchored
+
+
+def test_a_closed_loop_level_sensor_bias_gives_one_alarm_while_it_lasts(tank):
+    """In closed loop the controller holds the biased reading at the set-point, and
+    during its transient the memoryless equilibrium check can pass by
+    coincidence. The locked-out level innovation stays at the bias, so with
+    ``step_hold`` the filter is not re-anchored on the biased reading: one alarm
+    through the bias, the bias kept in the innovation, no tail. Without it the
+    filter re-anchors, the alarm drops, and the bias is unlearnt after the fault
+    ends (a tail)."""
+    model, plant, _ = tank
+    assert model.step_hold == 1.0
+    bias = P.SensorBias(signal="level", bias=0.3, start=60.0, duration=80.0)
+    data = _data(_record(plant, 200.0, 31, faults=[bias], setpoint=6.0))
+    onset, end = 12000, 28000  # 60 s and 140 s at 200 samples/s
+    result = model.evaluate(data)
+    alarm = np.asarray(result.alarm)
+    assert alarm[onset + 200 : end].all()
+    assert not alarm[end + 1000 :].any()  # ended within 5 s of the bias
+    assert result.columns["innovation_level"][end - 2000 : end].mean() > 0.8 * 0.3
+    free = KalmanMonitor(inputs=["u_cmd"], step_hold=None)
+    free.fit(_frames(family_training(FAMILY, "tank", scale=0.2)["envelope"]))
+    loose = np.asarray(free.evaluate(data).alarm)
+    assert loose[onset + 200 : end].mean() < 0.8
+    assert loose[end + 1000 :].sum() > 1000

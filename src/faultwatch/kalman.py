@@ -485,6 +485,8 @@ def _ekf_kernel(
     split: np.ndarray,
     need: int,
     forget: float,
+    pole: float,
+    moved: float,
     state: np.ndarray,
     eps: np.ndarray,
     innov: np.ndarray,
@@ -492,12 +494,16 @@ def _ekf_kernel(
     """Extended Kalman filter of a physics-shaped output, per sample (compiled),
     with a second hypothesis about its driver where ``split`` is True.
 
-    ``state`` = (x, P, count, x', P', count', score, score', split) before the
-    first sample, overwritten after the last (see :func:`_ekf_loop`)."""
+    ``state`` = (x, P, count, x', P', count', score, score', split, locked,
+    low-pass, reference, locked', low-pass', reference') before the first
+    sample, overwritten after the last (see :func:`_ekf_loop`)."""
     n = y.shape[0]
     xs = np.empty(2)
     Ps = np.empty(2)
     counts = np.zeros(2, dtype=np.int64)
+    locks = np.zeros(2, dtype=np.int64)
+    lows = np.empty(2)
+    refs = np.empty(2)
     scores = np.empty(2)
     ws = np.empty(2)
     es = np.empty(2)
@@ -505,15 +511,19 @@ def _ekf_kernel(
     xs[1], Ps[1], counts[1] = state[3], state[4], int(state[5])
     scores[0], scores[1] = state[6], state[7]
     active = state[8] > 0.5
+    locks[0], lows[0], refs[0] = int(state[9]), state[10], state[11]
+    locks[1], lows[1], refs[1] = int(state[12]), state[13], state[14]
     for k in range(n):
         if split[k] and not active:  # the second hypothesis starts from the first
             xs[1], Ps[1], counts[1] = xs[0], Ps[0], counts[0]
+            locks[1], lows[1], refs[1] = locks[0], lows[0], refs[0]
             scores[0] = 0.0
             scores[1] = 0.0
             active = True
         elif active and not split[k]:  # the better hypothesis continues alone
             if scores[1] < scores[0]:
                 xs[0], Ps[0], counts[0] = xs[1], Ps[1], counts[1]
+                locks[0], lows[0], refs[0] = locks[1], lows[1], refs[1]
             active = False
         hypotheses = 2 if active else 1
         for h in range(hypotheses):
@@ -534,14 +544,29 @@ def _ekf_kernel(
                     x += g * e
                     P -= g * P
                     count = 0
-                elif anchor[k]:
-                    count += 1
-                    if count >= need:
-                        x = y[k]
-                        P = r
-                        count = 0
+                    locks[h] = 0
                 else:
-                    count = 0
+                    locks[h] += 1  # the lockout's innovation, low-passed from
+                    if locks[h] == 1:  # its first value
+                        lows[h] = e
+                    else:
+                        lows[h] += (1.0 - pole) * (e - lows[h])
+                    if locks[h] == need:  # the offset the lockout settled at
+                        refs[h] = lows[h]
+                    # a constant offset since then is a step of the sensor,
+                    # which no plant behaviour explains: not re-anchored
+                    evolved = moved < 0.0 or (
+                        locks[h] > need and abs(lows[h] - refs[h]) > moved
+                    )
+                    if anchor[k] and evolved:
+                        count += 1
+                        if count >= need:
+                            x = y[k]
+                            P = r
+                            count = 0
+                            locks[h] = 0
+                    else:
+                        count = 0
             drive = v[k] if h == 0 else alt[k]
             root = math.sqrt(x if x > floor else floor)
             F = 1.0 + 0.5 * b / root
@@ -557,6 +582,8 @@ def _ekf_kernel(
     state[3], state[4], state[5] = xs[1], Ps[1], counts[1]
     state[6], state[7] = scores[0], scores[1]
     state[8] = 1.0 if active else 0.0
+    state[9], state[10], state[11] = locks[0], lows[0], refs[0]
+    state[12], state[13], state[14] = locks[1], lows[1], refs[1]
 
 
 def _ekf_loop(
@@ -576,6 +603,8 @@ def _ekf_loop(
     split: np.ndarray | None = None,
     alt: np.ndarray | None = None,
     doubt: Sequence[float] = (),
+    pole: float = 0.0,
+    moved: float = -1.0,
 ) -> tuple[np.ndarray, np.ndarray, float, float, int, list[float]]:
     """Extended Kalman filter of a physics-shaped output (see :func:`_ekf_kernel`).
 
@@ -593,16 +622,29 @@ def _ekf_loop(
     whitened innovations (forgetting ``1 / need`` per sample); the one with the
     smaller mean gives the output, and when the split ends it continues alone.
     ``doubt`` carries the copy's state and the two means across chunks
-    (``[x', P', count', score, score', split]``; empty: no split yet).
+    (``[x', P', count', score, score', split]``; empty: no split yet), then
+    each hypothesis' lockout (``[locked, low-pass, reference]`` twice; absent:
+    none yet).
+
+    With ``moved >= 0``, re-anchoring also needs the locked-out innovation to
+    have changed: each hypothesis low-passes its innovation during a lockout
+    (``pole``, from its first value), takes the value after ``need`` samples as
+    the lockout's reference, and counts a consistent sample toward re-anchoring
+    only while the low-pass is more than ``moved`` away from it. A sensor step (a bias)
+    keeps the innovation at the step, whatever the plant does, while a filter
+    that drifted from the plant during a fault sees its innovation evolve.
     """
     a, b, c = (float(t) for t in theta)
     n = y.size
     eps = np.empty(n)
     innov = np.empty(n)
     second = (
-        list(doubt) if len(doubt) == 6 else [float(x), float(P), 0.0, 0.0, 0.0, 0.0]
+        list(doubt[:6]) if len(doubt) >= 6 else [float(x), float(P), 0.0, 0.0, 0.0, 0.0]
     )
-    state = np.array([float(x), float(P), float(count), *map(float, second)])
+    lock = list(doubt[6:12]) if len(doubt) >= 12 else [0.0] * 6
+    state = np.array(
+        [float(x), float(P), float(count), *map(float, second), *map(float, lock)]
+    )
     none = np.zeros(n, dtype=np.bool_)
     _ekf_kernel(
         np.ascontiguousarray(y, dtype=np.float64),
@@ -620,6 +662,8 @@ def _ekf_loop(
         none if split is None else np.ascontiguousarray(split, dtype=np.bool_),
         int(need),
         1.0 / max(int(need), 1),
+        float(pole),
+        float(moved),
         state,
         eps,
         innov,
@@ -688,12 +732,15 @@ def _process_noise(poles: np.ndarray, r: float, retention: float) -> np.ndarray:
 #: The auxiliary state of a physics output (``KalmanState.aux[j]``): the two
 #: low-passes of the equilibrium check, the re-anchoring run, the second driver
 #: hypothesis (x, P, run, the two mean squared innovations, split flag) and the
-#: samples since the driver's channel was last locked out. Shorter lists come
+#: samples since the driver's channel was last locked out, then each
+#: hypothesis' lockout (run, low-passed innovation, reference; ``step_hold``).
+#: Shorter lists come
 #: from states saved before the later fields (their defaults apply). An
 #: identified output's is one number, ``_SMOOTH``: the EWMA of its whitened
 #: innovations (``smooth_protect``; empty in older states: 0).
 _COUNT, _QUIET = 2, 9
 _DOUBT = slice(3, 9)
+_LOCK = slice(10, 16)
 _SMOOTH = 0
 
 
@@ -750,6 +797,18 @@ class KalmanMonitor(Detector):
         per sample) is then not absorbed into the state, so it leaves no tail
         when it ends. None: per-sample protection only. (Not applied to a
         physics-shaped output, which has its own recovery logic.)
+    step_hold : float or None, default 1.0
+        A physics-shaped output locked out by its innovation is re-anchored at
+        the measurement (once the memoryless equilibrium check has passed for
+        three of its low-pass time constants) only if the locked-out innovation
+        has also moved, since the lockout settled, by more than this many times
+        the check's band. A sensor step (a bias) keeps the innovation at the
+        step whatever the plant does, so it is not re-anchored: in closed loop
+        the controller's transient can pass the memoryless check by coincidence,
+        and a re-anchored filter would cut the alarm and unlearn the bias after
+        the fault (a tail). A filter that drifted from the plant during a fault
+        sees its innovation change and is re-anchored as before. None: the check
+        alone.
     clip : float, default 8.0
         Whitened innovations enter the MEWMA limited to this many standard
         deviations (times the channel's normal MEWMA spread relative to white
@@ -824,6 +883,7 @@ class KalmanMonitor(Detector):
         retention: float = 0.8,
         protect: float = 4.0,
         smooth_protect: float | None = 6.0,
+        step_hold: float | None = 1.0,
         clip: float = 8.0,
         quantile: float = 0.999,
         margin: float = 1.0,
@@ -843,6 +903,7 @@ class KalmanMonitor(Detector):
         self.retention = retention
         self.protect = protect
         self.smooth_protect = smooth_protect
+        self.step_hold = step_hold
         self.clip = clip
         self.quantile = quantile
         self.margin = margin
@@ -1031,6 +1092,8 @@ class KalmanMonitor(Detector):
             raise DataError(
                 f"smooth_protect must be > 0 or None; got {self.smooth_protect}."
             )
+        if self.step_hold is not None and not float(self.step_hold) >= 0:
+            raise DataError(f"step_hold must be >= 0 or None; got {self.step_hold}.")
         if self.envelope_margin is not None and not float(self.envelope_margin) >= 0:
             raise DataError(
                 f"envelope_margin must be >= 0 or None; got {self.envelope_margin}."
@@ -1635,14 +1698,16 @@ class KalmanMonitor(Detector):
                     None if skip is None else skip[:, j],
                     split,
                     predicted,
-                    state.aux[j][_DOUBT],
+                    [*state.aux[j][_DOUBT], *state.aux[j][_LOCK]],
+                    math.exp(-1.0 / m.rho_tau),
+                    -1.0 if self.step_hold is None else float(self.step_hold) * band,
                 )
                 last_quiet = (
                     float(quiet[-1])
                     if quiet.size
                     else _aux(state.aux[j], _QUIET, 10**9)
                 )
-                aux[j] = [*lp, float(count), *doubt, last_quiet]
+                aux[j] = [*lp, float(count), *doubt[:6], last_quiet, *doubt[6:]]
                 eps[:, j] = e
                 innov[:, j] = r
                 xs[j] = [x1]
@@ -2232,8 +2297,9 @@ class KalmanMonitor(Detector):
     def from_dict(cls, data: dict[str, Any]) -> KalmanMonitor:
         """Rebuild a fitted detector from :meth:`to_dict` output."""
         try:
-            # a model saved before the EWMA gate was calibrated without it
-            params = {"smooth_protect": None, **data["params"]}
+            # a model saved before the EWMA gate or the step hold was calibrated
+            # without them
+            params = {"smooth_protect": None, "step_hold": None, **data["params"]}
             monitor = cls(**params)
             monitor.inputs_ = list(data["inputs"])
             monitor.outputs_ = list(data["outputs"])
