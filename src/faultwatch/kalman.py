@@ -27,7 +27,8 @@ from cross-validated training statistics.
    filter; in closed loop, while its driver's channel is in doubt, two filters run
    (driver reading right: an actuator fault the controller compensates; driver
    reading wrong: a sensor fault) and the one the output agrees with is used. See
-   docs/detector.md for these and the re-anchoring rules.
+   docs/detector.md for these and the re-anchoring rules (``step_hold``: a
+   constant offset of the locked-out innovation, a sensor step, is not re-anchored).
 2. **Set-points are not plant inputs.** A command that an output tracks (a
    set-point given with ``--commands setpoint,u_cmd``) is recognised (the output
    stays within 2 % of its range of it on the median sample, and it is piecewise
