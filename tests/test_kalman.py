@@ -685,3 +685,24 @@ def test_a_closed_loop_level_sensor_bias_gives_one_alarm_while_it_lasts(tank):
     loose = np.asarray(free.evaluate(data).alarm)
     assert loose[onset + 200 : end].mean() < 0.8
     assert loose[end + 1000 :].sum() > 1000
+
+
+def test_a_stream_state_saved_before_the_step_hold_continues(tank):
+    """A state saved by an earlier version (a physics output's auxiliary list
+    without the lockout fields) resumes: the missing fields start empty (no
+    lockout yet), which is exact when the stream was not locked out."""
+    from faultwatch.kalman import _LOCK
+
+    model, plant, _ = tank
+    j = next(i for i, m in enumerate(model.models_) if m.kind == "physics")
+    frame = _data(_record(plant, 30.0, 7, setpoint=6.0))
+    batch = model.evaluate(frame)
+    first = model.evaluate(frame.iloc[:3000])
+    saved = first.state.to_dict()
+    assert len(saved["aux"][j]) == _LOCK.stop
+    old = copy.deepcopy(saved)
+    old["aux"][j] = old["aux"][j][: _LOCK.start]
+    rest = model.evaluate(frame.iloc[3000:], state=KalmanState.from_dict(old))
+    np.testing.assert_array_equal(
+        np.concatenate([first.t2, rest.t2]), np.asarray(batch.t2)
+    )
