@@ -631,9 +631,10 @@ def _ekf_loop(
     have changed: each hypothesis low-passes its innovation during a lockout
     (``pole``, from its first value), takes the value after ``need`` samples as
     the lockout's reference, and counts a consistent sample toward re-anchoring
-    only while the low-pass is more than ``moved`` away from it. A sensor step (a bias)
-    keeps the innovation at the step, whatever the plant does, while a filter
-    that drifted from the plant during a fault sees its innovation evolve.
+    only while the low-pass is more than ``moved`` away from it. A sensor step
+    (a bias) keeps the innovation at the step, whatever the plant does, while a
+    filter that drifted from the plant during a fault sees its innovation
+    evolve.
     """
     a, b, c = (float(t) for t in theta)
     n = y.size
@@ -735,10 +736,9 @@ def _process_noise(poles: np.ndarray, r: float, retention: float) -> np.ndarray:
 #: hypothesis (x, P, run, the two mean squared innovations, split flag) and the
 #: samples since the driver's channel was last locked out, then each
 #: hypothesis' lockout (run, low-passed innovation, reference; ``step_hold``).
-#: Shorter lists come
-#: from states saved before the later fields (their defaults apply). An
-#: identified output's is one number, ``_SMOOTH``: the EWMA of its whitened
-#: innovations (``smooth_protect``; empty in older states: 0).
+#: Shorter lists come from states saved before the later fields (their
+#: defaults apply). An identified output's is one number, ``_SMOOTH``: the EWMA
+#: of its whitened innovations (``smooth_protect``; empty in older states: 0).
 _COUNT, _QUIET = 2, 9
 _DOUBT = slice(3, 9)
 _LOCK = slice(10, 16)
