@@ -426,7 +426,7 @@ _KERNELS_SNIPPET = textwrap.dedent(
     P = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 2)))[0].copy()
     calls = {{
         "cusum_kernel": lambda: K.cusum_kernel(
-            e, 0.5, np.zeros(3), np.zeros(3), np.empty((10, 2, 3)), np.empty(10)
+            e, 0.5, np.inf, np.zeros(3), np.zeros(3), np.empty((10, 2, 3)), np.empty(10)
         ),
         "quadratic_form_kernel": lambda: K.quadratic_form_kernel(
             e, np.eye(3), np.empty(10)

@@ -192,6 +192,10 @@ def test_chunked_equals_batch_for_both_plants(motor, tank, data):
         np.testing.assert_array_equal(
             np.concatenate([p.alarm for p in parts]), batch.alarm
         )
+        np.testing.assert_array_equal(
+            np.concatenate([p.columns["cusum"] for p in parts]),
+            batch.columns["cusum"],
+        )
 
 
 def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
@@ -217,10 +221,14 @@ def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
     # a model saved before the EWMA gate and the step hold (neither parameter in
     # its JSON) keeps scoring without them, as it was calibrated
     old = model.to_dict()
-    later = ("smooth_protect", "step_hold")
+    later = ("smooth_protect", "step_hold", "cusum_hold", "cusum_drift")
     old["params"] = {k: v for k, v in old["params"].items() if k not in later}
+    for key in ("cusum_reference", "cusum_hold", "cusum_cap"):
+        del old[key]
     loaded = KalmanMonitor.from_dict(old)
     assert loaded.smooth_protect is None and loaded.step_hold is None
+    assert loaded.cusum_hold is False and "cusum" not in loaded.evaluate(frame).columns
+    assert copy.cusum_hold is True and copy.cusum_cap_ == model.cusum_cap_
     assert copy.smooth_protect == model.smooth_protect == 6.0
     assert copy.step_hold == model.step_hold == 1.0
     with pytest.raises(DataError, match="step_hold"):
@@ -706,3 +714,64 @@ def test_a_stream_state_saved_before_the_step_hold_continues(tank):
     np.testing.assert_array_equal(
         np.concatenate([first.t2, rest.t2]), np.asarray(batch.t2)
     )
+
+
+# ---------------------------------------------------------------------------
+# the CUSUM hold
+# ---------------------------------------------------------------------------
+def test_the_cusum_reference_holds_the_mewma_at_its_release_level(motor, tank):
+    from faultwatch.sequential import quadratic_form
+
+    for model in (motor[0], tank[0]):
+        p = len(model.outputs_)
+        for j in range(p):
+            z = np.zeros((1, p))
+            z[0, j] = model.cusum_reference_[j]  # the MEWMA of a steady shift
+            t2 = quadratic_form(z, model.precision_)[0]
+            assert t2 == pytest.approx(model.release_, rel=1e-12)
+        assert model.cusum_cap_ == model.cusum_hold_ + model._off_delay()
+        # the hold level is no lower than the CUSUM of white noise at that
+        # quantile would be: cross-validated innovations are not whiter than that
+        assert model.cusum_hold_ > 0
+
+
+def _whitened_shift(model, rng, shift):
+    """Whitened innovations: 300 normal samples, a 6-sigma jump on the first
+    output for 50, a steady shift of ``shift`` times its reference for 5 000,
+    then 650 normal samples again."""
+    p = len(model.outputs_)
+    eps = rng.normal(size=(6000, p))
+    eps[300:350, 0] += 6.0
+    eps[350:5350, 0] += shift * model.cusum_reference_[0]
+    return eps
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_cusum_hold_keeps_one_alarm_through_dips_and_ends_after_the_shift(
+    motor, seed
+):
+    model = motor[0]
+    eps = _whitened_shift(model, np.random.default_rng(seed), 1.5)
+    outside = np.zeros(eps.shape[0], dtype=bool)
+
+    def alarm_of(m):
+        return m._decide(eps, outside, None, KalmanState([], [], [], [0.0, 0.0]))[6]
+
+    held = alarm_of(model)
+    rises = np.flatnonzero(np.diff(held.astype(int)) == 1) + 1
+    assert rises.tolist() == [rises[0]] and 300 <= rises[0] <= 310
+    assert held[rises[0] : 5350].all()
+    # the shift ends: the capped sums fall below the hold level within the
+    # off-delay, then the off-delay itself (and the MEWMA's few samples)
+    assert not held[5350 + 3 * model._off_delay() + 10 :].any()
+    # the MEWMA alone lets the alarm drop while its statistic dips below the
+    # release level, and it comes back: several alarms for one shift
+    alone = copy.deepcopy(model)
+    alone.cusum_hold = False
+    free = alarm_of(alone)
+    assert np.count_nonzero(np.diff(free[300:5350].astype(int)) == 1) > 1
+    # below the reference the sums fall: after the jump, a shift of half of it
+    # is not held (it is the MEWMA's to judge, and it is below the release level)
+    eps = _whitened_shift(model, np.random.default_rng(seed), 0.5)
+    small = alarm_of(model)
+    assert small[350 + 3 * model._off_delay() + 10 : 5350].mean() < 0.05

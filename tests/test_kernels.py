@@ -5,6 +5,7 @@ conventions (first-call compilation, disk cache inside the tree, fallback)."""
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -28,26 +29,29 @@ def _cuts(n: int, rng: np.random.Generator) -> list[int]:
 # ---------------------------------------------------------------------------
 # CUSUM
 # ---------------------------------------------------------------------------
-def _reference_cusum(e, nu, g0):
-    """Page's two-sided CUSUM, one Python float at a time."""
+def _reference_cusum(e, nu, g0, cap=math.inf):
+    """Page's two-sided CUSUM, one Python float at a time, each sum at most cap."""
     n, p = e.shape
     up, down = [float(v) for v in g0[0]], [float(v) for v in g0[1]]
     g = np.zeros((n, 2, p))
     for k in range(n):
         for j in range(p):
-            up[j] = max(0.0, up[j] + float(e[k, j]) - nu)
-            down[j] = max(0.0, down[j] - float(e[k, j]) - nu)
+            up[j] = min(cap, max(0.0, up[j] + float(e[k, j]) - nu))
+            down[j] = min(cap, max(0.0, down[j] - float(e[k, j]) - nu))
         g[k, 0], g[k, 1] = up, down
     return g.max(axis=(1, 2)), g, np.array([up, down])
 
 
+@pytest.mark.parametrize("cap", [math.inf, 3.0])
 @pytest.mark.parametrize("p", [1, 2, 5])
-def test_cusum_equals_the_reference_bit_for_bit(p):
+def test_cusum_equals_the_reference_bit_for_bit(p, cap):
     e = RNG.normal(size=(3000, p)) + RNG.normal(size=p)
     nu = float(RNG.uniform(0.0, 1.0))
     g0 = np.abs(RNG.normal(size=(2, p)))
-    statistic, g, last = cusum(e, nu, g0)
-    ref_statistic, ref_g, ref_last = _reference_cusum(e, nu, g0)
+    statistic, g, last = cusum(e, nu, g0, cap=cap)
+    ref_statistic, ref_g, ref_last = _reference_cusum(e, nu, g0, cap)
+    if cap < math.inf:
+        assert statistic.max() == cap  # the shift drives some sum to the cap
     np.testing.assert_array_equal(statistic, ref_statistic)
     np.testing.assert_array_equal(g, ref_g)
     np.testing.assert_array_equal(last, ref_last)
@@ -63,6 +67,22 @@ def test_cusum_chunked_equals_one_call():
         parts.append(statistic)
     np.testing.assert_array_equal(np.concatenate(parts), whole[0])
     np.testing.assert_array_equal(state, whole[2])
+
+
+def test_a_capped_cusum_falls_below_a_level_within_its_bound_after_a_shift():
+    # a 3-sigma shift for 5 000 samples, then none: the capped sum is back below
+    # h within (cap - h) / nu samples plus noise, the uncapped one far later
+    e = np.concatenate([np.full((5000, 1), 3.0), np.zeros((400, 1))])
+    capped = cusum(e, 0.5, cap=10.0)[0]
+    free = cusum(e, 0.5)[0]
+    assert capped[4999] == 10.0 and free[4999] == pytest.approx(2.5 * 5000)
+    assert np.flatnonzero(capped[5000:] < 5.0)[0] == 10  # (10 - 5) / 0.5
+    assert (free[5000:] > 5.0).all()
+
+
+def test_cusum_refuses_a_cap_that_is_not_positive():
+    with pytest.raises(DataError, match="cap"):
+        cusum(np.zeros((3, 1)), 0.5, cap=0.0)
 
 
 def test_cusum_of_no_rows_keeps_its_state():
@@ -208,10 +228,13 @@ def test_pca_scoring_reports_nan_and_inf_as_before(bad):
 @pytest.mark.parametrize("n", [3, 1023, 1024, 1025, 25_000])
 def test_one_pass_scatter_equals_the_two_pass_formula(n):
     # a large offset: x'x - n x̄x̄' would lose ~8 digits here, the merge does not
-    X = _process(n, 7, RNG, offset=1e4)
+    X = _process(n, 7, np.random.default_rng(n), offset=1e4)
     mean, scatter = _mean_and_scatter(X)
-    centred = X - X.mean(axis=0)
-    np.testing.assert_allclose(mean, X.mean(axis=0), rtol=1e-14)
+    exact = np.array(
+        [math.fsum(column) / n for column in X.T]
+    )  # correctly rounded sums
+    centred = X - exact
+    np.testing.assert_allclose(mean, exact, rtol=1e-14)
     np.testing.assert_allclose(
         scatter, centred.T @ centred, rtol=1e-12, atol=1e-12 * np.abs(scatter).max()
     )
@@ -237,7 +260,7 @@ def test_fit_equals_the_eigendecomposition_of_the_correlation_matrix():
 def test_kernels_compile_on_first_call_and_cache_inside_the_tree():
     e = np.zeros((3, 1))
     _kernels.cusum_kernel(
-        e, 0.5, np.zeros(1), np.zeros(1), np.empty((3, 2, 1)), np.empty(3)
+        e, 0.5, np.inf, np.zeros(1), np.zeros(1), np.empty((3, 2, 1)), np.empty(3)
     )  # compiled (or loaded) here, on first call
     dispatcher = _kernels.cusum_kernel.dispatcher
     assert dispatcher.signatures

@@ -128,6 +128,7 @@ def kernel(func: Callable[..., Any]) -> _Kernel:
 def cusum_kernel(
     e: np.ndarray,
     nu: float,
+    cap: float,
     up: np.ndarray,
     down: np.ndarray,
     g: np.ndarray,
@@ -135,9 +136,9 @@ def cusum_kernel(
 ) -> None:
     """Two-sided CUSUM of each channel (:func:`faultwatch.sequential.cusum`).
 
-    ``e`` (n, p); ``up``/``down`` (p,) hold the state before the first sample
-    and are overwritten with the state after the last; ``g`` (n, 2, p) and
-    ``statistic`` (n,) are filled (``max`` of ``g[k]``).
+    ``e`` (n, p); each sum is kept in ``[0, cap]``; ``up``/``down`` (p,) hold the
+    state before the first sample and are overwritten with the state after the
+    last; ``g`` (n, 2, p) and ``statistic`` (n,) are filled (``max`` of ``g[k]``).
     """
     n, p = e.shape
     for k in range(n):
@@ -147,6 +148,8 @@ def cusum_kernel(
             b = down[j] - e[k, j] - nu
             a = a if a > 0.0 else 0.0
             b = b if b > 0.0 else 0.0
+            a = a if a < cap else cap
+            b = b if b < cap else cap
             up[j] = a
             down[j] = b
             g[k, 0, j] = a

@@ -96,7 +96,7 @@ from ._kernels import kernel
 from ._validation import check_array, frame_to_array
 from .alarms import _run_lengths
 from .exceptions import DataError
-from .sequential import HysteresisState, hysteresis, mewma, quadratic_form
+from .sequential import HysteresisState, cusum, hysteresis, mewma, quadratic_form
 
 __all__ = ["KalmanMonitor", "KalmanState"]
 
@@ -134,6 +134,7 @@ class KalmanState:
     loop: list[float] = field(default_factory=list)
     z_hist: list[list[float]] = field(default_factory=list)
     last: list[float] = field(default_factory=list)
+    cusum: list[list[float]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -148,6 +149,7 @@ class KalmanState:
             "loop": list(map(float, self.loop)),
             "z_hist": [list(map(float, r)) for r in self.z_hist],
             "last": [None if math.isnan(v) else float(v) for v in self.last],
+            "cusum": [list(map(float, row)) for row in self.cusum],
         }
 
     @classmethod
@@ -167,6 +169,7 @@ class KalmanState:
                 last=[
                     math.nan if v is None else float(v) for v in data.get("last", [])
                 ],
+                cusum=[list(map(float, row)) for row in data.get("cusum", [])],
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"Corrupt KalmanMonitor state: {exc!r}.") from None
@@ -745,6 +748,11 @@ _LOCK = slice(10, 16)
 _SMOOTH = 0
 
 
+def _finite_or_none(value: float) -> float | None:
+    """JSON has no infinity: an unset level is stored as null."""
+    return float(value) if math.isfinite(value) else None
+
+
 def _aux(values: list[float], index: int, default: float) -> float:
     """One field of an output's auxiliary state, or its default."""
     return float(values[index]) if len(values) > index else float(default)
@@ -810,6 +818,19 @@ class KalmanMonitor(Detector):
         the fault (a tail). A filter that drifted from the plant during a fault
         sees its innovation change and is re-anchored as before. None: the check
         alone.
+    cusum_hold : bool, default True
+        An alarm ends only once a two-sided CUSUM of each channel's whitened
+        innovations (Page 1954; Basseville & Nikiforov 1993, §2.2) has also
+        fallen below its hold level: a slow drift or a fault whose MEWMA
+        statistic dips below the release level for a moment keeps one alarm,
+        while the sum grows only as long as the shift exceeds the reference
+        ``cusum_drift``. Reference, hold level (the ``release_quantile`` of the
+        cross-validated training statistic) and cap (hold level plus the
+        off-delay) are set by :meth:`_fit_cusum`. False: the MEWMA alone.
+    cusum_drift : float or None, default None
+        The CUSUM's reference in whitened standard deviations. None: for each
+        channel the mean shift at which it alone holds the MEWMA statistic at its
+        release level, ``sqrt(release / W_jj)``.
     clip : float, default 8.0
         Whitened innovations enter the MEWMA limited to this many standard
         deviations (times the channel's normal MEWMA spread relative to white
@@ -863,6 +884,10 @@ class KalmanMonitor(Detector):
     precision_ : ndarray
         Inverse covariance of the MEWMA vector.
     limit_, release_ : float
+    cusum_reference_ : ndarray
+        The CUSUM's reference per output (whitened standard deviations).
+    cusum_hold_, cusum_cap_ : float
+        Its hold level and cap (infinite with ``cusum_hold`` False).
     cv_ : dict
         Cross-validation record (chosen time constants, knots, CV errors).
     """
@@ -885,6 +910,8 @@ class KalmanMonitor(Detector):
         protect: float = 4.0,
         smooth_protect: float | None = 6.0,
         step_hold: float | None = 1.0,
+        cusum_hold: bool = True,
+        cusum_drift: float | None = None,
         clip: float = 8.0,
         quantile: float = 0.999,
         margin: float = 1.0,
@@ -905,6 +932,8 @@ class KalmanMonitor(Detector):
         self.protect = protect
         self.smooth_protect = smooth_protect
         self.step_hold = step_hold
+        self.cusum_hold = cusum_hold
+        self.cusum_drift = cusum_drift
         self.clip = clip
         self.quantile = quantile
         self.margin = margin
@@ -1907,20 +1936,66 @@ class KalmanMonitor(Detector):
         pooled = np.concatenate(t2s)
         base = float(np.quantile(pooled, float(self.quantile)))
         self.release_ = float(np.quantile(pooled, float(self.release_quantile)))
+        holds = self._fit_cusum(segments, inside)
         self.z_scale_ = np.sqrt(np.diag(cov))
         # margin: the smallest factor (>= margin) at which the full alarm logic on the
         # cross-validated training statistics alarms on <= target_alarm_rate samples
         factor = float(self.margin)
         for _ in range(200):
-            rate = self._alarm_rate(t2s, base * factor)
+            rate = self._alarm_rate(t2s, base * factor, holds)
             if rate <= float(self.target_alarm_rate):
                 break
             factor *= 1.05
         self.limit_ = base * factor
         self.release_ = min(self.release_, self.limit_)
         self.margin_ = factor
-        self.training_alarm_rate_ = self._alarm_rate(t2s, self.limit_)
+        self.training_alarm_rate_ = self._alarm_rate(t2s, self.limit_, holds)
         del self._physics_grams, self._cv_mse
+
+    def _fit_cusum(
+        self, segments: list[np.ndarray], inside: list[np.ndarray]
+    ) -> list[np.ndarray] | None:
+        """Reference, hold level and cap of the CUSUM that keeps an alarm from ending.
+
+        A two-sided CUSUM (Page 1954; Basseville & Nikiforov 1993, §2.2) runs on
+        each channel ``j`` of the clipped, regionally scaled whitened innovations
+        divided by its reference ``ν_j``: ``g⁺_k = max(0, g⁺_{k-1} + ε_kj/ν_j - 1)``
+        and ``g⁻`` likewise, so each sum grows while the channel's mean shift is
+        above ``ν_j`` and falls while it is below. The reference is, unless
+        ``cusum_drift`` sets it, the shift at which that channel alone holds the
+        MEWMA at its release level (``z = ν_j`` gives ``T² = release``):
+        ``ν_j = sqrt(release / W_jj)`` with ``W`` the MEWMA precision. An alarm
+        may end only while the largest sum is below ``cusum_hold_``, the
+        ``release_quantile`` of that statistic on the cross-validated training
+        innovations (the MEWMA's release level is set the same way); each sum is
+        capped at ``cusum_hold_ + off_delay``, so once the shift is below the
+        reference the sum falls below the hold level within the off-delay,
+        however long the fault lasted.
+
+        Returns the cross-validated "hold" masks (sum at or above the hold level)
+        for the calibration of the limit, or None when the hold is off.
+        """
+        p = len(self.models_)
+        self.cusum_reference_ = np.ones(p)
+        self.cusum_hold_ = math.inf
+        self.cusum_cap_ = math.inf
+        if not self.cusum_hold:
+            return None
+        if self.cusum_drift is None:
+            diagonal = np.diag(self.precision_)
+            self.cusum_reference_ = np.sqrt(self.release_ / diagonal)
+        else:
+            self.cusum_reference_ = np.full(p, float(self.cusum_drift))
+        scaled = [self._clip(e) / self.cusum_reference_ for e in segments]
+        free = [cusum(e, 1.0)[0] for e in scaled]
+        kept = np.concatenate([s[k] for s, k in zip(free, inside, strict=True)])
+        self.cusum_hold_ = float(np.quantile(kept, float(self.release_quantile)))
+        self.cusum_cap_ = self.cusum_hold_ + float(self._off_delay())
+        return [
+            cusum(e, 1.0, cap=self.cusum_cap_)[0][k] >= self.cusum_hold_
+            for e, k in zip(scaled, inside, strict=True)
+            if k.any()  # as the MEWMA statistics of the calibration
+        ]
 
     def _fit_regions(
         self,
@@ -1969,13 +2044,19 @@ class KalmanMonitor(Detector):
         region = np.searchsorted(self.region_edges_, command, side="right")
         return eps / self.region_scale_[region]
 
-    def _alarm_rate(self, t2s: list[np.ndarray], limit: float) -> float:
+    def _alarm_rate(
+        self,
+        t2s: list[np.ndarray],
+        limit: float,
+        holds: list[np.ndarray] | None = None,
+    ) -> float:
         release = min(self.release_, limit)
         alarms = total = 0
-        for t in t2s:
-            a, _ = hysteresis(
-                t > limit, t < release, self._on_delay(), self._off_delay()
-            )
+        for i, t in enumerate(t2s):
+            ends = t < release
+            if holds is not None:
+                ends &= ~holds[i]
+            a, _ = hysteresis(t > limit, ends, self._on_delay(), self._off_delay())
             alarms += int(a.sum())
             total += t.size
         return alarms / max(total, 1)
@@ -2142,24 +2223,13 @@ class KalmanMonitor(Detector):
             eps = np.where(skip, 0.0, eps)
             innov = np.where(skip, np.nan, innov)
         eps = self._regional(eps, self._z(u)[:, 0])
-        t2, z, z_last = mewma(
-            self._clip(eps),
-            float(self.ewma),
-            self.precision_,
-            np.asarray(state.z, dtype=np.float64),
-        )
         envelope = self._envelope(y if skip is None else np.where(skip, np.nan, y))
         outside = envelope > 1.0
-        exceed = (t2 > self.limit_) | outside
-        release = (t2 < self.release_) & ~outside
-        if scored is not None:
-            t2 = np.where(scored, t2, np.nan)
-            envelope = np.where(scored, envelope, np.nan)
-            exceed &= scored
-            release &= scored  # an unscored row neither starts nor ends an alarm
-        alarm, hyst = hysteresis(
-            exceed, release, self._on_delay(), self._off_delay(), state.alarm
+        t2, z, z_last, sums, g_last, exceed, alarm, hyst = self._decide(
+            eps, outside, scored, state
         )
+        if scored is not None:
+            envelope = np.where(scored, envelope, np.nan)
         new_state = KalmanState(
             x=xs,
             P=Ps,
@@ -2171,6 +2241,7 @@ class KalmanMonitor(Detector):
             loop=loop,
             z_hist=z_hist,
             last=list(map(float, last)) if last is not None else list(state.last),
+            cusum=g_last.tolist() if g_last is not None else list(state.cusum),
         )
         blame = pd.DataFrame((z / self.z_scale_) ** 2, columns=self.outputs_)
         if index is not None:
@@ -2178,6 +2249,10 @@ class KalmanMonitor(Detector):
         columns = {
             f"innovation_{name}": innov[:, j] for j, name in enumerate(self.outputs_)
         }
+        if sums is not None:
+            columns["cusum"] = (
+                np.where(scored, sums, np.nan) if scored is not None else sums
+            )
         if self.envelope_margin is None:
             statistics, limits = {"t2": t2}, {"t2": self.limit_}
             exceeds, rule = {"t2": exceed}, "t2"
@@ -2198,6 +2273,51 @@ class KalmanMonitor(Detector):
             index=index,
             scored=scored,
         )
+
+    def _decide(
+        self,
+        eps: np.ndarray,
+        outside: np.ndarray,
+        scored: np.ndarray | None,
+        state: KalmanState,
+    ) -> tuple:
+        """From regionally scaled whitened innovations to the alarm (pure, chunkable).
+
+        The MEWMA statistic ``T²`` starts an alarm above ``limit_`` (or an output
+        outside its envelope); the alarm ends after ``off_delay + 1`` samples with
+        ``T²`` below ``release_``, inside the envelope and, with ``cusum_hold``,
+        the CUSUM below ``cusum_hold_`` (see :meth:`_fit_cusum`).
+
+        Returns ``t2, z, z_last, sums, g_last, exceed, alarm, hysteresis_state``
+        (``sums``/``g_last`` None without the CUSUM hold; ``t2`` NaN on rows not
+        scored).
+        """
+        clipped = self._clip(eps)
+        t2, z, z_last = mewma(
+            clipped,
+            float(self.ewma),
+            self.precision_,
+            np.asarray(state.z, dtype=np.float64),
+        )
+        exceed = (t2 > self.limit_) | outside
+        release = (t2 < self.release_) & ~outside
+        sums = g_last = None
+        if self.cusum_hold:
+            p = len(self.models_)
+            g0 = np.asarray(state.cusum, dtype=np.float64).reshape(-1)
+            g0 = g0.reshape(2, p) if g0.size == 2 * p else np.zeros((2, p))
+            sums, _, g_last = cusum(
+                clipped / self.cusum_reference_, 1.0, g0, cap=self.cusum_cap_
+            )
+            release &= sums < self.cusum_hold_
+        if scored is not None:
+            t2 = np.where(scored, t2, np.nan)
+            exceed &= scored
+            release &= scored  # an unscored row neither starts nor ends an alarm
+        alarm, hyst = hysteresis(
+            exceed, release, self._on_delay(), self._off_delay(), state.alarm
+        )
+        return t2, z, z_last, sums, g_last, exceed, alarm, hyst
 
     def _hold(
         self, u: np.ndarray, y: np.ndarray, state: KalmanState | None
@@ -2291,6 +2411,9 @@ class KalmanMonitor(Detector):
             "release": float(self.release_),
             "training_alarm_rate": float(self.training_alarm_rate_),
             "margin": float(self.margin_),
+            "cusum_reference": self.cusum_reference_.tolist(),
+            "cusum_hold": _finite_or_none(self.cusum_hold_),
+            "cusum_cap": _finite_or_none(self.cusum_cap_),
             "cv": self.cv_,
         }
 
@@ -2300,7 +2423,12 @@ class KalmanMonitor(Detector):
         try:
             # a model saved before the EWMA gate or the step hold was calibrated
             # without them
-            params = {"smooth_protect": None, "step_hold": None, **data["params"]}
+            params = {
+                "smooth_protect": None,
+                "step_hold": None,
+                "cusum_hold": False,
+                **data["params"],
+            }
             monitor = cls(**params)
             monitor.inputs_ = list(data["inputs"])
             monitor.outputs_ = list(data["outputs"])
@@ -2331,6 +2459,14 @@ class KalmanMonitor(Detector):
             monitor.release_ = float(data["release"])
             monitor.training_alarm_rate_ = float(data["training_alarm_rate"])
             monitor.margin_ = float(data["margin"])
+            # models saved before the CUSUM hold: none
+            hold, cap = data.get("cusum_hold"), data.get("cusum_cap")
+            monitor.cusum_reference_ = np.asarray(
+                data.get("cusum_reference", [1.0] * len(data["outputs"])),
+                dtype=np.float64,
+            )
+            monitor.cusum_hold_ = math.inf if hold is None else float(hold)
+            monitor.cusum_cap_ = math.inf if cap is None else float(cap)
             monitor.cv_ = dict(data["cv"])
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"Corrupt KalmanMonitor model: {exc!r}.") from None

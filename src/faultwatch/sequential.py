@@ -27,6 +27,7 @@ It may import NumPy, SciPy and the library modules :mod:`faultwatch._kernels`,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -153,7 +154,11 @@ def quadratic_form(z: np.ndarray, W: np.ndarray) -> np.ndarray:
 
 
 def cusum(
-    eps: object, drift: float, g0: object | None = None
+    eps: object,
+    drift: float,
+    g0: object | None = None,
+    *,
+    cap: float = math.inf,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Two-sided CUSUM of each channel of whitened vectors.
 
@@ -166,6 +171,10 @@ def cusum(
         deviations).
     g0 : array-like of shape (2, p), optional
         ``(g⁺, g⁻)`` before the first sample; default zeros.
+    cap : float, default inf
+        Upper bound of each sum, ``g⁺_k = min(cap, max(0, ·))``: once a shift
+        has ended the sum falls back below a level ``h`` within
+        ``(cap - h) / ν`` samples, however long the shift lasted.
 
     Returns
     -------
@@ -179,6 +188,8 @@ def cusum(
     nu = float(drift)
     if nu < 0:
         raise DataError(f"drift must be >= 0; got {nu}.")
+    if not float(cap) > 0:
+        raise DataError(f"cap must be > 0; got {cap}.")
     state = (
         np.zeros((2, p)) if g0 is None else np.array(g0, dtype=np.float64).reshape(2, p)
     )
@@ -186,7 +197,7 @@ def cusum(
     statistic = np.empty(n)
     up = np.ascontiguousarray(state[0])
     down = np.ascontiguousarray(state[1])
-    cusum_kernel(np.ascontiguousarray(e), nu, up, down, g, statistic)
+    cusum_kernel(np.ascontiguousarray(e), nu, float(cap), up, down, g, statistic)
     return statistic, g, np.array([up, down])
 
 
