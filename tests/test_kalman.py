@@ -775,3 +775,16 @@ def test_the_cusum_hold_keeps_one_alarm_through_dips_and_ends_after_the_shift(
     eps = _whitened_shift(model, np.random.default_rng(seed), 0.5)
     small = alarm_of(model)
     assert small[350 + 3 * model._off_delay() + 10 : 5350].mean() < 0.05
+
+
+def test_a_hold_level_of_zero_still_lets_an_alarm_end(motor):
+    # training innovations so smooth that 99 % of the sums are 0 would give a hold
+    # level of 0: the alarm must then end once every sum is back at 0
+    model = copy.deepcopy(motor[0])
+    model.cusum_hold_ = 0.0
+    model.cusum_cap_ = float(model._off_delay())
+    eps = np.zeros((600, len(model.outputs_)))
+    eps[100:150, 0] = 8.0
+    state = KalmanState([], [], [], [0.0] * len(model.outputs_))
+    alarm = model._decide(eps, np.zeros(600, dtype=bool), None, state)[6]
+    assert alarm[110:150].all() and not alarm[250:].any()

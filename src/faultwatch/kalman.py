@@ -1965,14 +1965,14 @@ class KalmanMonitor(Detector):
         ``cusum_drift`` sets it, the shift at which that channel alone holds the
         MEWMA at its release level (``z = ν_j`` gives ``T² = release``):
         ``ν_j = sqrt(release / W_jj)`` with ``W`` the MEWMA precision. An alarm
-        may end only while the largest sum is below ``cusum_hold_``, the
+        may end only while the largest sum is at most ``cusum_hold_``, the
         ``release_quantile`` of that statistic on the cross-validated training
         innovations (the MEWMA's release level is set the same way); each sum is
         capped at ``cusum_hold_ + off_delay``, so once the shift is below the
         reference the sum falls below the hold level within the off-delay,
         however long the fault lasted.
 
-        Returns the cross-validated "hold" masks (sum at or above the hold level)
+        Returns the cross-validated "hold" masks (sum above the hold level)
         for the calibration of the limit, or None when the hold is off.
         """
         p = len(self.models_)
@@ -1992,7 +1992,7 @@ class KalmanMonitor(Detector):
         self.cusum_hold_ = float(np.quantile(kept, float(self.release_quantile)))
         self.cusum_cap_ = self.cusum_hold_ + float(self._off_delay())
         return [
-            cusum(e, 1.0, cap=self.cusum_cap_)[0][k] >= self.cusum_hold_
+            cusum(e, 1.0, cap=self.cusum_cap_)[0][k] > self.cusum_hold_
             for e, k in zip(scaled, inside, strict=True)
             if k.any()  # as the MEWMA statistics of the calibration
         ]
@@ -2309,7 +2309,7 @@ class KalmanMonitor(Detector):
             sums, _, g_last = cusum(
                 clipped / self.cusum_reference_, 1.0, g0, cap=self.cusum_cap_
             )
-            release &= sums < self.cusum_hold_
+            release &= sums <= self.cusum_hold_
         if scored is not None:
             t2 = np.where(scored, t2, np.nan)
             exceed &= scored
