@@ -223,7 +223,7 @@ def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
     old = model.to_dict()
     later = ("smooth_protect", "step_hold", "cusum_hold", "cusum_drift")
     old["params"] = {k: v for k, v in old["params"].items() if k not in later}
-    for key in ("cusum_reference", "cusum_hold", "cusum_cap"):
+    for key in ("cusum_reference", "cusum_level", "cusum_cap"):
         del old[key]
     loaded = KalmanMonitor.from_dict(old)
     assert loaded.smooth_protect is None and loaded.step_hold is None
@@ -233,6 +233,10 @@ def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
     assert copy.step_hold == model.step_hold == 1.0
     with pytest.raises(DataError, match="step_hold"):
         KalmanMonitor(step_hold=-1.0).fit(frame)
+    with pytest.raises(DataError, match="cusum_drift must be > 0"):
+        KalmanMonitor(cusum_drift=0.0).fit(frame)
+    with pytest.raises(DataError, match="cusum_hold must be True or False"):
+        KalmanMonitor(cusum_hold="yes").fit(frame)
 
 
 def test_retention_rule_against_a_simulated_bias():
@@ -729,10 +733,10 @@ def test_the_cusum_reference_holds_the_mewma_at_its_release_level(motor, tank):
             z[0, j] = model.cusum_reference_[j]  # the MEWMA of a steady shift
             t2 = quadratic_form(z, model.precision_)[0]
             assert t2 == pytest.approx(model.release_, rel=1e-12)
-        assert model.cusum_cap_ == model.cusum_hold_ + model._off_delay()
+        assert model.cusum_cap_ == model.cusum_level_ + model._off_delay()
         # the hold level is no lower than the CUSUM of white noise at that
         # quantile would be: cross-validated innovations are not whiter than that
-        assert model.cusum_hold_ > 0
+        assert model.cusum_level_ > 0
 
 
 def _whitened_shift(model, rng, shift):
@@ -747,7 +751,7 @@ def _whitened_shift(model, rng, shift):
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_the_cusum_hold_keeps_one_alarm_through_dips_and_ends_after_the_shift(
+def test_the_cusum_level_keeps_one_alarm_through_dips_and_ends_after_the_shift(
     motor, seed
 ):
     model = motor[0]
@@ -781,7 +785,7 @@ def test_a_hold_level_of_zero_still_lets_an_alarm_end(motor):
     # training innovations so smooth that 99 % of the sums are 0 would give a hold
     # level of 0: the alarm must then end once every sum is back at 0
     model = copy.deepcopy(motor[0])
-    model.cusum_hold_ = 0.0
+    model.cusum_level_ = 0.0
     model.cusum_cap_ = float(model._off_delay())
     eps = np.zeros((600, len(model.outputs_)))
     eps[100:150, 0] = 8.0

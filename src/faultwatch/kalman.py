@@ -886,7 +886,7 @@ class KalmanMonitor(Detector):
     limit_, release_ : float
     cusum_reference_ : ndarray
         The CUSUM's reference per output (whitened standard deviations).
-    cusum_hold_, cusum_cap_ : float
+    cusum_level_, cusum_cap_ : float
         Its hold level and cap (infinite with ``cusum_hold`` False).
     cv_ : dict
         Cross-validation record (chosen time constants, knots, CV errors).
@@ -1124,6 +1124,12 @@ class KalmanMonitor(Detector):
             )
         if self.step_hold is not None and not float(self.step_hold) >= 0:
             raise DataError(f"step_hold must be >= 0 or None; got {self.step_hold}.")
+        if not isinstance(self.cusum_hold, bool | np.bool_):
+            raise DataError(
+                f"cusum_hold must be True or False; got {self.cusum_hold!r}."
+            )
+        if self.cusum_drift is not None and not float(self.cusum_drift) > 0:
+            raise DataError(f"cusum_drift must be > 0 or None; got {self.cusum_drift}.")
         if self.envelope_margin is not None and not float(self.envelope_margin) >= 0:
             raise DataError(
                 f"envelope_margin must be >= 0 or None; got {self.envelope_margin}."
@@ -1965,10 +1971,10 @@ class KalmanMonitor(Detector):
         ``cusum_drift`` sets it, the shift at which that channel alone holds the
         MEWMA at its release level (``z = ν_j`` gives ``T² = release``):
         ``ν_j = sqrt(release / W_jj)`` with ``W`` the MEWMA precision. An alarm
-        may end only while the largest sum is at most ``cusum_hold_``, the
+        may end only while the largest sum is at most ``cusum_level_``, the
         ``release_quantile`` of that statistic on the cross-validated training
         innovations (the MEWMA's release level is set the same way); each sum is
-        capped at ``cusum_hold_ + off_delay``, so once the shift is below the
+        capped at ``cusum_level_ + off_delay``, so once the shift is below the
         reference the sum falls below the hold level within the off-delay,
         however long the fault lasted.
 
@@ -1977,7 +1983,7 @@ class KalmanMonitor(Detector):
         """
         p = len(self.models_)
         self.cusum_reference_ = np.ones(p)
-        self.cusum_hold_ = math.inf
+        self.cusum_level_ = math.inf
         self.cusum_cap_ = math.inf
         if not self.cusum_hold:
             return None
@@ -1989,10 +1995,10 @@ class KalmanMonitor(Detector):
         scaled = [self._clip(e) / self.cusum_reference_ for e in segments]
         free = [cusum(e, 1.0)[0] for e in scaled]
         kept = np.concatenate([s[k] for s, k in zip(free, inside, strict=True)])
-        self.cusum_hold_ = float(np.quantile(kept, float(self.release_quantile)))
-        self.cusum_cap_ = self.cusum_hold_ + float(self._off_delay())
+        self.cusum_level_ = float(np.quantile(kept, float(self.release_quantile)))
+        self.cusum_cap_ = self.cusum_level_ + float(self._off_delay())
         return [
-            cusum(e, 1.0, cap=self.cusum_cap_)[0][k] > self.cusum_hold_
+            cusum(e, 1.0, cap=self.cusum_cap_)[0][k] > self.cusum_level_
             for e, k in zip(scaled, inside, strict=True)
             if k.any()  # as the MEWMA statistics of the calibration
         ]
@@ -2286,7 +2292,7 @@ class KalmanMonitor(Detector):
         The MEWMA statistic ``T²`` starts an alarm above ``limit_`` (or an output
         outside its envelope); the alarm ends after ``off_delay + 1`` samples with
         ``T²`` below ``release_``, inside the envelope and, with ``cusum_hold``,
-        the CUSUM below ``cusum_hold_`` (see :meth:`_fit_cusum`).
+        the CUSUM below ``cusum_level_`` (see :meth:`_fit_cusum`).
 
         Returns ``t2, z, z_last, sums, g_last, exceed, alarm, hysteresis_state``
         (``sums``/``g_last`` None without the CUSUM hold; ``t2`` NaN on rows not
@@ -2309,7 +2315,7 @@ class KalmanMonitor(Detector):
             sums, _, g_last = cusum(
                 clipped / self.cusum_reference_, 1.0, g0, cap=self.cusum_cap_
             )
-            release &= sums <= self.cusum_hold_
+            release &= sums <= self.cusum_level_
         if scored is not None:
             t2 = np.where(scored, t2, np.nan)
             exceed &= scored
@@ -2412,7 +2418,7 @@ class KalmanMonitor(Detector):
             "training_alarm_rate": float(self.training_alarm_rate_),
             "margin": float(self.margin_),
             "cusum_reference": self.cusum_reference_.tolist(),
-            "cusum_hold": _finite_or_none(self.cusum_hold_),
+            "cusum_level": _finite_or_none(self.cusum_level_),
             "cusum_cap": _finite_or_none(self.cusum_cap_),
             "cv": self.cv_,
         }
@@ -2460,12 +2466,12 @@ class KalmanMonitor(Detector):
             monitor.training_alarm_rate_ = float(data["training_alarm_rate"])
             monitor.margin_ = float(data["margin"])
             # models saved before the CUSUM hold: none
-            hold, cap = data.get("cusum_hold"), data.get("cusum_cap")
+            hold, cap = data.get("cusum_level"), data.get("cusum_cap")
             monitor.cusum_reference_ = np.asarray(
                 data.get("cusum_reference", [1.0] * len(data["outputs"])),
                 dtype=np.float64,
             )
-            monitor.cusum_hold_ = math.inf if hold is None else float(hold)
+            monitor.cusum_level_ = math.inf if hold is None else float(hold)
             monitor.cusum_cap_ = math.inf if cap is None else float(cap)
             monitor.cv_ = dict(data["cv"])
         except (KeyError, TypeError, ValueError) as exc:
