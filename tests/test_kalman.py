@@ -223,7 +223,7 @@ def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
     old = model.to_dict()
     later = ("smooth_protect", "step_hold", "cusum_hold", "cusum_drift")
     old["params"] = {k: v for k, v in old["params"].items() if k not in later}
-    for key in ("cusum_reference", "cusum_level", "cusum_cap"):
+    for key in ("cusum_reference", "cusum_level"):
         del old[key]
     loaded = KalmanMonitor.from_dict(old)
     assert loaded.smooth_protect is None and loaded.step_hold is None
@@ -785,8 +785,7 @@ def test_a_hold_level_of_zero_still_lets_an_alarm_end(motor):
     # training innovations so smooth that 99 % of the sums are 0 would give a hold
     # level of 0: the alarm must then end once every sum is back at 0
     model = copy.deepcopy(motor[0])
-    model.cusum_level_ = 0.0
-    model.cusum_cap_ = float(model._off_delay())
+    model.cusum_level_ = 0.0  # the cap follows: the off-delay
     eps = np.zeros((600, len(model.outputs_)))
     eps[100:150, 0] = 8.0
     state = KalmanState([], [], [], [0.0] * len(model.outputs_))

@@ -1984,7 +1984,6 @@ class KalmanMonitor(Detector):
         p = len(self.models_)
         self.cusum_reference_ = np.ones(p)
         self.cusum_level_ = math.inf
-        self.cusum_cap_ = math.inf
         if not self.cusum_hold:
             return None
         if self.cusum_drift is None:
@@ -1996,12 +1995,16 @@ class KalmanMonitor(Detector):
         free = [cusum(e, 1.0)[0] for e in scaled]
         kept = np.concatenate([s[k] for s, k in zip(free, inside, strict=True)])
         self.cusum_level_ = float(np.quantile(kept, float(self.release_quantile)))
-        self.cusum_cap_ = self.cusum_level_ + float(self._off_delay())
         return [
             cusum(e, 1.0, cap=self.cusum_cap_)[0][k] > self.cusum_level_
             for e, k in zip(scaled, inside, strict=True)
             if k.any()  # as the MEWMA statistics of the calibration
         ]
+
+    @property
+    def cusum_cap_(self) -> float:
+        """Cap of each CUSUM sum: the hold level plus the off-delay."""
+        return self.cusum_level_ + float(self._off_delay())
 
     def _fit_regions(
         self,
@@ -2256,9 +2259,7 @@ class KalmanMonitor(Detector):
             f"innovation_{name}": innov[:, j] for j, name in enumerate(self.outputs_)
         }
         if sums is not None:
-            columns["cusum"] = (
-                np.where(scored, sums, np.nan) if scored is not None else sums
-            )
+            columns["cusum"] = sums
         if self.envelope_margin is None:
             statistics, limits = {"t2": t2}, {"t2": self.limit_}
             exceeds, rule = {"t2": exceed}, "t2"
@@ -2295,8 +2296,8 @@ class KalmanMonitor(Detector):
         the CUSUM below ``cusum_level_`` (see :meth:`_fit_cusum`).
 
         Returns ``t2, z, z_last, sums, g_last, exceed, alarm, hysteresis_state``
-        (``sums``/``g_last`` None without the CUSUM hold; ``t2`` NaN on rows not
-        scored).
+        (``sums``/``g_last`` None without the CUSUM hold; ``t2`` and ``sums`` NaN
+        on rows not scored).
         """
         clipped = self._clip(eps)
         t2, z, z_last = mewma(
@@ -2318,6 +2319,7 @@ class KalmanMonitor(Detector):
             release &= sums <= self.cusum_level_
         if scored is not None:
             t2 = np.where(scored, t2, np.nan)
+            sums = None if sums is None else np.where(scored, sums, np.nan)
             exceed &= scored
             release &= scored  # an unscored row neither starts nor ends an alarm
         alarm, hyst = hysteresis(
@@ -2419,7 +2421,6 @@ class KalmanMonitor(Detector):
             "margin": float(self.margin_),
             "cusum_reference": self.cusum_reference_.tolist(),
             "cusum_level": _finite_or_none(self.cusum_level_),
-            "cusum_cap": _finite_or_none(self.cusum_cap_),
             "cv": self.cv_,
         }
 
@@ -2466,13 +2467,12 @@ class KalmanMonitor(Detector):
             monitor.training_alarm_rate_ = float(data["training_alarm_rate"])
             monitor.margin_ = float(data["margin"])
             # models saved before the CUSUM hold: none
-            hold, cap = data.get("cusum_level"), data.get("cusum_cap")
+            hold = data.get("cusum_level")
             monitor.cusum_reference_ = np.asarray(
                 data.get("cusum_reference", [1.0] * len(data["outputs"])),
                 dtype=np.float64,
             )
             monitor.cusum_level_ = math.inf if hold is None else float(hold)
-            monitor.cusum_cap_ = math.inf if cap is None else float(cap)
             monitor.cv_ = dict(data["cv"])
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"Corrupt KalmanMonitor model: {exc!r}.") from None
