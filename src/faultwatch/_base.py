@@ -329,6 +329,11 @@ class Detector(ParamsMixin, ABC):
         NaN. Detectors without it are scored on their complete rows by
         :func:`faultwatch.quality.score_rows`, which gives the other rows an
         empty alarm and a status.
+    rows_independent : bool
+        True if, with its fixed limits, a row's statistics and alarm depend on
+        that row alone (no state carried from row to row: PCA). Pipelines may
+        then score any subset of rows (e.g. the rows with a missing value)
+        apart from the stream without disturbing its state.
     """
 
     method: ClassVar[str] = ""
@@ -337,6 +342,7 @@ class Detector(ParamsMixin, ABC):
     fitted_attribute: ClassVar[str] = ""
     blame_methods: ClassVar[tuple[str, ...]] = ()
     supports_missing: ClassVar[bool] = False
+    rows_independent: ClassVar[bool] = False
 
     @abstractmethod
     def fit(self, X: object, y: object = None) -> Detector:

@@ -605,6 +605,7 @@ class PCAMonitor(Detector):
 
     # -- rows with missing values ---------------------------------------------------
     supports_missing = True
+    rows_independent = True
 
     def _missing_input(self, X: object) -> tuple[np.ndarray, pd.Index | None]:
         """``X`` as a float array that may hold NaN (never inf or text)."""
