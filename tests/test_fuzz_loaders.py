@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from faultwatch import DataError, FaultwatchError, ModelFileError, PCAMonitor
 from faultwatch.cli import main
-from faultwatch.io import _checksum, load_model, read_table, save_model
+from faultwatch.io import load_model, model_checksum, read_table, save_model
 
 FUZZ = settings(
     max_examples=40,
@@ -160,7 +160,7 @@ def test_tampered_model_files_are_refused(tmp_path, model_document, data, resign
     else:
         parent[where[-1]] = data.draw(REPLACEMENTS)
     if resign:  # a self-consistent forgery reaches the model's own checks
-        document["checksum"] = _checksum(document)
+        document["checksum"] = model_checksum(document)
     path = tmp_path / "m.json"
     path.write_text(json.dumps(document))
     try:

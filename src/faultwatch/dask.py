@@ -1083,11 +1083,11 @@ def _batch_columns(path: str, options: Any) -> tuple[str | None, list[str]] | No
     import pyarrow.parquet as pq
     import pyarrow.types as pat
 
-    from .io import _is_long  # the layout test read_table applies
+    from .io import is_long_layout  # the layout test read_table applies
     from .moments import table_columns
 
     schema = pq.read_schema(path)
-    if _is_long(schema.names):
+    if is_long_layout(schema.names):
         return None
     time_name, names = table_columns(
         path, time_column=options.time_column, exclude=options.exclude
