@@ -48,8 +48,7 @@ PUBLIC = {
     "ThresholdResult",
     "WindowState",
     "time_varying_threshold",
-    # earlier names
-    "MonitorResult",
+    # the carried state of a PCA stream
     "MonitorState",
 }
 

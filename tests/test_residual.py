@@ -18,7 +18,7 @@ from faultwatch.residual import ResidualMonitor, ResidualState, _alarm_logic
 
 @pytest.fixture(scope="module")
 def motor_model():
-    from faultwatch.scenarios import training_runs
+    from faultwatch.studies.suite import training_runs
 
     motor_runs = training_runs(scale=0.5, plants=("motor",))["motor"]["envelope"]
     frames = [

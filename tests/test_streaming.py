@@ -17,13 +17,13 @@ from hypothesis import strategies as st
 from faultwatch import DataError, PCAMonitor
 from faultwatch._base import Detector, Result
 from faultwatch.alarms import alarm_events, apply_alarm_delays
-from faultwatch.streaming import (
-    OnlineMonitor,
+from faultwatch.moments import (
     batch_moments,
     fit_from_batches,
     fit_table_out_of_core,
     merge_moments,
 )
+from faultwatch.streaming import OnlineMonitor
 from faultwatch.wavelets import CausalWaveletDenoiser, WaveletDenoiser
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -60,8 +60,7 @@ _LAZY: dict[str, str] = {
     "ThresholdResult": "thresholds",
     "WindowState": "thresholds",
     "time_varying_threshold": "thresholds",
-    # earlier names, kept one release
-    "MonitorResult": "monitor",
+    # the carried state of a PCA stream
     "MonitorState": "monitor",
 }
 

@@ -14,8 +14,8 @@ detector may offer a single-row fast path through
 same numbers as :meth:`~faultwatch._base.Detector.evaluate`.
 
 May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch.alarms`,
-:mod:`faultwatch._validation`. Out-of-core fitting moved to
-:mod:`faultwatch.moments` (its names are re-exported here for one release).
+:mod:`faultwatch._validation`. Out-of-core fitting is in
+:mod:`faultwatch.moments`.
 """
 
 from __future__ import annotations
@@ -44,17 +44,6 @@ __all__ = [
 #: ``format`` entry of an :meth:`OnlineMonitor.state_dict` checkpoint.
 CHECKPOINT_FORMAT = "faultwatch-online-state"
 _CHECKPOINT_VERSION = 2
-
-
-def __getattr__(name: str) -> Any:
-    """The names of :mod:`faultwatch.moments` (``moments.__all__``), which moved
-    there, re-exported for one release."""
-    if not name.startswith("__"):
-        from . import moments
-
-        if name in moments.__all__:
-            return getattr(moments, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True, slots=True)
