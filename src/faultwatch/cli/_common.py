@@ -4,12 +4,16 @@ Holds the table options every command that reads data takes (``--time-column``,
 ``--time-format``, ``--sep``, ``--decimal``, ``--layout``, ``--sheet``,
 ``--non-numeric``, ``--nan-policy``, ``--max-gap``), :func:`_resolve_reading`
 (options left out are taken from the model file) and :func:`_read`, which
-applies them; the argument types ``_parse_components`` and ``_parse_rows``;
-``_split_names`` for comma-separated column lists; and :func:`save_figure`.
+applies them; the argument types ``_parse_components``, ``_parse_rows`` and
+:func:`parse_param` (``--param NAME=VALUE``); ``_split_names`` for comma-separated
+column lists; :func:`detector_params` (the constructor parameters the options give
+the chosen detector, for ``fit``, ``fit --engine dask`` and ``fleet fit``); and
+:func:`save_figure`.
 
-May import: the standard library at module level; faultwatch library modules,
-numpy, pandas and matplotlib only inside functions (so that ``faultwatch --help``
-and ``--version`` stay fast). Imported by the other ``faultwatch.cli`` modules only.
+May import: the standard library and :mod:`faultwatch.exceptions` at module level;
+faultwatch library modules, numpy, pandas and matplotlib only inside functions (so
+that ``faultwatch --help`` and ``--version`` stay fast). Imported by the other
+``faultwatch.cli`` modules only.
 """
 
 from __future__ import annotations
@@ -17,8 +21,12 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
+
+from ..exceptions import DataError
 
 __all__ = [
+    "PARAMETER_OPTIONS",
     "SCORING_DEFAULTS",
     "_add_sep_option",
     "_add_table_options",
@@ -27,6 +35,8 @@ __all__ = [
     "_read",
     "_resolve_reading",
     "_split_names",
+    "detector_params",
+    "parse_param",
     "save_figure",
 ]
 
@@ -252,6 +262,65 @@ def _read(
         ignore=ignore,
         keep=keep,
     )
+
+
+#: CLI options that set a detector parameter of the same meaning, where the
+#: chosen detector has it: option attribute -> parameter name.
+PARAMETER_OPTIONS = {
+    "components": "n_components",
+    "cpv": "cpv_target",
+    "confidence": "confidence",
+    "q_limit": "q_limit_method",
+}
+
+
+def parse_param(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` with VALUE read as JSON when it parses, else as text."""
+    import json
+
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE; got {text!r}")
+    try:
+        parsed = json.loads(value)
+    except json.JSONDecodeError:
+        parsed = value
+    return name.strip().replace("-", "_"), parsed
+
+
+def detector_params(args: argparse.Namespace, cls: type, commands: list[str]) -> dict:
+    """The constructor parameters the command line gives the chosen detector."""
+    accepted = set(cls._param_names())
+    params: dict[str, Any] = {}
+    if cls.needs_commands:
+        if not commands:
+            raise DataError(
+                f"--method {cls.method} needs the commanded inputs: --commands u_cmd."
+            )
+        params["inputs"] = list(commands)
+        if "exclude" in accepted:
+            params["exclude"] = ()
+    elif commands:
+        raise DataError(
+            f"--commands applies to detectors driven by commanded inputs; --method "
+            f"{cls.method} does not use them (leave them out with --exclude)."
+        )
+    for option, name in PARAMETER_OPTIONS.items():
+        value = getattr(args, option)
+        if value is None:
+            continue
+        if name not in accepted:
+            flag = "--" + option.replace("_", "-")
+            raise DataError(f"{flag} does not apply to --method {cls.method}.")
+        params[name] = value
+    for name, value in args.param or []:
+        if name not in accepted:
+            raise DataError(
+                f"--param {name}: not a parameter of --method {cls.method} "
+                f"({cls.__name__}: {sorted(accepted)})."
+            )
+        params[name] = value
+    return params
 
 
 def save_figure(fig, path: str | Path) -> None:

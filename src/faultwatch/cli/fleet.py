@@ -25,6 +25,8 @@ from ._common import (
     _parse_components,
     _parse_gap,
     _split_names,
+    detector_params,
+    parse_param,
 )
 
 __all__ = ["add_parser"]
@@ -46,7 +48,6 @@ def _client(args: argparse.Namespace) -> Iterator[Any]:
 def _cmd_fleet_fit(args: argparse.Namespace) -> int:
     from .._base import detector_for_method
     from ..fleet import fit_fleet
-    from .model import _detector_params
 
     method = args.method or "pca"
     cls = detector_for_method(method)
@@ -54,7 +55,7 @@ def _cmd_fleet_fit(args: argparse.Namespace) -> int:
         raise DataError(
             f"fleet fit does not take --commands yet; --method {method} needs them."
         )
-    params = _detector_params(args, cls, [])
+    params = detector_params(args, cls, [])
     with _client(args) as client:
         index = fit_fleet(
             args.data,
@@ -268,7 +269,7 @@ def add_parser(commands: Any) -> None:
     fit.add_argument(
         "--param",
         action="append",
-        type=_parse_param_lazy,
+        type=parse_param,
         metavar="NAME=VALUE",
         help="any other detector parameter (repeatable, JSON values)",
     )
@@ -391,9 +392,3 @@ def _add_watch(sub: Any) -> None:
         help="forget the checkpoint and the stored events; start over",
     )
     watch.set_defaults(handler=_cmd_fleet_watch)
-
-
-def _parse_param_lazy(text: str) -> tuple[str, Any]:
-    from .model import _parse_param
-
-    return _parse_param(text)

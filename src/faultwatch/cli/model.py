@@ -25,6 +25,8 @@ from ._common import (
     _parse_rows,
     _read,
     _split_names,
+    detector_params,
+    parse_param,
     save_figure,
 )
 from .scale import add_engine_options, check_engine_options
@@ -39,64 +41,6 @@ __all__ = ["add_parser"]
 #: ``--commands`` (see docs/detector.md for how each default was chosen).
 DEFAULT_METHOD_WITH_COMMANDS = "kalman"
 DEFAULT_METHOD_WITHOUT_COMMANDS = "drift"
-
-#: CLI options that set a detector parameter of the same meaning, where the
-#: chosen detector has it: option attribute -> parameter name.
-_PARAMETER_OPTIONS = {
-    "components": "n_components",
-    "cpv": "cpv_target",
-    "confidence": "confidence",
-    "q_limit": "q_limit_method",
-}
-
-
-def _parse_param(text: str) -> tuple[str, Any]:
-    """``NAME=VALUE`` with VALUE read as JSON when it parses, else as text."""
-    import json
-
-    name, sep, value = text.partition("=")
-    if not sep or not name.strip():
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE; got {text!r}")
-    try:
-        parsed = json.loads(value)
-    except json.JSONDecodeError:
-        parsed = value
-    return name.strip().replace("-", "_"), parsed
-
-
-def _detector_params(args: argparse.Namespace, cls: type, commands: list[str]) -> dict:
-    """The constructor parameters the command line gives the chosen detector."""
-    accepted = set(cls._param_names())
-    params: dict[str, Any] = {}
-    if cls.needs_commands:
-        if not commands:
-            raise DataError(
-                f"--method {cls.method} needs the commanded inputs: --commands u_cmd."
-            )
-        params["inputs"] = list(commands)
-        if "exclude" in accepted:
-            params["exclude"] = ()
-    elif commands:
-        raise DataError(
-            f"--commands applies to detectors driven by commanded inputs; --method "
-            f"{cls.method} does not use them (leave them out with --exclude)."
-        )
-    for option, name in _PARAMETER_OPTIONS.items():
-        value = getattr(args, option)
-        if value is None:
-            continue
-        if name not in accepted:
-            flag = "--" + option.replace("_", "-")
-            raise DataError(f"{flag} does not apply to --method {cls.method}.")
-        params[name] = value
-    for name, value in args.param or []:
-        if name not in accepted:
-            raise DataError(
-                f"--param {name}: not a parameter of --method {cls.method} "
-                f"({cls.__name__}: {sorted(accepted)})."
-            )
-        params[name] = value
-    return params
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
@@ -121,7 +65,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     excluded = _split_names(args.exclude)
     labels = [] if args.keep_labels else _label_columns(args, excluded + commands)
     excluded += labels
-    params = _detector_params(args, cls, commands)
+    params = detector_params(args, cls, commands)
     if args.out_of_core:
         if method != "pca":
             raise DataError("--out-of-core fits PCA only (from merged moments).")
@@ -759,7 +703,7 @@ def add_parser(commands: Any) -> None:
     fit.add_argument(
         "--param",
         action="append",
-        type=_parse_param,
+        type=parse_param,
         metavar="NAME=VALUE",
         help="any other parameter of the chosen detector (repeatable; the "
         "value is read as JSON, e.g. --param lags=2 --param window=10)",

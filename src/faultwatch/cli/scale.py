@@ -69,8 +69,7 @@ def fit_with_dask(args: argparse.Namespace) -> int:
     from .._base import detector_for_method
     from ..io import save_model
     from ..moments import table_columns
-    from ._common import _split_names
-    from .model import _detector_params
+    from ._common import _split_names, detector_params
 
     if _split_names(args.commands):
         raise DataError(
@@ -95,7 +94,7 @@ def fit_with_dask(args: argparse.Namespace) -> int:
         )
     method = args.method or "pca"
     cls = detector_for_method(method)
-    params = _detector_params(args, cls, [])
+    params = detector_params(args, cls, [])
     detector = cls(**params)
     engine.check_fittable(detector)  # refuse early, before starting a cluster
     parts = engine.find_partitions(args.train)
