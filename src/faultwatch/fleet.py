@@ -712,30 +712,6 @@ def _ranked(summary: pd.DataFrame) -> pd.DataFrame:
 #: ``format`` of the fleet watcher's checkpoint (``watch_state.monitor_state``).
 WATCH_FORMAT = "faultwatch-fleet-watch"
 
-_FLEET_SCHEMA = """
-CREATE TABLE IF NOT EXISTS fleet_assets (
-    asset TEXT PRIMARY KEY,
-    model TEXT NOT NULL,
-    detector TEXT NOT NULL,
-    rows INTEGER NOT NULL,
-    alarm_rows INTEGER NOT NULL,
-    events INTEGER NOT NULL,
-    first_alarm_row INTEGER,
-    first_alarm_time TEXT,
-    first_alarm_stamp REAL,
-    peak REAL,
-    last_time TEXT,
-    last_seen REAL,
-    state TEXT NOT NULL
-);
-CREATE TABLE IF NOT EXISTS fleet_unknown (
-    asset TEXT PRIMARY KEY,
-    rows INTEGER NOT NULL,
-    first_line INTEGER NOT NULL,
-    reason TEXT NOT NULL
-);
-"""
-
 #: File types a watched directory is read for.
 _WATCH_SUFFIXES = (".csv", ".txt")
 
@@ -850,7 +826,7 @@ class FleetWatcher:
     """Watch the rows of a fleet as they arrive; one online state per asset.
 
     The input is what ``faultwatch watch`` reads (a CSV file, growing with
-    ``follow``, or standard input ``-``; read by :func:`faultwatch.watch.
+    ``follow``, or standard input ``-``; read by :func:`faultwatch.lines.
     open_lines`) or a directory into which CSV files arrive (read in natural
     name order, each to its end; with ``follow`` the newest is followed until
     a later one appears). Every row names its asset in the ``by`` column and is
@@ -997,46 +973,15 @@ class FleetWatcher:
         self.n_bad = 0
         self.alarms = str(alarms)
 
-    def _connect(self) -> sqlite3.Connection:
-        """The alarms file, with watch's tables, ``events.kind`` and
-        ``events.asset`` (added to an older file) and the fleet tables."""
-        from .watch import _SCHEMA
-
-        db = sqlite3.connect(self.alarms, isolation_level=None)
-        db.row_factory = sqlite3.Row
-        db.execute("PRAGMA journal_mode=WAL")
-        db.execute("PRAGMA synchronous=FULL")
-        db.executescript(_SCHEMA)
-        db.executescript(_FLEET_SCHEMA)
-        columns = {row[1] for row in db.execute("PRAGMA table_info(events)")}
-        if "kind" not in columns:
-            db.execute(
-                "ALTER TABLE events ADD COLUMN kind TEXT NOT NULL DEFAULT 'fault'"
-            )
-        if "asset" not in columns:
-            db.execute("ALTER TABLE events ADD COLUMN asset TEXT")
-        return db
-
     # -- checkpoint ------------------------------------------------------------------
 
     def _resume(self) -> dict[str, Any] | None:
         """Load the stored state; None for a fresh start."""
+        from . import alarmfile
+
         if self.reset:
-            self.db.execute("BEGIN IMMEDIATE")
-            for table in (
-                "events",
-                "bad_rows",
-                "watch_state",
-                "samples",
-                "fleet_assets",
-                "fleet_unknown",
-            ):
-                self.db.execute(f"DELETE FROM {table}")
-            self.db.execute("COMMIT")
-        row = self.db.execute(
-            "SELECT rows_scored, lines_consumed, input_offset, last_time, "
-            "monitor_state FROM watch_state WHERE id = 1"
-        ).fetchone()
+            alarmfile.reset(self.db)
+        row = alarmfile.load_checkpoint(self.db)
         if row is None:
             return None
         try:
@@ -1102,7 +1047,8 @@ class FleetWatcher:
     def _commit(self) -> None:
         """Events, bad rows, the changed assets' states and the input position,
         in one transaction."""
-        db = self.db
+        from . import alarmfile
+
         position = {
             "format": WATCH_FORMAT,
             "version": 1,
@@ -1116,88 +1062,28 @@ class FleetWatcher:
             "assets": len(self.streams),
             "open_event": self._open_event(),
         }
-        db.execute("BEGIN IMMEDIATE")
-        try:
-            if self.card is not None:
-                card = {**self.card, "started_at": datetime.now().isoformat()}
-                db.execute(
-                    "INSERT OR REPLACE INTO watch_info (key, value) VALUES (?, ?)",
-                    ("model_card", json.dumps(card, default=str)),
-                )
-                self.card = None
-            db.executemany(
-                'INSERT INTO events (start, "end", start_time, end_time, statistic, '
-                "peak, peak_row, n_rows, blame, top_variables, kind, asset) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                [
-                    (
-                        e["start"],
-                        e["end"],
-                        None if e["start_time"] is None else str(e["start_time"]),
-                        None if e["end_time"] is None else str(e["end_time"]),
-                        e["statistic"],
-                        e["peak"],
-                        e.get("peak_row"),
-                        e["n_rows"],
-                        e.get("blame"),
-                        json.dumps(e.get("top") or []),
-                        e.get("kind", "fault"),
-                        e["asset"],
-                    )
-                    for e in self.pending_events
+        alarmfile.write_checkpoint(
+            self.db,
+            alarmfile.Checkpoint(
+                rows_scored=self.rows_scored(),
+                lines_consumed=self.lines_consumed,
+                input_offset=self.input_offset,
+                out_offset=0,
+                last_time=self.now,
+                monitor_state=json.dumps(position, allow_nan=False, default=str),
+                events=[
+                    alarmfile.event_row(e, empty_top=[]) for e in self.pending_events
                 ],
-            )
-            db.executemany(
-                "INSERT INTO bad_rows (line, reason, text) VALUES (?, ?, ?)",
-                self.pending_bad,
-            )
-            for asset in sorted(self.dirty):
-                s = self.streams[asset]
-                db.execute(
-                    "INSERT OR REPLACE INTO fleet_assets (asset, model, detector, "
-                    "rows, alarm_rows, events, first_alarm_row, first_alarm_time, "
-                    "first_alarm_stamp, peak, last_time, last_seen, state) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    (
-                        asset,
-                        s.model_path,
-                        s.detector,
-                        s.monitor.n_rows,
-                        s.alarm_rows,
-                        s.events,
-                        s.first_alarm_row,
-                        s.first_alarm_time,
-                        s.first_alarm_stamp,
-                        s.peak,
-                        self.last_label.get(asset),
-                        self.last_seen.get(asset),
-                        json.dumps(s.state(), allow_nan=False),
-                    ),
-                )
-            for asset in sorted(self.dirty_unknown):
-                rows, first_line, reason = self.unknown[asset]
-                db.execute(
-                    "INSERT OR REPLACE INTO fleet_unknown (asset, rows, first_line, "
-                    "reason) VALUES (?, ?, ?, ?)",
-                    (asset, rows, first_line, reason),
-                )
-            db.execute(
-                "INSERT OR REPLACE INTO watch_state (id, rows_scored, lines_consumed, "
-                "input_offset, out_offset, last_time, monitor_state, updated_at) "
-                "VALUES (1, ?, ?, ?, 0, ?, ?, ?)",
-                (
-                    self.rows_scored(),
-                    self.lines_consumed,
-                    self.input_offset,
-                    self.now,
-                    json.dumps(position, allow_nan=False, default=str),
-                    datetime.now().isoformat(timespec="seconds"),
-                ),
-            )
-            db.execute("COMMIT")
-        except BaseException:
-            db.execute("ROLLBACK")
-            raise
+                bad_rows=self.pending_bad,
+                card=self.card,
+                assets=[self._asset_row(asset) for asset in sorted(self.dirty)],
+                unknown=[
+                    (asset, *self.unknown[asset])
+                    for asset in sorted(self.dirty_unknown)
+                ],
+            ),
+        )
+        self.card = None
         self.n_events += len(self.pending_events)
         self.n_bad += len(self.pending_bad)
         self.pending_events = []
@@ -1209,25 +1095,39 @@ class FleetWatcher:
         if self.checkpoint_path is not None:
             self._write_checkpoint(position)
 
+    def _asset_row(self, asset: str) -> tuple:
+        """The asset's ``fleet_assets`` row: summary counters and online state."""
+        s = self.streams[asset]
+        return (
+            asset,
+            s.model_path,
+            s.detector,
+            s.monitor.n_rows,
+            s.alarm_rows,
+            s.events,
+            s.first_alarm_row,
+            s.first_alarm_time,
+            s.first_alarm_stamp,
+            s.peak,
+            self.last_label.get(asset),
+            self.last_seen.get(asset),
+            json.dumps(s.state(), allow_nan=False),
+        )
+
     def _write_checkpoint(self, position: dict[str, Any]) -> None:
-        from .io import write_atomic
+        from . import alarmfile
 
-        document = {
-            **position,
-            "rows_scored": self.rows_scored(),
-            "lines_consumed": self.lines_consumed,
-            "input_offset": self.input_offset,
-            "assets": {a: s.state() for a, s in self.streams.items()},
-            "unknown": {a: v[0] for a, v in self.unknown.items()},
-        }
-
-        def write(path: Path) -> None:
-            with open(path, "w") as handle:
-                json.dump(document, handle, allow_nan=False, default=str)
-                handle.flush()
-                os.fsync(handle.fileno())
-
-        write_atomic(self.checkpoint_path, write)
+        alarmfile.write_checkpoint_json(
+            self.checkpoint_path,
+            {
+                **position,
+                "rows_scored": self.rows_scored(),
+                "lines_consumed": self.lines_consumed,
+                "input_offset": self.input_offset,
+                "assets": {a: s.state() for a, s in self.streams.items()},
+                "unknown": {a: v[0] for a, v in self.unknown.items()},
+            },
+        )
 
     # -- input ------------------------------------------------------------------------
 
@@ -1253,10 +1153,11 @@ class FleetWatcher:
         return None
 
     def _open(self, path: str, resume: dict[str, Any] | None) -> Any:
-        """Open a file (or stdin) with watch's reader; resolve its header."""
-        from .watch import open_lines
-
+        """Open a file (or stdin) (:func:`faultwatch.lines.open_lines`); resolve
+        its header."""
         follow = self.follow or self.directory
+        from .lines import open_lines
+
         source, header, self.input_name = open_lines(
             path,
             follow=follow,
@@ -1576,13 +1477,15 @@ class FleetWatcher:
         -------
         FleetWatchReport
         """
+        from . import alarmfile
+
         self.file_name: str | None = None
         self.source: Any = None
         self.input_offset = 0
         self.lines_consumed = 0
         self.rows_since_commit = 0
         self.last_commit = _time.monotonic()
-        self.db = self._connect()
+        self.db = alarmfile.connect(self.alarms)
         try:
             resume = self._resume()
             if resume is not None:

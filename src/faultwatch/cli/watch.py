@@ -1,15 +1,18 @@
 """``faultwatch watch``: the command line of the live monitor.
 
-Holds the ``watch`` parser (:func:`add_parser`) and its handler
-(:func:`run_watch`), which installs the SIGINT/SIGTERM handlers and runs a
-:class:`faultwatch.watch.Watcher` (the library-level state machine: input,
-checkpoints, SQLite events). Errors are printed by the single handler in
-:func:`faultwatch.cli.main`; run it as ``faultwatch watch ...`` or
-``python -m faultwatch.cli watch ...``.
+Holds the ``watch`` parser (:func:`add_parser`), the translation of its
+arguments into the keywords of :class:`faultwatch.watch.Watcher`
+(:func:`watcher_keywords`) and its handler (:func:`run_watch`), which installs
+the SIGINT/SIGTERM handlers and runs the watcher (the library-level state
+machine: input, checkpoints, SQLite events). Live inputs (OPC UA, MQTT) are
+opened by :func:`faultwatch.live.sources.open_source`, handed to the watcher.
+Errors are printed by the single handler in :func:`faultwatch.cli.main`; run
+it as ``faultwatch watch ...`` or ``python -m faultwatch.cli watch ...``.
 
 May import: the standard library and :mod:`faultwatch.cli._common` at module
-level; :mod:`faultwatch.watch` only inside the handler. Nothing in the library
-imports this module.
+level; :mod:`faultwatch.exceptions`, :mod:`faultwatch.watch` and
+:mod:`faultwatch.live.sources` only inside the functions. Nothing in the
+library imports this module.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from typing import Any
 
 from ._common import _add_sep_option, _parse_gap
 
-__all__ = ["add_parser", "run_watch"]
+__all__ = ["add_parser", "run_watch", "watcher_keywords"]
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -201,6 +204,66 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(handler=run_watch)
 
 
+def _open_live(url: str, variables: Any, *, map_path: str | None, poll: float) -> Any:
+    """Open an OPC UA or MQTT input (:func:`faultwatch.live.sources.open_source`)."""
+    from ..exceptions import DataError
+    from ..live.sources import is_live_input, open_source
+
+    if not is_live_input(url):
+        raise DataError(
+            f"{url}: unknown kind of input; give a file, - (stdin), "
+            "opc.tcp://HOST:PORT or mqtt://HOST:PORT/TOPIC."
+        )
+    return open_source(url, variables, map_path=map_path, poll=poll)
+
+
+def watcher_keywords(args: argparse.Namespace) -> dict[str, Any]:
+    """The keywords of :class:`faultwatch.watch.Watcher` for parsed ``watch``
+    arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        From the parser of :func:`add_parser`.
+
+    Returns
+    -------
+    dict
+    """
+    return {
+        "model": args.model,
+        "source": args.input,
+        "alarms": args.alarms,
+        "out": args.out,
+        "checkpoint": args.checkpoint,
+        "follow": args.follow,
+        "map_path": args.map,
+        "threshold": args.threshold,
+        "window": args.window,
+        "adaptive_confidence": args.adaptive_confidence,
+        "alarm_rule": args.statistic,
+        "on_delay": args.on_delay,
+        "off_delay": args.off_delay,
+        "top": args.top,
+        "time_column": args.time_column,
+        "sep": args.sep,
+        "nan_policy": args.nan_policy,
+        "decimal": args.decimal,
+        "max_gap": args.max_gap,
+        "ignore_extra": args.ignore_extra,
+        "ignore_denoiser": args.ignore_denoiser,
+        "causal_denoiser": args.causal_denoiser,
+        "batch_rows": args.batch_rows,
+        "checkpoint_every": args.checkpoint_every,
+        "checkpoint_seconds": args.checkpoint_seconds,
+        "sample_rows": args.sample_rows,
+        "keep_samples": args.keep_samples,
+        "poll": args.poll,
+        "reset": args.reset,
+        "open_live": _open_live,
+    }
+
+
 def run_watch(args: argparse.Namespace) -> int:
     """Handler of the ``watch`` command (``args`` from :func:`add_parser`).
 
@@ -218,7 +281,7 @@ def run_watch(args: argparse.Namespace) -> int:
     """
     from ..watch import Watcher
 
-    watcher = Watcher(args)
+    watcher = Watcher(**watcher_keywords(args))
 
     def _stop(signum: int, frame: Any) -> None:
         watcher.stop_requested = True

@@ -1,0 +1,234 @@
+"""Lines of text as they arrive: growing files, standard input, live sources.
+
+``faultwatch watch`` and ``faultwatch fleet watch`` read their input line by
+line, never blocking long, so they can commit checkpoints and stop on a signal
+while the input is quiet:
+
+- :class:`LineSource`: complete lines from a file descriptor (a regular file,
+  followed as it grows like ``tail -f``, or a pipe), with byte offsets;
+- :func:`open_lines`: open a file or standard input (``-``), read its header
+  (:func:`read_header`) and, on resume, :func:`position` it where a
+  checkpoint stopped (a byte offset in a file, a count of lines on stdin).
+
+OPC UA and MQTT sources (:mod:`faultwatch.live.sources`) give the same
+interface (``read(n)``, ``closed``, ``poll``, ``regular``; ``live = True``:
+never re-read on resume); they are opened by the caller and handed to the
+watcher, since ``live`` sits above this module.
+
+May import: the standard library and :mod:`faultwatch.exceptions`.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import sys
+import time as _time
+from collections.abc import Callable
+from typing import Any
+
+from .exceptions import DataError
+
+__all__ = ["LineSource", "open_lines", "position", "read_header"]
+
+
+class LineSource:
+    """Complete lines from a file descriptor, with byte offsets; never blocks long.
+
+    Parameters
+    ----------
+    fd : int
+        An open file descriptor (closed by the caller).
+    regular : bool
+        A regular file (read to its end, then followed or closed), not a pipe.
+    follow : bool
+        At the end of a regular file, wait for more (``tail -f``).
+    poll : float
+        Longest wait for a pipe with no data [s].
+    """
+
+    live = False
+
+    def __init__(self, fd: int, *, regular: bool, follow: bool, poll: float) -> None:
+        self.fd = fd
+        self.regular = regular
+        self.follow = follow
+        self.poll = poll
+        self.buffer = b""
+        self.closed = False  # no more data will come
+
+    def read(self, max_lines: int) -> list[bytes]:
+        """Up to ``max_lines`` complete lines (with their newline); [] if none now."""
+        lines: list[bytes] = []
+        while len(lines) < max_lines:
+            cut = self.buffer.find(b"\n")
+            if cut >= 0:
+                lines.append(self.buffer[: cut + 1])
+                self.buffer = self.buffer[cut + 1 :]
+                continue
+            if self.closed:
+                break
+            if not self.regular:
+                ready, _, _ = select.select(
+                    [self.fd], [], [], 0 if lines else self.poll
+                )
+                if not ready:
+                    break
+            chunk = os.read(self.fd, 1 << 16)
+            if chunk:
+                self.buffer += chunk
+                continue
+            # end of file (for now)
+            if self.regular and self.follow:
+                break
+            self.closed = True
+            if self.buffer:  # a last line without newline
+                lines.append(self.buffer)
+                self.buffer = b""
+        return lines
+
+
+def read_header(
+    source: Any, name: str, stopped: Callable[[], bool] | None = None
+) -> bytes:
+    """The header line of a line source, waiting for it to arrive.
+
+    Parameters
+    ----------
+    source : LineSource or a live source
+        Anything with ``read(n)``, ``closed`` and ``poll``.
+    name : str
+        The input's name, for the message.
+    stopped : callable, optional
+        Returns True when the caller was asked to stop (raises KeyboardInterrupt).
+
+    Returns
+    -------
+    bytes
+        The header line, with its newline.
+
+    Raises
+    ------
+    DataError
+        The input ended without a line.
+    """
+    while True:
+        lines = source.read(1)
+        if lines:
+            return lines[0]
+        if source.closed:
+            raise DataError(f"{name}: no header line (empty input).")
+        if stopped is not None and stopped():
+            raise KeyboardInterrupt
+        _time.sleep(source.poll)
+
+
+def open_lines(
+    path: str,
+    *,
+    follow: bool,
+    poll: float,
+    resume: dict[str, Any] | None = None,
+    stopped: Callable[[], bool] | None = None,
+    on_header: Callable[[bytes], None] | None = None,
+) -> tuple[LineSource, bytes, str]:
+    """Open a CSV file or standard input (``-``) as ``watch`` reads it.
+
+    The header line is read first; with ``resume`` (a checkpoint's
+    ``input_offset`` and ``lines_consumed``) a file is then positioned at the
+    recorded byte offset (refused if the file is now shorter) and standard
+    input skips the recorded number of lines.
+
+    Parameters
+    ----------
+    path : str
+        A file, or ``-`` for standard input.
+    follow : bool
+        Keep waiting at the end of a regular file (``tail -f``).
+    poll : float
+        Seconds between looks at a file or pipe with no new data.
+    resume : dict, optional
+        ``input_offset`` (bytes from the file's start) and ``lines_consumed``
+        (data lines after the header).
+    stopped : callable, optional
+        See :func:`read_header`.
+    on_header : callable, optional
+        Called with the header line before the input is positioned (to check
+        the columns first).
+
+    Returns
+    -------
+    source : LineSource
+        Positioned after the header, or at the resumed position.
+    header : bytes
+        The header line.
+    name : str
+        The input's name for messages (``<stdin>`` or ``path``).
+
+    Raises
+    ------
+    DataError
+        An empty input, or one shorter than the checkpoint says.
+    """
+    if path == "-":
+        fd = sys.stdin.fileno()
+        regular = False
+        name = "<stdin>"
+    else:
+        fd = os.open(path, os.O_RDONLY)
+        regular = True
+        name = path
+    source = LineSource(fd, regular=regular, follow=follow, poll=poll)
+    try:
+        header = read_header(source, name, stopped)
+        if on_header is not None:
+            on_header(header)
+        if resume is not None:
+            position(source, path, resume)
+    except BaseException:
+        if regular:
+            os.close(fd)
+        raise
+    return source, header, name
+
+
+def position(source: LineSource, path: str, resume: dict[str, Any]) -> None:
+    """Seek a file to the checkpointed offset, or skip stdin's consumed lines.
+
+    Parameters
+    ----------
+    source : LineSource
+        Just after its header.
+    path : str
+        The input's name, for the message.
+    resume : dict
+        ``input_offset`` (bytes from the file's start) and ``lines_consumed``
+        (data lines after the header).
+
+    Raises
+    ------
+    DataError
+        The file is shorter than the offset, or stdin ends before the count.
+    """
+    if source.regular:
+        size = os.fstat(source.fd).st_size
+        if size < resume["input_offset"]:
+            raise DataError(
+                f"{path} is shorter ({size} bytes) than the checkpointed "
+                f"position ({resume['input_offset']}); was it truncated or "
+                "replaced? Start over with --reset."
+            )
+        os.lseek(source.fd, resume["input_offset"], os.SEEK_SET)
+        source.buffer = b""
+        return
+    skip = resume["lines_consumed"]
+    while skip > 0:
+        lines = source.read(min(skip, 65536))
+        if not lines:
+            if source.closed:
+                raise DataError(
+                    "standard input ended before the checkpointed position "
+                    f"({resume['lines_consumed']} lines); feed the same data."
+                )
+            continue
+        skip -= len(lines)
