@@ -24,7 +24,7 @@ from numpy.testing import assert_allclose
 
 from faultwatch.exceptions import DataError
 from faultwatch.plotting import (
-    alarm_runs,
+    alarm_spans,
     contribution_bars,
     monitoring_chart,
     monitoring_grid,
@@ -68,9 +68,9 @@ def _fault_spans(ax: Axes) -> list[Rectangle]:
 
 class TestAlarmRuns:
     def test_runs(self) -> None:
-        assert alarm_runs([0, 1, 2, 3, 4], [0, 1, 1, 0, 1]) == [(1, 3), (4, 4)]
-        assert alarm_runs([0, 1, 2], [0, 0, 0]) == []
-        assert alarm_runs([0, 1, 2], [1, 1, 1]) == [(0, 2)]
+        assert alarm_spans([0, 1, 2, 3, 4], [0, 1, 1, 0, 1]) == [(1, 3), (4, 4)]
+        assert alarm_spans([0, 1, 2], [0, 0, 0]) == []
+        assert alarm_spans([0, 1, 2], [1, 1, 1]) == [(0, 2)]
 
 
 class TestMonitoringChart:

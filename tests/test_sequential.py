@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from faultwatch.alarms import HysteresisState, hysteresis
 from faultwatch.exceptions import DataError
-from faultwatch.sequential import HysteresisState, cusum, hysteresis, mewma
+from faultwatch.sequential import cusum, mewma
 
 
 def _naive_mewma(eps, lam, W):
@@ -81,7 +82,7 @@ def test_hysteresis_matches_a_naive_loop():
     x = np.cumsum(rng.normal(size=2000)) * 0.2
     exceed, release = x > 1.0, x < 0.5
     for on, off in [(0, 0), (2, 5), (4, 1)]:
-        alarm, _ = hysteresis(exceed, release, on, off)
+        alarm, *_ = hysteresis(exceed, release, on_delay=on, off_delay=off)
         np.testing.assert_array_equal(
             alarm, _naive_hysteresis(exceed, release, on, off)
         )
@@ -98,14 +99,14 @@ def test_kernels_chunked_equal_batch_exactly(data):
     t2_b, _, _ = mewma(eps, 0.15)
     cs_b, _, _ = cusum(eps, 0.5)
     exceed, release = t2_b > 12.0, t2_b < 4.0
-    al_b, _ = hysteresis(exceed, release, 2, 3)
+    al_b, _ = HysteresisState().advance(exceed, release, 2, 3)
     z, g, h = None, None, HysteresisState()
     t2s, css, als = [], [], []
     for a, b in itertools.pairwise(cuts):
         t2, _, z = mewma(eps[a:b], 0.15, z0=z)
         cs, _, g = cusum(eps[a:b], 0.5, g)
-        al, h = hysteresis(
-            exceed[a:b], release[a:b], 2, 3, HysteresisState.from_dict(h.to_dict())
+        al, h = HysteresisState.from_dict(h.to_dict()).advance(
+            exceed[a:b], release[a:b], 2, 3
         )
         t2s.append(t2)
         css.append(cs)

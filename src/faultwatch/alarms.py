@@ -24,6 +24,7 @@ from .exceptions import DataError
 __all__ = [
     "AlarmDelayFilter",
     "AlarmEvent",
+    "HysteresisState",
     "KOfNFilter",
     "alarm_events",
     "alarm_run_peaks",
@@ -366,6 +367,58 @@ def hysteresis(
         run_exceed = min(int(exceed_runs[-1]), on_delay + 1)
         run_release = min(int(release_runs[-1]), off_delay + 1)
     return alarm.astype(bool), active, run_exceed, run_release
+
+
+@dataclass
+class HysteresisState:
+    """Carried state of :func:`hysteresis` as one JSON-able object.
+
+    Attributes
+    ----------
+    active : bool
+        Alarm on or off after the last sample.
+    above, below : int
+        Run lengths of ``exceed`` / ``release`` ending at the last sample.
+    """
+
+    active: bool = False
+    above: int = 0
+    below: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form."""
+        return {
+            "active": bool(self.active),
+            "above": int(self.above),
+            "below": int(self.below),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> HysteresisState:
+        """Inverse of :meth:`to_dict`."""
+        return cls(bool(data["active"]), int(data["above"]), int(data["below"]))
+
+    def advance(
+        self, exceed: object, release: object, on_delay: int, off_delay: int
+    ) -> tuple[np.ndarray, HysteresisState]:
+        """:func:`hysteresis` on one chunk, starting from this state.
+
+        Returns
+        -------
+        alarm : ndarray of bool
+        state : HysteresisState
+            The state after the chunk (this one is left unchanged).
+        """
+        alarm, active, above, below = hysteresis(
+            exceed,
+            release,
+            on_delay=on_delay,
+            off_delay=off_delay,
+            active=self.active,
+            run_exceed=self.above,
+            run_release=self.below,
+        )
+        return alarm, HysteresisState(active, above, below)
 
 
 def _delays_kernel(

@@ -24,11 +24,12 @@ from matplotlib.figure import Figure
 from numpy.typing import ArrayLike
 
 from ._validation import check_statistic
+from .alarms import alarm_runs
 from .contributions import rank_contributions
 from .exceptions import DataError
 
 __all__ = [
-    "alarm_runs",
+    "alarm_spans",
     "contribution_bars",
     "monitoring_chart",
     "monitoring_grid",
@@ -177,8 +178,11 @@ def _check_log(log_scale: bool, *arrays: np.ndarray | None) -> None:
 # --------------------------------------------------------------------------
 # drawing helpers
 # --------------------------------------------------------------------------
-def alarm_runs(time: Any, alarm: ArrayLike) -> list[tuple[Any, Any]]:
+def alarm_spans(time: Any, alarm: ArrayLike) -> list[tuple[Any, Any]]:
     """Return the (start, end) times of each run of consecutive alarms.
+
+    The runs are :func:`faultwatch.alarms.alarm_runs` of ``alarm > 0``; this
+    gives their times, for shading a chart.
 
     A run starting at sample ``i`` and ending at sample ``j`` (inclusive)
     spans ``time[i]`` to ``time[j + 1]``, the alarm being held until the
@@ -197,13 +201,11 @@ def alarm_runs(time: Any, alarm: ArrayLike) -> list[tuple[Any, Any]]:
 
     Examples
     --------
-    >>> alarm_runs([0, 1, 2, 3, 4], [0, 1, 1, 0, 1])
+    >>> alarm_spans([0, 1, 2, 3, 4], [0, 1, 1, 0, 1])
     [(1, 3), (4, 4)]
     """
     flags = np.asarray(alarm) > 0
-    edges = np.diff(np.concatenate(([False], flags, [False])).astype(np.int8))
-    starts = np.flatnonzero(edges == 1)
-    stops = np.flatnonzero(edges == -1)  # one past the last alarmed sample
+    starts, stops = alarm_runs(flags)  # stops: one past the last alarmed sample
     last = len(flags) - 1
     return [
         (time[start], time[min(stop, last)])
@@ -396,7 +398,7 @@ def monitoring_chart(
         log_scale=log_scale,
     )
     if alarm_ax is None:
-        for k, (start, end) in enumerate(alarm_runs(times, alarms)):
+        for k, (start, end) in enumerate(alarm_spans(times, alarms)):
             stat_ax.axvspan(
                 start,
                 end,

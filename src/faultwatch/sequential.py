@@ -10,8 +10,6 @@ the streaming call on one chunk).
 - :func:`cusum`: two-sided CUSUM per channel, ``g⁺_k = max(0, g⁺_{k-1} + ε_k - ν)``,
   ``g⁻_k = max(0, g⁻_{k-1} - ε_k - ν)`` (Page 1954; Basseville & Nikiforov 1993,
   §2.2), and the largest of them as the statistic;
-- :func:`hysteresis`: an alarm that starts after ``on_delay + 1`` samples above
-  a limit and ends after ``off_delay + 1`` samples below a (lower) release level.
 - :func:`moving_sums`: the sum of each row with the rows before it over a fixed
   window, added in a fixed order (chunk-invariant).
 
@@ -28,21 +26,16 @@ It may import NumPy, SciPy and the library modules :mod:`faultwatch._kernels`,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.signal import lfilter
 
 from ._kernels import cusum_kernel, quadratic_form_kernel
-from .alarms import hysteresis as _alarm_hysteresis
 from .exceptions import DataError
 
 __all__ = [
-    "HysteresisState",
     "cusum",
     "ewma_filter",
-    "hysteresis",
     "mewma",
     "moving_sums",
     "quadratic_form",
@@ -199,63 +192,6 @@ def cusum(
     down = np.ascontiguousarray(state[1])
     cusum_kernel(np.ascontiguousarray(e), nu, float(cap), up, down, g, statistic)
     return statistic, g, np.array([up, down])
-
-
-@dataclass
-class HysteresisState:
-    """Carried state of :func:`hysteresis`: alarm on/off and the current run lengths."""
-
-    active: bool = False
-    above: int = 0
-    below: int = 0
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able form."""
-        return {
-            "active": bool(self.active),
-            "above": int(self.above),
-            "below": int(self.below),
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> HysteresisState:
-        """Inverse of :meth:`to_dict`."""
-        return cls(bool(data["active"]), int(data["above"]), int(data["below"]))
-
-
-def hysteresis(
-    exceed: object,
-    release: object,
-    on_delay: int,
-    off_delay: int,
-    state: HysteresisState | None = None,
-) -> tuple[np.ndarray, HysteresisState]:
-    """Alarm with on-delay, hysteresis and off-delay (causal, carried state).
-
-    The alarm starts once ``exceed`` has held for ``on_delay + 1`` samples and ends
-    once ``release`` has held for ``off_delay + 1`` samples; a start wins over an
-    end at the same sample. ``release`` should imply ``not exceed`` (a release
-    level at or below the limit), so one excursion gives one alarm.
-
-    This is :func:`faultwatch.alarms.hysteresis` with its carried state as one
-    :class:`HysteresisState` object.
-
-    Returns
-    -------
-    alarm : ndarray of bool
-    state : HysteresisState
-    """
-    state = HysteresisState() if state is None else state
-    alarm, active, above, below = _alarm_hysteresis(
-        exceed,
-        release,
-        on_delay=on_delay,
-        off_delay=off_delay,
-        active=state.active,
-        run_exceed=state.above,
-        run_release=state.below,
-    )
-    return alarm, HysteresisState(active, above, below)
 
 
 def moving_sums(carry: np.ndarray, values: np.ndarray, window: int) -> np.ndarray:
