@@ -15,7 +15,8 @@ from scipy.linalg import solve_discrete_are
 from faultwatch import plants as P
 from faultwatch._base import detector_for_method
 from faultwatch.exceptions import DataError
-from faultwatch.kalman import KalmanMonitor, KalmanState, _process_noise, _retention
+from faultwatch.kalman import KalmanMonitor, KalmanState
+from faultwatch.kalman.kernels import bias_retention, process_noise
 from faultwatch.studies.families import FAMILIES, family_plant, family_training
 
 FAMILY = FAMILIES[0]  # the development family
@@ -244,8 +245,8 @@ def test_retention_rule_against_a_simulated_bias():
     by running the innovation recursion on a step instead of the closed form."""
     poles = np.array([0.9, 0.995])
     r = 4.0
-    q = _process_noise(poles, r, 0.8)
-    assert _retention(poles, q, r) == pytest.approx(0.8, abs=1e-6)
+    q = process_noise(poles, r, 0.8)
+    assert bias_retention(poles, q, r) == pytest.approx(0.8, abs=1e-6)
     A, C = np.diag(poles), np.ones((1, 2))
     Pm = solve_discrete_are(A.T, C.T, np.diag(q), np.array([[r]]))
     K = (Pm @ C.T / (C @ Pm @ C.T + r)).ravel()
@@ -450,7 +451,7 @@ def _matrix_kalman(
 @pytest.mark.parametrize("gate", [np.inf, 0.5])
 @pytest.mark.parametrize("nf", [0, 1, 2, 3])
 def test_compiled_kalman_loop_matches_the_matrix_form_and_chunks(nf, gate):
-    from faultwatch.kalman import _kalman_loop
+    from faultwatch.kalman.kernels import kalman_loop
 
     rng = np.random.default_rng(nf)
     n = 3000
@@ -462,7 +463,7 @@ def test_compiled_kalman_loop_matches_the_matrix_form_and_chunks(nf, gate):
     skip = rng.random(n) < 0.1
     x0, P0 = list(rng.normal(size=nf)), (2.0 * np.eye(nf)).tolist()
     args = (poles, q, 0.5, 2.0)
-    eps, _, x, P, g = _kalman_loop(y, base, drive, *args, x0, P0, skip, 0.0, 0.2, gate)
+    eps, _, x, P, g = kalman_loop(y, base, drive, *args, x0, P0, skip, 0.0, 0.2, gate)
     ref, x_ref, P_ref = _matrix_kalman(
         y, base, drive, *args, x0, P0, skip, lam=0.2, gate=gate
     )
@@ -470,13 +471,13 @@ def test_compiled_kalman_loop_matches_the_matrix_form_and_chunks(nf, gate):
     np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(np.reshape(P, (nf, nf)), P_ref, rtol=1e-9, atol=1e-12)
     if nf and np.isfinite(gate):  # the gate changed the filter
-        free = _kalman_loop(y, base, drive, *args, x0, P0, skip)
+        free = kalman_loop(y, base, drive, *args, x0, P0, skip)
         assert not np.allclose(free[0], eps)
     cut = 1234
-    a = _kalman_loop(
+    a = kalman_loop(
         y[:cut], base[:cut], drive[:cut], *args, x0, P0, skip[:cut], 0.0, 0.2, gate
     )
-    b = _kalman_loop(
+    b = kalman_loop(
         y[cut:], base[cut:], drive[cut:], *args, a[2], a[3], skip[cut:], a[4], 0.2, gate
     )
     np.testing.assert_array_equal(np.concatenate([a[0], b[0]]), eps)
@@ -534,7 +535,7 @@ def _reference_ekf(
 
 @pytest.mark.parametrize("moved", [-1.0, 0.3])
 def test_compiled_ekf_loop_matches_a_plain_python_reference(moved):
-    from faultwatch.kalman import _ekf_loop
+    from faultwatch.kalman.kernels import ekf_loop
 
     rng = np.random.default_rng(5)
     n = 4000
@@ -549,7 +550,7 @@ def test_compiled_ekf_loop_matches_a_plain_python_reference(moved):
     y[3200:3500] += np.linspace(0.0, 3.0, 300)  # an evolving discrepancy
     args = (y, v, alt, split, anchor, skip, theta, 0.5, 1e-6, 1e-3, 3, 0.9, moved)
     ref, (x, P, count) = _reference_ekf(*args)
-    eps, _, x_end, P_end, n_end, _ = _ekf_loop(
+    eps, _, x_end, P_end, n_end, _ = ekf_loop(
         y, v, theta, 0.5, 1e-6, 1e-3, 4.0, 4.0, 1.0, anchor, 3, 0, skip, split, alt,
         (), 0.9, moved,
     )  # fmt: skip
@@ -558,7 +559,7 @@ def test_compiled_ekf_loop_matches_a_plain_python_reference(moved):
     # chunked with the carried state: the same numbers
     parts, state = [], (4.0, 1.0, 0, ())
     for lo, hi in ((0, 700), (700, 2150), (2150, n)):
-        e, _, x1, P1, c1, doubt = _ekf_loop(
+        e, _, x1, P1, c1, doubt = ekf_loop(
             y[lo:hi], v[lo:hi], theta, 0.5, 1e-6, 1e-3, 4.0, *state[:2],
             anchor[lo:hi], 3, state[2], skip[lo:hi], split[lo:hi], alt[lo:hi],
             state[3], 0.9, moved,
@@ -649,7 +650,7 @@ def test_a_sensor_step_is_not_re_anchored_while_an_evolving_discrepancy_is():
     since the lockout settled: a constant step of the measurement (a sensor
     bias) stays in the innovation, while a discrepancy that keeps changing (a
     filter that drifted from the plant) is re-anchored as before."""
-    from faultwatch.kalman import _ekf_loop
+    from faultwatch.kalman.kernels import ekf_loop
 
     rng = np.random.default_rng(3)
     n, need = 3000, 20
@@ -662,7 +663,7 @@ def test_a_sensor_step_is_not_re_anchored_while_an_evolving_discrepancy_is():
     v = np.zeros(n)
 
     def whitened(record, moved):
-        return _ekf_loop(
+        return ekf_loop(
             record, v, (0.0, 0.0, 0.0), 0.5, 1e-8, 1e-4, 4.0, 5.0, 1e-4,
             anchor, need, 0, None, None, None, (), np.exp(-1.0 / 10), moved,
         )[0]  # fmt: skip
@@ -703,7 +704,7 @@ def test_a_stream_state_saved_before_the_step_hold_continues(tank):
     """A state saved by an earlier version (a physics output's auxiliary list
     without the lockout fields) resumes: the missing fields start empty (no
     lockout yet), which is exact when the stream was not locked out."""
-    from faultwatch.kalman import _LOCK
+    from faultwatch.kalman.model import AUX_LOCK
 
     model, plant, _ = tank
     j = next(i for i, m in enumerate(model.models_) if m.kind == "physics")
@@ -711,9 +712,9 @@ def test_a_stream_state_saved_before_the_step_hold_continues(tank):
     batch = model.evaluate(frame)
     first = model.evaluate(frame.iloc[:3000])
     saved = first.state.to_dict()
-    assert len(saved["aux"][j]) == _LOCK.stop
+    assert len(saved["aux"][j]) == AUX_LOCK.stop
     old = copy.deepcopy(saved)
-    old["aux"][j] = old["aux"][j][: _LOCK.start]
+    old["aux"][j] = old["aux"][j][: AUX_LOCK.start]
     rest = model.evaluate(frame.iloc[3000:], state=KalmanState.from_dict(old))
     np.testing.assert_array_equal(
         np.concatenate([first.t2, rest.t2]), np.asarray(batch.t2)
