@@ -163,7 +163,6 @@ def test_a_token_guards_everything(alarms):
 def test_kind_and_asset_columns_are_shown_when_present(client):
     test_client, db = client
     with sqlite3.connect(db) as con:
-        con.execute("ALTER TABLE events ADD COLUMN asset TEXT")
         con.execute(
             'INSERT INTO events (start, "end", statistic, n_rows, top_variables, '
             "kind, asset) VALUES (10, 20, 'frozen', 10, ?, 'data-quality', 'pump-7')",

@@ -389,3 +389,77 @@ def test_sigint_stops_cleanly(tmp_path, model_file):
             proc.kill()
     assert proc.returncode == 0, err
     assert _state(db)["rows"] == 100  # flushed and committed on the way out
+
+
+#: The alarms file as watch wrote it before its layout had a version (0):
+#: ``events`` without ``kind`` and ``asset``, no data-quality or fleet tables.
+_LAYOUT_0 = """
+CREATE TABLE events (id INTEGER PRIMARY KEY, start INTEGER NOT NULL,
+    "end" INTEGER NOT NULL, start_time TEXT, end_time TEXT, statistic TEXT NOT NULL,
+    peak REAL, peak_row INTEGER, n_rows INTEGER NOT NULL, blame TEXT,
+    top_variables TEXT);
+CREATE TABLE bad_rows (id INTEGER PRIMARY KEY, line INTEGER NOT NULL,
+    reason TEXT NOT NULL, text TEXT NOT NULL);
+CREATE TABLE watch_state (id INTEGER PRIMARY KEY CHECK (id = 1),
+    rows_scored INTEGER NOT NULL, lines_consumed INTEGER NOT NULL,
+    input_offset INTEGER NOT NULL, out_offset INTEGER NOT NULL, last_time REAL,
+    monitor_state TEXT NOT NULL, updated_at TEXT NOT NULL);
+INSERT INTO events (start, "end", statistic, peak, n_rows, top_variables)
+    VALUES (3, 9, 'q', 2.5, 6, '[["v1", 0.9]]');
+"""
+
+
+def test_an_alarms_file_of_an_earlier_layout_still_opens(tmp_path, model_file):
+    from faultwatch import alarmfile
+    from faultwatch.live.store import AlarmStore
+
+    model_path, _ = model_file
+    db = tmp_path / "old.sqlite"
+    with sqlite3.connect(db) as con:
+        con.executescript(_LAYOUT_0)
+    # the dashboard reads it as it is (read-only: no migration)
+    (old,) = AlarmStore(db).events()
+    assert (old["kind"], old["asset"], old["blame"]) == ("fault", None, [["v1", 0.9]])
+    data = tmp_path / "data.csv"
+    _data(400, seed=2, faults=[(200, 260, 3)]).to_csv(data, index=False)
+    argv = [str(model_path), "--input", str(data), "--alarms", str(db)]
+    assert watch_main([*argv, "--threshold", "fixed", "--statistic", "q"]) == 0
+    with sqlite3.connect(db) as con:
+        assert con.execute("PRAGMA user_version").fetchone()[0] == (
+            alarmfile.SCHEMA_VERSION
+        )
+        rows = con.execute(
+            "SELECT start, kind, asset FROM events ORDER BY id"
+        ).fetchall()
+    assert rows[0] == (3, "fault", None) and len(rows) > 1
+    assert _state(db)["rows"] == 400
+    # a file from a newer faultwatch is refused, in one line
+    with sqlite3.connect(db) as con:
+        con.execute(f"PRAGMA user_version = {alarmfile.SCHEMA_VERSION + 1}")
+    assert watch_main([*argv, "--reset"]) == 1
+
+
+def test_the_watcher_is_built_from_keywords(tmp_path, model_file):
+    from faultwatch.watch import Watcher
+
+    model_path, _ = model_file
+    data = tmp_path / "data.csv"
+    _data(500, seed=3, faults=[(300, 380, 2)]).to_csv(data, index=False)
+    assert (
+        watch_main(
+            [
+                str(model_path),
+                "--input",
+                str(data),
+                "--alarms",
+                str(tmp_path / "a.sqlite"),
+            ]
+        )
+        == 0
+    )
+    logs: list[str] = []
+    watcher = Watcher(model_path, str(data), tmp_path / "b.sqlite", log=logs.append)
+    assert watcher.run() == 0
+    assert _events(tmp_path / "b.sqlite") == _events(tmp_path / "a.sqlite")
+    assert _events(tmp_path / "b.sqlite")
+    assert any("end of input after 500 scored row(s)" in line for line in logs)

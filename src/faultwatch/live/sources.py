@@ -5,8 +5,10 @@ mqtt://HOST:PORT/TOPIC`` reads from a live server instead of a file. A source
 runs its client in a background thread (asyncua's event loop, paho-mqtt's
 network loop) and hands the :class:`faultwatch.watch.Watcher` the records as
 lines of CSV text, a header line first (``time`` and the variables), exactly as
-a growing file would give them: every check, checkpoint and event of ``watch``
-is the same for every input.
+a growing file would give them (the interface of
+:class:`faultwatch.lines.LineSource`): every check, checkpoint and event of
+``watch`` is the same for every input. ``faultwatch watch`` opens a source with
+:func:`open_source` and hands it to the watcher (its ``open_live``).
 
 - **OPC UA** (:class:`OpcUaSource`): one subscription with one monitored item
   per variable (sampling interval 0, a queue, trigger on status, value *or*

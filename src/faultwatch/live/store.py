@@ -1,17 +1,21 @@
 """What the dashboard reads from (and the one thing it writes to) the alarms file.
 
-``faultwatch watch`` writes an SQLite file (:mod:`faultwatch.watch`): ``events``
-(fault and data-quality events; the ``kind`` column where present),
+``faultwatch watch`` and ``fleet watch`` write an SQLite file, described by
+:mod:`faultwatch.alarmfile`: ``events``
+(fault and data-quality events, with their ``kind`` and ``asset``),
 ``samples`` (the statistics, limits, alarm and variable means, one row per few
 stream rows), ``watch_state`` (the checkpoint, with the open event) and
 ``watch_info`` (the model card). :class:`AlarmStore` reads them through
 short-lived read-only connections, and writes only the ``acknowledgements``
-table (``event_id``, ``who``, ``comment``, ``at``), which it creates.
+table (``event_id``, ``who``, ``comment``, ``at``), which it creates
+(:func:`faultwatch.alarmfile.acknowledge`). A file of an older layout that no
+current watcher has opened is read as it is (an ``events`` row without
+``kind`` is a fault: :func:`faultwatch.alarmfile.event_columns`).
 
 Every function returns plain JSON-able values; nothing here renders HTML.
 
-May import: the standard library and :mod:`faultwatch.exceptions`; never
-:mod:`faultwatch.cli`.
+May import: the standard library, :mod:`faultwatch.exceptions` and
+:mod:`faultwatch.alarmfile`.
 """
 
 from __future__ import annotations
@@ -22,19 +26,10 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from .. import alarmfile
 from ..exceptions import DataError
 
 __all__ = ["AlarmStore"]
-
-_ACK_SCHEMA = """
-CREATE TABLE IF NOT EXISTS acknowledgements (
-    id INTEGER PRIMARY KEY,
-    event_id INTEGER NOT NULL,
-    who TEXT NOT NULL,
-    comment TEXT NOT NULL,
-    at TEXT NOT NULL
-);
-"""
 
 #: Longest accepted acknowledgement fields (characters).
 MAX_WHO = 80
@@ -73,19 +68,10 @@ class AlarmStore:
 
     # -- connections ------------------------------------------------------------------
     def _read(self) -> sqlite3.Connection | None:
-        if not self.path.exists():
-            return None
-        con = sqlite3.connect(
-            f"file:{self.path}?mode=ro", uri=True, timeout=5, check_same_thread=False
-        )
-        con.row_factory = sqlite3.Row
-        return con
+        return alarmfile.connect_readonly(self.path)
 
     def _tables(self, con: sqlite3.Connection) -> set[str]:
-        return {
-            row[0]
-            for row in con.execute("SELECT name FROM sqlite_master WHERE type='table'")
-        }
+        return alarmfile.tables(con)
 
     def version(self) -> tuple[int, int, int, int]:
         """A cheap fingerprint that changes when ``watch`` commits or an ack lands.
@@ -162,15 +148,13 @@ class AlarmStore:
             con.close()
 
     def _counts(self, con: sqlite3.Connection) -> dict[str, int]:
-        kind = "kind" if "kind" in self._columns(con, "events") else "'fault'"
         return {
             str(k): int(n)
-            for k, n in con.execute(f"SELECT {kind}, COUNT(*) FROM events GROUP BY 1")
+            for k, n in con.execute(
+                f"SELECT kind, COUNT(*) FROM (SELECT {alarmfile.event_columns(con)} "
+                "FROM events) GROUP BY 1"
+            )
         }
-
-    @staticmethod
-    def _columns(con: sqlite3.Connection, table: str) -> set[str]:
-        return {row[1] for row in con.execute(f"PRAGMA table_info({table})")}
 
     def samples(
         self,
@@ -245,11 +229,9 @@ class AlarmStore:
             tables = self._tables(con)
             if "events" not in tables:
                 return []
-            kind = "kind" if "kind" in self._columns(con, "events") else "'fault'"
             rows = con.execute(
-                f'SELECT id, start, "end", start_time, end_time, statistic, peak, '
-                f"peak_row, n_rows, top_variables, {kind} AS kind, "
-                f"{_asset(con, self)} AS asset FROM events ORDER BY id DESC LIMIT ?",
+                f"SELECT {alarmfile.event_columns(con)} FROM events "
+                "ORDER BY id DESC LIMIT ?",
                 (max(1, min(int(limit), 10_000)),),
             ).fetchall()
             acks = self._acks(con, tables, [r["id"] for r in rows])
@@ -282,11 +264,8 @@ class AlarmStore:
             tables = self._tables(con)
             if "events" not in tables:
                 return None
-            kind = "kind" if "kind" in self._columns(con, "events") else "'fault'"
             row = con.execute(
-                f'SELECT id, start, "end", start_time, end_time, statistic, peak, '
-                f"peak_row, n_rows, top_variables, {kind} AS kind, "
-                f"{_asset(con, self)} AS asset FROM events WHERE id = ?",
+                f"SELECT {alarmfile.event_columns(con)} FROM events WHERE id = ?",
                 (int(event_id),),
             ).fetchone()
             if row is None:
@@ -365,37 +344,8 @@ class AlarmStore:
         if not self.path.exists():
             raise DataError(f"event {event_id} does not exist.")
         at = datetime.now(UTC).replace(tzinfo=None).isoformat(timespec="seconds")
-        con = sqlite3.connect(self.path, timeout=10, isolation_level=None)
-        try:
-            con.executescript(_ACK_SCHEMA)
-            con.execute("BEGIN IMMEDIATE")
-            try:
-                found = con.execute(
-                    "SELECT 1 FROM events WHERE id = ?", (int(event_id),)
-                ).fetchone()
-                if found is None:
-                    raise DataError(f"event {event_id} does not exist.")
-                con.execute(
-                    "INSERT INTO acknowledgements (event_id, who, comment, at) "
-                    "VALUES (?, ?, ?, ?)",
-                    (int(event_id), who, comment, at),
-                )
-                con.execute("COMMIT")
-            except BaseException:
-                con.execute("ROLLBACK")
-                raise
-        except sqlite3.OperationalError as exc:
-            raise DataError(
-                f"{self.path}: cannot store the acknowledgement ({exc})."
-            ) from None
-        finally:
-            con.close()
+        alarmfile.acknowledge(self.path, event_id, who, comment, at)
         return {"who": who, "comment": comment, "at": at}
-
-
-def _asset(con: sqlite3.Connection, store: AlarmStore) -> str:
-    """The events' asset column for fleets, where the file has one."""
-    return "asset" if "asset" in store._columns(con, "events") else "NULL"
 
 
 def _open_event(event: dict[str, Any] | None) -> dict[str, Any] | None:
