@@ -1,0 +1,129 @@
+"""The worst-source selection rule, the alarm count and the new-steady-state rule."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from faultwatch import DriftAwareMonitor
+from faultwatch.studies import candidates, select
+
+TARGETS = {
+    "a": {"f1": (">", 0.80), "far": ("<", 10.0)},
+    "a2": {"f1": (">", 0.80), "far": ("<", 10.0)},
+    "b": {"alarm_events": ("<=", 3.0)},
+}
+
+
+def test_worst_source_picks_the_candidate_that_meets_every_target():
+    great = {"f1": 0.99, "far": 1.0}
+    table = {
+        # far better on the pooled average, but one alarm too many on source b
+        "pooled-best": {"a": great, "a2": great, "b": {"alarm_events": 4}},
+        "thin": {
+            "a": {"f1": 0.805, "far": 9.9},
+            "a2": {"f1": 0.805, "far": 9.9},
+            "b": {"alarm_events": 3},
+        },
+        "meets-all": {
+            "a": {"f1": 0.81, "far": 9.5},
+            "a2": {"f1": 0.84, "far": 5.0},
+            "b": {"alarm_events": 2},
+        },
+    }
+    out = select.select_by_worst_source(table, TARGETS)
+    rows = out["candidates"]
+    assert not rows["pooled-best"]["meets_all"]
+    assert rows["pooled-best"]["worst_source"] == "b"
+    pooled_f1 = {n: np.mean([t["a"]["f1"], t["a2"]["f1"]]) for n, t in table.items()}
+    assert max(pooled_f1, key=pooled_f1.get) == "pooled-best"
+    assert rows["thin"]["meets_all"] and rows["meets-all"]["meets_all"]
+    # worst margins: thin min(0.00625, 0.01, 0) ; meets-all min(0.0125, 0.05, 1/3)
+    assert rows["thin"]["worst_margin"] == 0
+    assert rows["meets-all"]["worst_margin"] == pytest.approx(0.0125)
+    assert out["chosen"] == "meets-all"
+    assert out["best_worst"] == "meets-all"
+
+
+def test_no_eligible_candidate_chooses_nothing_but_names_the_best_worst():
+    table = {
+        "x": {
+            "a": {"f1": 0.70, "far": 5.0},
+            "a2": {"f1": 0.9, "far": 1.0},
+            "b": {"alarm_events": 1},
+        },
+        "y": {
+            "a": {"f1": 0.79, "far": 5.0},
+            "a2": {"f1": 0.9, "far": 1.0},
+            "b": {"alarm_events": 9},
+        },
+    }
+    out = select.select_by_worst_source(table, TARGETS)
+    assert out["chosen"] is None
+    assert out["best_worst"] == "x"  # -0.125 against y's -2
+
+
+def test_a_missing_metric_fails_its_target():
+    ok, margin = select.source_margin({"f1": math.nan, "far": 1.0}, TARGETS["a"])
+    assert not ok and margin == -math.inf
+
+
+def test_margins_and_strictness():
+    assert select.target_margin(0.9, ">", 0.8) == pytest.approx(0.125)
+    assert select.target_margin(3, "<=", 3) == 0
+    assert select.source_margin({"alarm_events": 3}, TARGETS["b"])[0]
+    assert not select.source_margin({"f1": 0.80, "far": 1}, TARGETS["a"])[0]
+
+
+def test_alarm_events_counts_rising_edges():
+    assert select.alarm_events(np.array([1, 1, 0, 1, 0, 0, 1])) == 3
+    assert select.alarm_events(np.array([0, 0])) == 0
+
+
+def test_targets_are_fixed_per_source():
+    assert set(select.TARGETS) == set(select.SOURCES)
+    assert select.TARGETS["skab-valve1"]["f1"] == (">", 0.80)
+    assert select.TARGETS["skab-anomaly-free"]["alarm_events"] == ("<=", 3.0)
+    assert select.TARGETS["injected-tep"]["far"] == ("<", 5.0)
+
+
+def _stream(rows: int = 1400, step_at: int = 700, seed: int = 0) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    noise = rng.standard_normal((rows, 2))
+    noise[step_at:, 0] += 6.0  # a new steady level on a stationary signal
+    return pd.DataFrame(noise, columns=["a", "b"])
+
+
+def test_new_steady_state_reanchors_after_a_settled_step_and_remembers():
+    frame = _stream()
+    bare = candidates.Candidate("drift", "drift").fit(frame.iloc[:400])
+    assert bare.alarm(frame)[1000:].mean() > 0.9  # the static detector latches
+    rule = candidates.NewSteadyState(DriftAwareMonitor(), window=60, recede=1.0)
+    rule.fit(frame.iloc[:400])
+    result = rule.evaluate(frame)
+    assert result.alarm[700:760].any()  # the step is alarmed first
+    assert result.alarm[1000:].mean() < 0.1  # then accepted as a new state
+    assert result.events and result.events[0]["kind"] == candidates.NEW_STATE_EVENT
+    assert result.events[0]["drifted"][0] == "a"
+    assert len(result.references) == len(result.events) + 1
+    assert not result.references[0].any()
+
+
+def test_new_steady_state_keeps_the_alarm_of_a_frozen_sensor():
+    frame = _stream(step_at=10_000)
+    frame.iloc[700:, 0] = frame.iloc[699, 0] + 5.0  # stuck far away
+    rule = candidates.NewSteadyState(DriftAwareMonitor(), window=60, recede=1.0)
+    result = rule.fit(frame.iloc[:400]).evaluate(frame)
+    assert not result.events
+    assert result.alarm[760:].mean() > 0.9
+
+
+def test_candidate_grid_starts_with_the_default():
+    grid = candidates.candidate_grid()
+    assert grid[0].name == "drift" and grid[0].method == "drift" and not grid[0].params
+    assert {"pca", "drift-guarded"} <= {c.name for c in grid}
+    assert any(c.new_state for c in grid)
+    assert len(candidates.candidate_grid(quick=True)) < len(grid)
