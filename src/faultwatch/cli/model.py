@@ -433,14 +433,8 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..alarms import alarm_events
-    from ..io import load_model, time_stamps, write_table
-    from ..quality import (
-        QualityReference,
-        check_quality,
-        gap_breaks,
-        quality_events,
-        score_rows,
-    )
+    from ..io import load_model, write_table
+    from ..scoring import model_reference, score_table
     from ._quality import print_summary, table_summary, write_monitor_report
 
     check_engine_options(args)
@@ -470,38 +464,26 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         alarm_rule=args.statistic,
     )
     used = [u for u in used if u not in _PLAIN_READING]
-    stamps = None if table.time is None else time_stamps(table.time)
-    reference = None
-    stored = (saved.reading or {}).get("quality")
-    if stored:
-        reference = QualityReference.from_dict(stored)
-        if args.max_gap is not None:
-            reference.max_gap = args.max_gap
+    reference = model_reference(saved, max_gap=args.max_gap)
     max_gap = args.max_gap if reference is None else reference.max_gap
     if max_gap is None and table.report is not None:
         max_gap = table.report.max_gap
-    breaks = gap_breaks(stamps, max_gap)
-    result = score_rows(detector, data, breaks=breaks)
-    out = result.to_frame().reset_index(drop=True)
-    events_dq: list[dict[str, Any]] = []
-    check: Any = None
-    if reference is not None and all(c in data.columns for c in reference.names):
-        status = None
-        if table.status is not None:
-            positions = [list(table.data.columns).index(c) for c in reference.names]
-            status = table.status[:, positions]
-        check = check_quality(
-            data[reference.names].to_numpy(dtype=np.float64),
-            reference,
-            status=status,
-            stamps=stamps,
-        )
-        for name, values in check.columns().items():
-            out[name] = values
-        events_dq = quality_events(check)
-    if table.time is not None:
-        out.insert(0, table.time_name, table.time.reset_index(drop=True))
-    write_table(out, args.output)
+    status = None
+    if table.status is not None:
+        columns = list(table.data.columns)
+        status = table.status[:, [columns.index(c) for c in data.columns]]
+    scored_table = score_table(
+        detector,
+        data,
+        time=table.time,
+        time_name=table.time_name,
+        status=status,
+        reference=reference,
+        max_gap=max_gap,
+    )
+    result, check, breaks = scored_table.result, scored_table.check, scored_table.breaks
+    events_dq = scored_table.quality_events()
+    write_table(scored_table.frame, args.output)
     if used or notes:
         print(
             "faultwatch monitor: "

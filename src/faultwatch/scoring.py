@@ -1,0 +1,252 @@
+"""Score a table with a fitted model: the one pipeline behind every scoring command.
+
+This module holds
+
+- :func:`score_table`: score the rows of a table (which may hold missing values
+  and gaps in time) with a fitted detector, as ``faultwatch monitor`` writes
+  them: every row scored or given an empty alarm and a status (``n_missing``,
+  ``status``), the detector restarted after each gap in time longer than
+  ``max_gap``, and, with a :class:`~faultwatch.quality.QualityReference`, the
+  data-quality columns (``dq_frozen``, ``dq_range``, ``dq_status``, ``dq_gap``,
+  ``quality``). A :class:`ScoringState` carries everything a row depends on
+  from the rows before it, so consecutive chunks (Dask partitions, a fleet's
+  files, a watcher's lines) give the numbers of one call on the whole table.
+- :class:`ScoredTable`: what :func:`score_table` returns (the per-row frame,
+  the detector's :class:`~faultwatch._base.Result`, the data-quality check,
+  the gap restarts, the state for the next chunk).
+- :func:`model_reference`: the data-quality reference a saved model stores.
+- :func:`default_max_gap`: the gap limit ``monitor`` takes when neither the
+  command line nor the model gives one (5 x the median sampling step).
+
+``faultwatch monitor``, ``faultwatch fleet monitor`` and ``faultwatch monitor
+--engine dask`` (each partition) score through :func:`score_table`.
+
+May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.io`, :mod:`faultwatch.quality`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ._base import Detector, Result
+from .io import time_stamps
+from .quality import (
+    QualityCheck,
+    QualityReference,
+    QualityState,
+    check_quality,
+    gap_breaks,
+    quality_events,
+    score_rows,
+)
+
+__all__ = [
+    "ScoredTable",
+    "ScoringState",
+    "default_max_gap",
+    "model_reference",
+    "score_table",
+]
+
+
+@dataclass
+class ScoringState:
+    """What :func:`score_table` carries from one chunk of a table to the next.
+
+    Attributes
+    ----------
+    detector : optional
+        The detector's state after the last scored row (``Result.state``).
+    quality : QualityState or None
+        The data-quality check's state (runs of identical values, last time).
+    last_time : float or None
+        The last finite time stamp seen (a gap may fall before a chunk's first
+        row).
+    rows : int
+        Rows scored before (the absolute row number of the next chunk's first
+        row, for events).
+    """
+
+    detector: Any = None
+    quality: QualityState | None = None
+    last_time: float | None = None
+    rows: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class ScoredTable:
+    """A scored table (:func:`score_table`).
+
+    Attributes
+    ----------
+    frame : DataFrame
+        One row per input row, the columns ``faultwatch monitor`` writes: the
+        time column (if given), each statistic and its limit, ``alarm_<name>``,
+        ``alarm``, the detector's further columns, ``n_missing``, ``status``,
+        then (with a reference) ``dq_frozen``, ``dq_range``, ``dq_status``,
+        ``dq_gap``, ``quality``.
+    result : Result
+        The detector's result of every row (:func:`faultwatch.quality.score_rows`).
+    check : QualityCheck or None
+        The data-quality flags (None without a reference).
+    breaks : list of int
+        Rows (in this chunk) at which the detector restarted after a gap.
+    state : ScoringState
+        To pass with the next chunk.
+    """
+
+    frame: pd.DataFrame
+    result: Result
+    check: QualityCheck | None
+    breaks: list[int]
+    state: ScoringState = field(default_factory=ScoringState)
+
+    def quality_events(self) -> list[dict[str, Any]]:
+        """The data-quality events (absolute rows; see
+        :func:`faultwatch.quality.quality_events`)."""
+        return [] if self.check is None else quality_events(self.check)
+
+
+def model_reference(
+    saved: Any, *, max_gap: float | None = None
+) -> QualityReference | None:
+    """The data-quality reference a saved model stores (``reading["quality"]``).
+
+    Parameters
+    ----------
+    saved : SavedModel
+    max_gap : float, optional
+        Replaces the reference's gap limit (``--max-gap``).
+
+    Returns
+    -------
+    QualityReference or None
+        None when the model stores none (e.g. a model fitted in Python).
+    """
+    stored = (getattr(saved, "reading", None) or {}).get("quality")
+    if not stored:
+        return None
+    reference = QualityReference.from_dict(stored)
+    if max_gap is not None:
+        reference.max_gap = max_gap
+    return reference
+
+
+def default_max_gap(stamps: np.ndarray | None) -> float | None:
+    """5 x the median positive step of ``stamps`` (NaN skipped), as
+    :func:`faultwatch.io.read_table` reports it; None without two steps."""
+    if stamps is None:
+        return None
+    stamps = np.asarray(stamps, dtype=np.float64)
+    finite = np.flatnonzero(np.isfinite(stamps))
+    if finite.size < 2:
+        return None
+    diffs = np.diff(stamps[finite])
+    positive = diffs[diffs > 0]
+    if not positive.size:
+        return None
+    return 5.0 * float(np.median(positive))
+
+
+def _chunk_breaks(
+    stamps: np.ndarray | None, max_gap: float | None, last_time: float | None
+) -> list[int]:
+    """Rows after a gap, the step before the first row (from ``last_time``)
+    included: row 0 is a break when the chunk starts after a gap."""
+    if stamps is None or last_time is None:
+        return gap_breaks(stamps, max_gap)
+    carried = np.concatenate([[last_time], np.asarray(stamps, dtype=np.float64)])
+    return [b - 1 for b in gap_breaks(carried, max_gap)]
+
+
+def score_table(
+    model: Detector,
+    data: pd.DataFrame,
+    *,
+    time: pd.Series | None = None,
+    time_name: str | None = None,
+    status: np.ndarray | None = None,
+    reference: QualityReference | None = None,
+    max_gap: float | None = None,
+    state: ScoringState | None = None,
+) -> ScoredTable:
+    """Score a table with a fitted detector, as ``faultwatch monitor`` does.
+
+    Parameters
+    ----------
+    model : Detector
+        Fitted, with its scoring-time parameters set (``with_params``).
+    data : DataFrame of shape (n, m)
+        The model's variables (column names as fitted); NaN marks a missing
+        value. A detector with ``supports_missing`` scores a row with the
+        variables present; any other detector its complete rows, and the rest
+        get an empty alarm and a ``status``.
+    time : Series, optional
+        The time column, aligned with ``data`` (numbers or date-times); written
+        first in :attr:`ScoredTable.frame` as ``time_name``, and used for the
+        gap restarts and the ``dq_gap`` flag.
+    time_name : str, optional
+        Its column name (default ``time``).
+    status : ndarray of bool, shape (n, m), optional
+        Cells of ``data`` that held a status word (``Table.status`` of the same
+        columns): the ``dq_status`` flag.
+    reference : QualityReference, optional
+        Adds the data-quality columns when every one of its tags is in
+        ``data`` (:func:`model_reference`).
+    max_gap : float, optional
+        A step in time longer than this restarts the detector's state (a
+        dynamic model's lags and filters do not span the gap). None: no
+        restarts.
+    state : ScoringState, optional
+        From the previous chunk (:attr:`ScoredTable.state`): chunks scored one
+        after the other give the rows of one call on their concatenation.
+
+    Returns
+    -------
+    ScoredTable
+    """
+    state = ScoringState() if state is None else state
+    stamps = None if time is None else time_stamps(time)
+    breaks = _chunk_breaks(stamps, max_gap, state.last_time)
+    detector_state = None if 0 in breaks else state.detector
+    result = score_rows(model, data, state=detector_state, breaks=breaks)
+    out = result.to_frame().reset_index(drop=True)
+    check: QualityCheck | None = None
+    quality_state = state.quality
+    if reference is not None and all(c in data.columns for c in reference.names):
+        flags = None
+        if status is not None:
+            positions = [list(data.columns).index(c) for c in reference.names]
+            flags = np.asarray(status)[:, positions]
+        check = check_quality(
+            data[reference.names].to_numpy(dtype=np.float64),
+            reference,
+            status=flags,
+            stamps=stamps,
+            state=quality_state,
+            first_row=state.rows,
+        )
+        for name, values in check.columns().items():
+            out[name] = values
+        quality_state = check.state
+    if time is not None:
+        out.insert(0, time_name or "time", time.reset_index(drop=True))
+    last_time = state.last_time
+    if stamps is not None:
+        finite = np.flatnonzero(np.isfinite(stamps))
+        if finite.size:
+            last_time = float(stamps[finite[-1]])
+    carried = ScoringState(
+        detector=result.state,
+        quality=quality_state,
+        last_time=last_time,
+        rows=state.rows + len(data),
+    )
+    return ScoredTable(
+        frame=out, result=result, check=check, breaks=breaks, state=carried
+    )
