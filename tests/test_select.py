@@ -127,3 +127,9 @@ def test_candidate_grid_starts_with_the_default():
     assert {"pca", "drift-guarded"} <= {c.name for c in grid}
     assert any(c.new_state for c in grid)
     assert len(candidates.candidate_grid(quick=True)) < len(grid)
+
+
+def test_merged_alarm_events_joins_alarms_closer_than_the_gap():
+    alarm = np.array([0, 1, 1, 0, 0, 1, 0] + [0] * 100 + [1, 1])
+    assert select.merged_alarm_events(alarm, gap=60) == 2
+    assert select.merged_alarm_events(np.zeros(3)) == 0

@@ -55,6 +55,7 @@ from .candidates import Candidate, candidate_grid
 from .skab import TRAIN_ROWS, discover_skab, score_predictions
 
 __all__ = [
+    "MERGE_GAP_ROWS",
     "SEED",
     "SELECTION_RULE",
     "SOURCES",
@@ -65,6 +66,7 @@ __all__ = [
     "evaluate_skab_files",
     "main",
     "markdown_tables",
+    "merged_alarm_events",
     "run_selection",
     "select_by_worst_source",
     "source_margin",
@@ -88,6 +90,10 @@ SELECTION_RULE = (
     "a candidate must meet every target of every source; among those, the "
     "largest worst-source margin (relative distance to the bar) wins"
 )
+
+#: Information only (not a target): alarms closer than this are merged in
+#: ``alarm_events_merged``.
+MERGE_GAP_ROWS = 60
 
 #: Seed of the injected faults.
 SEED = 24
@@ -210,6 +216,15 @@ def alarm_events(alarm: np.ndarray) -> int:
     return int(a[0] + np.sum(np.diff(a) == 1))
 
 
+def merged_alarm_events(alarm: np.ndarray, gap: int = MERGE_GAP_ROWS) -> int:
+    """Alarms raised when alarms less than ``gap`` rows apart count as one."""
+    starts = np.flatnonzero(np.diff(np.asarray(alarm, dtype=np.int64), prepend=0) == 1)
+    ends = np.flatnonzero(np.diff(np.asarray(alarm, dtype=np.int64), append=0) == -1)
+    if starts.size == 0:
+        return 0
+    return int(1 + np.sum(starts[1:] - ends[:-1] > gap))
+
+
 def evaluate_skab_files(candidate: Candidate, files: Sequence[Any]) -> dict[str, Any]:
     """SKAB's leaderboard protocol on some files, pooled by the project's scorer.
 
@@ -250,7 +265,9 @@ def evaluate_long_normal(candidate: Candidate, frame: pd.DataFrame) -> dict[str,
     Returns
     -------
     dict
-        ``alarm_events``, ``alarmed_share_pct``, ``test_rows``, ``hours``,
+        ``alarm_events``, ``alarm_events_merged`` (information: alarms
+        less than :data:`MERGE_GAP_ROWS` apart merged), ``alarmed_share_pct``,
+        ``test_rows``, ``hours``,
         ``new_state_events`` and ``drifted`` (tags named by those events).
     """
     fitted = candidate.fit(frame.iloc[:TRAIN_ROWS])
@@ -262,6 +279,7 @@ def evaluate_long_normal(candidate: Candidate, frame: pd.DataFrame) -> dict[str,
             drifted[tag] = drifted.get(tag, 0) + 1
     return {
         "alarm_events": alarm_events(alarm),
+        "alarm_events_merged": merged_alarm_events(alarm),
         "alarmed_share_pct": 100.0 * float(alarm.mean()),
         "test_rows": int(alarm.size),
         "hours": float(pd.Timedelta(span).total_seconds() / 3600.0),
@@ -444,7 +462,12 @@ def run_selection(
 _COLUMNS: dict[str, tuple[str, ...]] = {
     "skab-valve1": ("f1", "far", "mar", "nab_standard", "false_cp", "new_state_events"),
     "skab-valve2": ("f1", "far", "mar", "nab_standard", "false_cp", "new_state_events"),
-    "skab-anomaly-free": ("alarm_events", "alarmed_share_pct", "new_state_events"),
+    "skab-anomaly-free": (
+        "alarm_events",
+        "alarm_events_merged",
+        "alarmed_share_pct",
+        "new_state_events",
+    ),
     "injected-skab": ("cases", "missed", "missed_share", "far", "mean_delay_rows"),
     "injected-tep": ("cases", "missed", "missed_share", "far", "mean_delay_rows"),
 }
