@@ -14,10 +14,11 @@ while the alarm is on, once
 1. the current alarm event has lasted at least ``window`` rows (and the last
    re-anchoring is at least ``window`` rows back),
 2. the last ``window`` rows are **stationary** -- on every tag, the means of the
-   two halves of the window differ by at most ``max_shift`` training standard
-   deviations, and the standard deviation of the first differences is within
-   ``[1 / noise_ratio, noise_ratio]`` times its training value (so a frozen
-   sensor, a noisy one or an oscillation is *not* a steady state), and
+   two halves of the window differ by at most ``max_shift`` times the largest
+   such difference seen in the training rows, and the standard deviation of
+   the first differences is within ``[1 / noise_ratio, noise_ratio]`` times
+   its training value (so a frozen sensor, a noisy one or an oscillation is
+   *not* a steady state), and
 3. the statistic has **receded** -- the mean over the last ``window // 2`` rows
    of the detector's exceedance ratio (the largest ``statistic / limit``) is at
    most ``recede`` times its peak in the event (``recede = 1`` only asks that
@@ -134,8 +135,11 @@ class NewSteadyState:
     recede : float, default 0.5
         The recent exceedance ratio must be at most this share of the event's
         peak.
-    max_shift : float, default 0.5
-        Largest difference of the two half-window means, in training sd.
+    max_shift : float, default 1.0
+        Largest difference of the two half-window means, as a multiple of the
+        largest such difference over the training rows (per tag,
+        ``shift_limit_``): the training record's own autocorrelation and drift
+        set what "stationary" means.
     noise_ratio : float, default 3.0
         Allowed factor between the window's and the training's standard
         deviation of first differences.
@@ -151,7 +155,7 @@ class NewSteadyState:
         *,
         window: int = 60,
         recede: float = 0.5,
-        max_shift: float = 0.5,
+        max_shift: float = 1.0,
         noise_ratio: float = 3.0,
         remember: bool = False,
     ) -> None:
@@ -185,15 +189,23 @@ class NewSteadyState:
         self.mean_ = values.mean(axis=0)
         self.scale_ = values.std(axis=0, ddof=1)
         self.diff_scale_ = np.diff(values, axis=0).std(axis=0, ddof=1)
+        if len(values) < 2 * self.window:
+            raise DataError(
+                f"the new-steady-state rule needs at least {2 * self.window} training "
+                f"rows (twice its window); got {len(values)}."
+            )
+        self.shift_limit_ = self.max_shift * np.nanmax(self._half_shift(values), axis=0)
         return self
+
+    def _half_shift(self, values: np.ndarray) -> np.ndarray:
+        """Per row and tag: ``|mean(last half) - mean(first half)|`` of the window."""
+        half = self.window // 2
+        recent = pd.DataFrame(values).rolling(half).mean()
+        return (recent - recent.shift(self.window - half)).abs().to_numpy()
 
     def _stationary(self, values: np.ndarray) -> np.ndarray:
         """Per row: are the ``window`` rows ending here stationary on every tag?"""
-        half = self.window // 2
-        z = pd.DataFrame(values / np.where(self.scale_ > 0, self.scale_, 1.0))
-        recent = z.rolling(half).mean()
-        earlier = recent.shift(self.window - half)
-        shift_ok = ((recent - earlier).abs() <= self.max_shift).to_numpy()
+        shift_ok = self._half_shift(values) <= self.shift_limit_
         diffs = pd.DataFrame(np.diff(values, axis=0, prepend=values[:1]))
         diff_sd = diffs.rolling(self.window - 1).std().to_numpy()
         checked = self.diff_scale_ > 0
