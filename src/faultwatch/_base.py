@@ -6,15 +6,36 @@ This module holds
   from the ``__init__`` signature;
 - :class:`Detector`: the abstract base of every detector (``fit``, a pure
   ``evaluate(X, *, state=None) -> Result``, ``to_dict`` / ``from_dict``,
-  ``blame``, ``fingerprint``);
+  ``blame``, ``fingerprint``) and its optional capabilities, each a class
+  attribute that says whether a detector has it and the methods that use it;
+- the partitioned-fit hook: a detector whose ``partitioned_fit`` is
+
+  - ``"moments"`` is fitted from the merged moments of its runs:
+    ``moments_plan()`` names the :class:`~faultwatch.moments.RunMoments` it
+    needs (``(kind, past, future)``), which a pipeline accumulates where each
+    run lives and merges, and ``fit_run_moments(moments)`` fits it (PCA,
+    dynamic PCA, CVA);
+  - ``"folds"`` has cross-validated limits and is fitted in passes over runs
+    that live apart: ``fold_plan()`` checks its parameters before any work and
+    ``fit_folds(runs)`` runs the passes against a
+    :class:`~faultwatch.moments.RunSource` (the per-run fold moments, each
+    fold's model from their merge, the held-out statistics where each run is
+    read; calibrated CVA, drift-aware);
+  - ``""`` (the default) needs its data in one place.
+
+  Either way the model equals ``fit`` on the list of runs, to rounding
+  (:func:`faultwatch.testing.check_detector` checks it), and the pipelines
+  (:mod:`faultwatch.dask`) hold no knowledge of any detector;
 - :class:`Result`: the one result type of every detector;
 - the registry (:func:`register_detector`, :func:`detector_class`,
   :func:`detector_methods`), which maps a saved model's ``kind`` and a CLI
   ``--method`` name to its class. Nothing else in faultwatch dispatches on
   detector types.
 
-It may import NumPy, pandas and :mod:`faultwatch.exceptions` only; the detector
-modules import it, never the reverse (the registry imports them lazily).
+The detector modules import this one, never the reverse (the registry imports
+them by name on first use).
+
+May import: NumPy, pandas, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations
@@ -334,6 +355,12 @@ class Detector(ParamsMixin, ABC):
         that row alone (no state carried from row to row: PCA). Pipelines may
         then score any subset of rows (e.g. the rows with a missing value)
         apart from the stream without disturbing its state.
+    partitioned_fit : {"", "moments", "folds"}
+        How the detector is fitted on runs that live apart (partitions of a
+        cluster): from merged moments (:meth:`moments_plan`,
+        :meth:`fit_run_moments`), by cross-validation folds (:meth:`fold_plan`,
+        :meth:`fit_folds`), or not at all (``""``: its fit needs the data in one
+        place).
     """
 
     method: ClassVar[str] = ""
@@ -343,6 +370,7 @@ class Detector(ParamsMixin, ABC):
     blame_methods: ClassVar[tuple[str, ...]] = ()
     supports_missing: ClassVar[bool] = False
     rows_independent: ClassVar[bool] = False
+    partitioned_fit: ClassVar[str] = ""
 
     @abstractmethod
     def fit(self, X: object, y: object = None) -> Detector:
@@ -451,6 +479,61 @@ class Detector(ParamsMixin, ABC):
             raise NotImplementedError(f"{self.kind} gives no per-variable blame.")
         return result.blame
 
+    @property
+    def n_training_rows_(self) -> int | None:
+        """The training rows the model was fitted on (dynamic PCA: its lag
+        vectors); None if the detector does not record them."""
+        self.check_fitted()
+        rows = getattr(self, "n_samples_", None)
+        return None if rows is None else int(rows)
+
+    # -- the partitioned-fit hook (see the module docstring) ------------------------
+    def _not_partitioned(self, how: str) -> DataError:
+        capable = sorted(
+            cls.method for cls in detector_methods().values() if cls.partitioned_fit
+        )
+        return DataError(
+            f"--method {self.method} cannot be fitted from {how} (its fit needs the "
+            f"data in one place); choose one of {capable}, or fit one model per "
+            "asset with 'faultwatch fleet fit'."
+        )
+
+    def moments_plan(self) -> tuple[str, int, int]:
+        """The moments this unfitted detector is fitted from (``partitioned_fit
+        == "moments"``): ``(kind, past, future)`` of a
+        :class:`~faultwatch.moments.RunMoments`.
+
+        Raises
+        ------
+        DataError
+            If the detector is not fitted from moments, or its parameters need
+            the data (e.g. lags chosen from the data).
+        """
+        raise self._not_partitioned("merged moments")
+
+    def fit_run_moments(self, moments: Any) -> Detector:
+        """Fit from the merged :class:`~faultwatch.moments.RunMoments` of the
+        training runs (of the kind :meth:`moments_plan` names); equals
+        :meth:`fit` on the runs, to rounding. Returns self."""
+        raise self._not_partitioned("merged moments")
+
+    def fold_plan(self) -> dict[str, Any]:
+        """Check the parameters of a fit by folds (``partitioned_fit ==
+        "folds"``) before any work; returns them checked.
+
+        Raises
+        ------
+        DataError
+            If the detector is not fitted by folds, or a parameter is bad.
+        """
+        raise self._not_partitioned("partitioned data")
+
+    def fit_folds(self, runs: Any) -> Detector:
+        """Fit by cross-validation folds over runs that live apart
+        (a :class:`~faultwatch.moments.RunSource`); equals :meth:`fit` on the
+        runs, to rounding. Returns self."""
+        raise self._not_partitioned("partitioned data")
+
     def row_scorer(self) -> Callable[[np.ndarray, Any], tuple[Result, Any]] | None:
         """An optional fast path for one row at a time (see OnlineMonitor).
 
@@ -552,6 +635,31 @@ def detector_for_method(method: str) -> type[Detector]:
     if method not in methods:
         raise DataError(f"unknown method {method!r}; expected one of {list(methods)}.")
     return methods[method]
+
+
+def check_moments_plan(detector: Detector, moments: Any) -> None:
+    """Refuse moments that do not fit ``detector`` (for ``fit_run_moments``).
+
+    Parameters
+    ----------
+    detector : Detector
+        Unfitted, fitted from moments.
+    moments : faultwatch.moments.RunMoments
+
+    Raises
+    ------
+    DataError
+        Moments of another ``(kind, past, future)`` than
+        ``detector.moments_plan()``, or of no rows.
+    """
+    plan = detector.moments_plan()
+    if plan != (moments.kind, moments.past, moments.future):
+        raise DataError(
+            f"The moments ({moments.kind}, {moments.past}, {moments.future}) do not "
+            f"fit this detector, which needs {plan}."
+        )
+    if moments.rows.n == 0:
+        raise DataError("No training rows: every partition was empty.")
 
 
 def check_columns(

@@ -25,6 +25,16 @@ deviation):
 Only the past enters ``x_t`` and ``r_t``, so every statistic at ``t`` uses samples
 ``<= t``: the monitor is causal and streams chunk by chunk with a
 :class:`faultwatch.dynamic.LagState`.
+
+Both are fitted on runs that live apart (the partitioned-fit hook of
+:class:`~faultwatch._base.Detector`): :class:`CVAMonitor` from the merged
+moments of its past/future vectors, :class:`CalibratedCVAMonitor` by folds (the
+moments of every fold's training data per run, each fold's model from their
+merge, the held-out statistics scored where each run is read).
+
+May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch._validation`,
+:mod:`faultwatch.alarms`, :mod:`faultwatch.dynamic`, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.moments`, :mod:`faultwatch.stats`.
 """
 
 from __future__ import annotations
@@ -36,20 +46,35 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ._base import Detector, Result, as_runs, check_columns, register_detector
+from ._base import (
+    Detector,
+    Result,
+    as_runs,
+    check_columns,
+    check_moments_plan,
+    register_detector,
+)
 from ._validation import as_named_array, check_int, check_is_fitted
 from .alarms import combine_alarms
 from .dynamic import LagExpander, LaggedState, LagState, select_lags_ku
 from .exceptions import DataError
+from .moments import (
+    RunMoments,
+    RunSource,
+    WindowPieces,
+    feed_run,
+    hankel_stacks,
+    merge_run_moments,
+    row_ranges,
+    tree_reduce,
+)
 from .stats import spe_limit, t2_limit
 
 __all__ = [
     "CVA_ALARM_RULES",
     "CVAMonitor",
-    "CVAResult",
     "CVAState",
     "CalibratedCVAMonitor",
-    "CalibratedCVAResult",
     "CalibratedCVAState",
 ]
 
@@ -64,10 +89,6 @@ _CVA_RULES = {
 }
 CVA_ALARM_RULES = tuple(_CVA_RULES)
 
-#: Earlier names of :class:`faultwatch.Result` for CVA results (kept one release).
-CVAResult = Result
-CalibratedCVAResult = Result
-
 #: Eigenvalues of Σpp or Σff below this share of the largest are floored there
 #: before the inverse square root (a rank-deficient covariance stays finite).
 _EIGEN_FLOOR = 1e-12
@@ -78,15 +99,6 @@ def _inverse_sqrt(covariance: np.ndarray) -> np.ndarray:
     floor = _EIGEN_FLOOR * max(float(eigenvalues.max()), 1e-300)
     eigenvalues = np.maximum(eigenvalues, floor)
     return (vectors / np.sqrt(eigenvalues)) @ vectors.T
-
-
-def _hankel(Z: np.ndarray, past: int, future: int) -> tuple[np.ndarray, np.ndarray]:
-    """Past and future stacks (time-major) for every row with full past and future."""
-    n = Z.shape[0]
-    rows = np.arange(past, n - future + 1)
-    P = np.hstack([Z[rows - j] for j in range(1, past + 1)])
-    F = np.hstack([Z[rows + j] for j in range(future)])
-    return P, F
 
 
 def _as_array(
@@ -225,7 +237,7 @@ class CVAMonitor(Detector):
     confidence : float, default 0.99
         Confidence of the fixed limits.
     alarm_rule : {"t2s", "t2r", "q", "t2r-or-q", "any"}, default "any"
-        Which statistic raises :attr:`CVAResult.alarm`.
+        Which statistic raises :attr:`Result.alarm`.
 
     Attributes
     ----------
@@ -363,7 +375,9 @@ class CVAMonitor(Detector):
             raise DataError(f"future_lags must be at least 1; got {future}.")
         scaled = [(s - mean) / scale for s in segments]
         pairs = [
-            _hankel(z, past, future) for z in scaled if z.shape[0] >= past + future
+            hankel_stacks(z, past, future)
+            for z in scaled
+            if z.shape[0] >= past + future
         ]
         n_pairs = sum(p.shape[0] for p, _ in pairs)
         dim = past * m
@@ -400,6 +414,108 @@ class CVAMonitor(Detector):
         self.residual_matrix_ = L
         self.output_matrix_ = C
         self.n_samples_ = int(joined.shape[0])
+        self.n_pairs_ = int(n_pairs)
+        self.n_features_in_ = m
+        self.feature_names_in_ = list(names)
+        self.t2_states_limit_ = t2_limit(k, n_pairs, self.confidence)
+        self.t2_residual_limit_ = t2_limit(dim - k, n_pairs, self.confidence)
+        self.q_limit_ = spe_limit(error_eigenvalues[::-1], self.confidence)
+        return self
+
+    # -- the partitioned-fit hook (Detector.partitioned_fit) -------------------------
+    partitioned_fit = "moments"
+
+    def moments_plan(self) -> tuple[str, int, int]:
+        """The moments of the past/future vectors: ``("pairs", lags, future)``.
+
+        Raises
+        ------
+        DataError
+            ``lags="ku"`` (chosen from the data in one place) or bad horizons.
+        """
+        lags = self.lags
+        if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
+            raise DataError(
+                f"lags={lags!r} chooses the lags from the data in one place; give an "
+                "explicit number to fit from moments (e.g. --param lags=2)."
+            )
+        lags = int(lags)
+        if lags < 1:
+            raise DataError(f"lags must be at least 1 for CVA; got {lags}.")
+        future = lags if self.future_lags is None else int(self.future_lags)
+        if future < 1:
+            raise DataError(f"future_lags must be at least 1; got {future}.")
+        return "pairs", lags, future
+
+    def fit_run_moments(self, moments: RunMoments) -> CVAMonitor:
+        """Fit from merged :class:`~faultwatch.moments.RunMoments` of kind
+        ``"pairs"``: the covariances of the autoscaled past/future vectors, the
+        output matrix ``C`` by the normal equations (equal to the least squares
+        of :meth:`fit`, since the states are white); equals :meth:`fit` on the
+        runs to rounding. Returns self."""
+        check_moments_plan(self, moments)
+        if self.alarm_rule not in _CVA_RULES:
+            raise DataError(
+                f"Unknown alarm rule {self.alarm_rule!r}; expected one of "
+                f"{CVA_ALARM_RULES}."
+            )
+        names = list(moments.names)
+        rows, windows = moments.rows, moments.windows
+        past, future = moments.past, moments.future
+        m = rows.mean.size
+        mean = rows.mean
+        scale = (
+            np.sqrt(np.maximum(np.diag(rows.scatter), 0.0) / (rows.n - 1))
+            if rows.n > 1
+            else np.zeros(m)
+        )
+        constant = scale <= 1e-12 * np.maximum(1.0, np.abs(mean))
+        if constant.any():
+            bad = [names[i] for i in np.flatnonzero(constant)]
+            raise DataError(
+                f"Variable(s) {bad} are constant in the training data, so they cannot "
+                "be autoscaled. Remove them."
+            )
+        n_pairs = windows.n
+        dim = past * m
+        if n_pairs <= dim + 1:
+            raise DataError(
+                f"CVA with {past} past lag(s) of {m} variables needs more than "
+                f"{dim + 1} past/future pairs; the data give {n_pairs}. Use more "
+                "data or fewer lags."
+            )
+        # Σ over pairs of (w - μ)(w - μ)ᵀ about the rows' mean, then autoscaled
+        tiled_mean = np.tile(mean, past + future)
+        tiled_scale = np.tile(scale, past + future)
+        offset = windows.mean - tiled_mean
+        products = windows.scatter + np.outer(offset, offset) * n_pairs
+        covariance = products / np.outer(tiled_scale, tiled_scale) / (n_pairs - 1)
+        s_pp = covariance[:dim, :dim]
+        s_ff = covariance[dim:, dim:]
+        s_fp = covariance[dim:, :dim]
+        w_p = _inverse_sqrt(s_pp)
+        w_f = _inverse_sqrt(s_ff)
+        _, correlations, vt = np.linalg.svd(w_f @ s_fp @ w_p)
+        v = vt.T
+        k = self._choose_states(correlations, dim)
+        J = v[:, :k].T @ w_p
+        L = v[:, k:].T @ w_p
+        gram = J @ s_pp @ J.T  # covariance of the states
+        cross = J @ s_fp[:m].T  # states x current sample
+        C = np.linalg.solve(gram, cross)
+        errors = s_ff[:m, :m] - cross.T @ C
+        error_eigenvalues = np.linalg.eigvalsh((errors + errors.T) / 2)
+        self.mean_ = mean
+        self.scale_ = scale
+        self.lag_selection_ = None
+        self.lags_ = past
+        self.future_lags_ = future
+        self.n_states_ = k
+        self.canonical_correlations_ = correlations
+        self.state_matrix_ = J
+        self.residual_matrix_ = L
+        self.output_matrix_ = C
+        self.n_samples_ = int(rows.n)
         self.n_pairs_ = int(n_pairs)
         self.n_features_in_ = m
         self.feature_names_in_ = list(names)
@@ -621,6 +737,117 @@ class CVAMonitor(Detector):
 # ----------------------------------------------------------------------------
 # The calibrated, smoothed detector
 # ----------------------------------------------------------------------------
+# ---------------------------------------------------------------------------
+# the passes of CalibratedCVAMonitor.fit_folds (tasks run where a run is read)
+# ---------------------------------------------------------------------------
+
+
+def _run_fold_moments(
+    batches: Iterator[np.ndarray],
+    names: tuple[str, ...],
+    n: int,
+    past: int,
+    folds: int,
+    gap: int,
+) -> tuple[RunMoments, list[RunMoments]]:
+    """One run's share of the cross-validation, in one pass over the run.
+
+    Fold ``f`` holds out block ``f`` of every run (:func:`_run_blocks`) and is
+    fitted on the rest of every run, leaving out ``gap`` rows on each side of
+    the block and no past/future pair across the cut. The windows are
+    accumulated in pieces between the cuts, so every fold's moments are merges
+    (no subtraction).
+
+    Returns
+    -------
+    total : RunMoments
+        Kind ``"pairs"``, of the whole run.
+    training : list of RunMoments
+        Per fold, the run's training part (the whole run when it is too short to
+        have a block ``f``).
+    """
+    future = past
+    width = past + future
+    names = tuple(str(v) for v in names)
+    blocks = _run_blocks(n, folds)
+    row_cuts: set[int] = set()
+    window_cuts: set[int] = set()
+    for block in blocks:
+        if block is None:
+            continue
+        a, b = max(0, block[0] - gap), min(n, block[1] + gap)
+        row_cuts |= {a, b}
+        window_cuts |= {a - width + 1, b}
+    rows = WindowPieces(1, row_cuts)
+    windows = WindowPieces(
+        width, window_cuts, lambda z: np.hstack(hankel_stacks(z, past, future))
+    )
+    feed_run(batches, n, [rows, windows])
+
+    def run(row_ranges: list[tuple[int, int]], window_ranges: list) -> RunMoments:
+        part = rows.select(row_ranges)
+        return RunMoments(
+            "pairs",
+            past,
+            future,
+            part,
+            windows.select(window_ranges),
+            1 if part.n else 0,
+            names,
+        )
+
+    total = run([(0, n)], [(0, n)])
+    training = []
+    for block in blocks:
+        if block is None:
+            training.append(total)
+            continue
+        a, b = max(0, block[0] - gap), min(n, block[1] + gap)
+        training.append(run([(0, a), (b, n)], [(0, a - width + 1), (b, n)]))
+    return total, training
+
+
+def _merge_fold_moments(a: tuple, b: tuple) -> tuple[RunMoments, list[RunMoments]]:
+    return merge_run_moments(a[0], b[0]), [
+        merge_run_moments(x, y) for x, y in zip(a[1], b[1], strict=True)
+    ]
+
+
+def _fit_fold_models(
+    root: tuple, detector: CalibratedCVAMonitor, past: int
+) -> tuple[CVAMonitor, list[CVAMonitor]]:
+    """The full CVA model and each fold's (same lags and states)."""
+    total, training = root
+    cva = CVAMonitor(
+        lags=past, n_states=detector.n_states, alarm_rule="t2r-or-q"
+    ).fit_run_moments(total)
+    k = cva.n_states_
+    models = [CVAMonitor(lags=past, n_states=k).fit_run_moments(t) for t in training]
+    return cva, models
+
+
+def _run_held_out(
+    batches: Iterator[np.ndarray],
+    n: int,
+    models: list[CVAMonitor],
+    past: int,
+    window: int,
+    folds: int,
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """The smoothed held-out statistics of each of this run's blocks."""
+    blocks = [
+        (f, _held_out_history(b[0], past, window), b[0], b[1])
+        for f, b in enumerate(_run_blocks(n, folds))
+        if b is not None
+    ]
+    ranges = [(h, stop) for _, h, _, stop in blocks]
+    out = {}
+    reader = row_ranges(batches, ranges)
+    for (f, history, start, _), rows in zip(blocks, reader, strict=True):
+        out[f] = _held_out_smoothed(models[f], rows, start - history, window)
+    return out
+
+
 def _moving_average(values: np.ndarray, window: int) -> np.ndarray:
     """Mean of each full window of ``values`` (length ``len - window + 1``).
 
@@ -797,6 +1024,81 @@ class CalibratedCVAMonitor(Detector):
                 held_r.append(r)
                 held_q.append(qs)
         return self._calibrate(cva, np.concatenate(held_r), np.concatenate(held_q))
+
+    # -- the partitioned-fit hook (Detector.partitioned_fit) -------------------------
+    partitioned_fit = "folds"
+
+    def fold_plan(self) -> dict[str, Any]:
+        """The checked parameters of a fit by folds: ``past``, ``window``,
+        ``folds`` and ``gap``.
+
+        Raises
+        ------
+        DataError
+            ``lags="ku"`` (chosen from the data in one place) or a bad parameter.
+        """
+        lags = self.lags
+        if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
+            raise DataError(
+                f"lags={lags!r} chooses the lags from the data in one place; give an "
+                "explicit number to fit from partitions (e.g. --param lags=3)."
+            )
+        if lags < 1:
+            raise DataError(f"lags must be at least 1 for CVA; got {lags}.")
+        window, folds, _ = self._check_params()
+        past = int(lags)
+        return {
+            "past": past,
+            "window": window,
+            "folds": folds,
+            "gap": 2 * past + window,
+        }
+
+    def fit_folds(self, runs: RunSource) -> CalibratedCVAMonitor:
+        """Fit by folds over runs that live apart, in three passes: the row
+        counts (which fix the blocks); per run the moments of the run and of
+        its part of every fold's training data, from whose merge the full
+        model and each fold's are fitted; per run the smoothed held-out
+        statistics of its blocks. Equals :meth:`fit` on the runs to rounding.
+
+        Parameters
+        ----------
+        runs : faultwatch.moments.RunSource
+
+        Returns
+        -------
+        self
+        """
+        plan = self.fold_plan()
+        past, window, folds, gap = (
+            plan["past"],
+            plan["window"],
+            plan["folds"],
+            plan["gap"],
+        )
+        counts, names = runs.sizes()
+        leaves = runs.map(
+            _run_fold_moments, [(names, n, past, folds, gap) for n in counts]
+        )
+        root = tree_reduce(leaves, lambda a, b: runs.call(_merge_fold_moments, a, b))
+        ((cva, models),) = runs.compute(runs.call(_fit_fold_models, root, self, past))
+        shared = runs.share(models)
+        outs = runs.compute(
+            *runs.map(_run_held_out, [(n, shared, past, window, folds) for n in counts])
+        )
+        r_all, q_all = [], []
+        for fold in range(folds):
+            for out in outs:
+                if fold in out:
+                    r_all.append(out[fold][0])
+                    q_all.append(out[fold][1])
+        return self._calibrate(cva, np.concatenate(r_all), np.concatenate(q_all))
+
+    @property
+    def n_training_rows_(self) -> int:
+        """The rows its CVA model was fitted on."""
+        self.check_fitted()
+        return int(self.cva_.n_samples_)
 
     def _calibrate(
         self, cva: CVAMonitor, r_all: np.ndarray, q_all: np.ndarray

@@ -39,12 +39,12 @@ from .cva import (
     CVAMonitor,
     CVAState,
     _block_folds,
-    _hankel,
     _inverse_sqrt,
     _runs_as_arrays,
 )
 from .dynamic import LagExpander, LagState
 from .exceptions import DataError
+from .moments import hankel_stacks
 
 __all__ = ["CVAMEWMAMonitor", "CVAMEWMAState", "mewma_chart", "moving_average"]
 
@@ -163,7 +163,7 @@ def _error_whitener(cva: CVAMonitor, segments: list[np.ndarray]) -> np.ndarray:
         z = (segment - cva.mean_) / cva.scale_
         if z.shape[0] < past + future:
             continue
-        P, F = _hankel(z, past, future)
+        P, F = hankel_stacks(z, past, future)
         errors.append(F[:, :m] - (P @ cva.state_matrix_.T) @ cva.output_matrix_)
     E = np.vstack(errors)
     return _inverse_sqrt(E.T @ E / (E.shape[0] - 1))

@@ -7,15 +7,16 @@ scheduler address), and on Dask's local schedulers:
 - :func:`find_partitions` lists the partitions of a directory (Hive layout
   ``key=value/`` welcome), a glob or a file: every ``.parquet``/``.csv`` file is
   one partition, and the partitions in natural path order form one series.
-- :func:`fit_partitions` computes :class:`~faultwatch.moments.RunMoments` per
-  partition (count, mean, scatter; the lag vectors of dynamic PCA or the
-  past/future vectors of CVA inside each partition, never across a partition's
-  start), tree-reduces them and fits PCA, dynamic PCA or CVA; the model equals
-  the in-memory fit on the list of partitions to rounding. The detectors with
-  cross-validated limits (calibrated CVA, drift-aware) are fitted by partition
-  folds: the moments of every fold's training data per partition, each fold's
-  model from their merge, and the held-out statistics scored in parallel where
-  each partition is read (only they come back).
+- :func:`fit_partitions` fits a detector through its partitioned-fit hook
+  (``Detector.partitioned_fit``): for one fitted from moments it computes the
+  :class:`~faultwatch.moments.RunMoments` the detector asks for per partition
+  (count, mean, scatter; windows inside each partition, never across a
+  partition's start), tree-reduces them and hands them to the detector; one
+  fitted by folds runs its own passes on the partitions as a
+  :class:`~faultwatch.moments.RunSource` (:class:`PartitionRuns`: a task where
+  each partition is read, merges and fits deferred on the cluster). Either way
+  the model equals the in-memory fit on the list of partitions to rounding;
+  this module knows no detector.
 - :func:`score_partitions` scores every partition with a saved model and writes
   one Parquet file per partition; a Parquet partition is read, scored and
   written in blocks of rows (its row groups one at a time), so a worker holds
@@ -61,15 +62,14 @@ from .exceptions import DataError, FaultwatchError
 from .moments import (
     RunMoments,
     RunMomentsAccumulator,
-    fit_from_moments,
     iter_table_batches,
     merge_run_moments,
-    moments_plan,
+    tree_reduce,
 )
 
 __all__ = [
-    "CROSS_VALIDATED_METHODS",
     "Partition",
+    "PartitionRuns",
     "ScoreReport",
     "check_fittable",
     "evaluate_dask",
@@ -309,17 +309,6 @@ def _compute(
         raise
 
 
-def _tree_reduce(items: list[Any], merge: Any) -> Any:
-    """Pairwise tree of ``merge`` over delayed ``items`` (depth log2 n)."""
-    level = list(items)
-    while len(level) > 1:
-        level = [
-            merge(level[i], level[i + 1]) if i + 1 < len(level) else level[i]
-            for i in range(0, len(level), 2)
-        ]
-    return level[0]
-
-
 # ---------------------------------------------------------------------------
 # fitting
 # ---------------------------------------------------------------------------
@@ -347,7 +336,7 @@ def partition_moments(
     ----------
     path : str
     kind, past, future
-        From :func:`faultwatch.moments.moments_plan`.
+        From the detector's ``moments_plan()``.
     options : faultwatch.io.ReadOptions, optional
         Time column, excluded columns, NaN policy, separator, batch rows.
 
@@ -397,27 +386,27 @@ def fit_partitions(
 ) -> Any:
     """Fit a detector from partitioned data, one task per partition.
 
-    PCA, dynamic PCA and CVA are fitted from the tree-reduced moments of the
-    partitions. The detectors whose limits are cross-validated
-    (:class:`~faultwatch.cva.CalibratedCVAMonitor`,
-    :class:`~faultwatch.drift.DriftAwareMonitor`) take three parallel passes:
-    the partitions' row counts (which fix the folds); per partition the
-    moments of the whole partition and of its part of every fold's training
-    data, from which each fold's model is fitted; per partition the held-out
-    statistics of its folds, scored by the fold models where the partition is
-    read. Only the held-out statistics come back (one or two floats per row,
-    which the model keeps as its calibration values; ``combine="max"`` drift
-    models also return the per-variable values, ``2 m`` floats per row).
+    The detector says how (``partitioned_fit``, the hook of
+    :class:`~faultwatch._base.Detector`). One fitted from moments (PCA, dynamic
+    PCA, CVA) is fitted from the tree-reduced moments of the partitions
+    (``moments_plan()``, ``fit_run_moments``). One fitted by folds (the
+    cross-validated limits of calibrated CVA and drift-aware) runs its passes
+    (``fit_folds``) on the partitions as a
+    :class:`~faultwatch.moments.RunSource`: the partitions' row counts, per
+    partition the moments of its part of every fold's training data, per
+    partition the held-out statistics, scored where the partition is read.
+    Only the held-out statistics come back (one or two floats per row, which
+    the model keeps as its calibration values; ``combine="max"`` drift models
+    also return the per-variable values, ``2 m`` floats per row).
 
     Parameters
     ----------
     source : path, glob, directory, or a list of them (or of Partition)
         See :func:`find_partitions`. Each partition is one run: the lag and
         past/future windows of the dynamic detectors never span two.
-    detector : PCAMonitor, DynamicPCAMonitor, CVAMonitor, CalibratedCVAMonitor
-        or DriftAwareMonitor
+    detector : Detector
         Unfitted, with the wanted parameters (explicit ``lags`` for the CVA
-        and dynamic PCA models).
+        and dynamic PCA models), and ``partitioned_fit`` set.
     client : distributed.Client, optional
     time_column, exclude, nan_policy, sep, batch_rows
         As :func:`faultwatch.moments.iter_table_batches`.
@@ -430,7 +419,7 @@ def fit_partitions(
     Raises
     ------
     DataError
-        A detector that cannot be fitted from moments, bad cells (named by
+        A detector that cannot be fitted from partitions, bad cells (named by
         partition, column and row), partitions with different variables.
     """
     check_fittable(detector)
@@ -442,25 +431,14 @@ def fit_partitions(
         sep=sep,
         batch_rows=batch_rows,
     )
-    method = getattr(detector, "method", None)
-    if method == "calibrated-cva":
-        return _fit_calibrated_cva(parts, detector, options, client)
-    if method == "drift":
-        return _fit_drift(parts, detector, options, client)
-    kind, past, future = moments_plan(detector)
+    if detector.partitioned_fit == "folds":
+        return detector.fit_folds(PartitionRuns(parts, options, client))
+    kind, past, future = detector.moments_plan()
     task = dask.delayed(_labelled_moments, pure=True)
     pieces = [task(p.path, kind, past, future, options) for p in parts]
-    total = _tree_reduce(pieces, dask.delayed(_merge_pair, pure=True))
+    total = tree_reduce(pieces, dask.delayed(_merge_pair, pure=True))
     ((moments, _),) = _compute(total, client=client)
-    return fit_from_moments(detector, moments)
-
-
-# ---------------------------------------------------------------------------
-# fitting the detectors with cross-validated limits, by partition folds
-# ---------------------------------------------------------------------------
-
-#: ``--method`` names :func:`fit_partitions` fits by partition folds.
-CROSS_VALIDATED_METHODS = ("calibrated-cva", "drift")
+    return detector.fit_run_moments(moments)
 
 
 def check_fittable(detector: Any) -> None:
@@ -474,36 +452,13 @@ def check_fittable(detector: Any) -> None:
     Raises
     ------
     DataError
-        Another detector (its fit needs the data in one place), ``lags="ku"``,
-        or bad parameters.
+        A detector whose fit needs the data in one place, ``lags="ku"``, or bad
+        parameters.
     """
-    method = getattr(detector, "method", None)
-    if method == "calibrated-cva":
-        _explicit_lags(detector)
-        detector._check_params()
-    elif method == "drift":
-        detector._checked()
-    elif method in ("pca", "dpca", "cva"):
-        moments_plan(detector)
-    else:
-        raise DataError(
-            f"--method {method} cannot be fitted from partitioned data (its fit "
-            "needs the data in one place); with --engine dask choose pca, dpca, "
-            "cva, calibrated-cva or drift, or fit one model per asset with "
-            "'faultwatch fleet fit'."
-        )
-
-
-def _explicit_lags(detector: Any) -> int:
-    lags = detector.lags
-    if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
-        raise DataError(
-            f"lags={lags!r} chooses the lags from the data in one place; give an "
-            "explicit number to fit from partitions (e.g. --param lags=3)."
-        )
-    if lags < 1:
-        raise DataError(f"lags must be at least 1 for CVA; got {lags}.")
-    return int(lags)
+    if detector.partitioned_fit == "moments":
+        detector.moments_plan()
+    else:  # fitted by folds, or (the protocol's default fold_plan) not at all
+        detector.fold_plan()
 
 
 def _batches(path: str, options: Any) -> Iterator[np.ndarray]:
@@ -550,347 +505,68 @@ def partition_rows(path: str, options: Any = None) -> tuple[int, tuple[str, ...]
     return sum(b.shape[0] for b in _batches(path, options)), tuple(names)
 
 
-def _counted(parts: list[Partition], options: Any, client: Any) -> tuple[list, tuple]:
-    """Pass 0: the row count of every partition; all must have one set of names."""
-    task = dask.delayed(partition_rows, pure=True)
-    counted = _compute(*[task(p.path, options) for p in parts], client=client)
-    names = counted[0][1]
-    for part, (_, other) in zip(parts, counted, strict=True):
-        if other != names:
-            raise DataError(
-                f"{part.path}: partitions have different variables: {list(other)} "
-                f"and {list(names)}."
-            )
-    return [int(c[0]) for c in counted], names
-
-
-def _row_ranges(
-    batches: Iterator[np.ndarray], ranges: list[tuple[int, int]]
-) -> Iterator[np.ndarray]:
-    """The rows ``lo:hi`` of each range of a run read in batches (ranges in
-    increasing order of both ends); memory is about the largest range."""
-    pending = list(ranges)
-    buffer: list[np.ndarray] = []
-    start = end = 0  # run rows held in buffer: start:end
-    for batch in batches:
-        buffer.append(batch)
-        end += batch.shape[0]
-        while pending and pending[0][1] <= end:
-            lo, hi = pending.pop(0)
-            held = np.vstack(buffer) if len(buffer) > 1 else buffer[0]
-            yield held[lo - start : hi - start]
-            keep_from = pending[0][0] if pending else end
-            keep_from = max(start, min(keep_from, end))
-            buffer = [held[keep_from - start :]]
-            start = keep_from
-        if not pending:
-            return
-    if pending:
-        raise DataError("the partition ended before its held-out rows.")
-
-
-def _in_partition(path: str, call: Any, *args: Any) -> Any:
+def _in_partition(path: str, options: Any, task: Any, *args: Any) -> Any:
+    """``task(batches, *args)`` on the partition's batches; a DataError names
+    the partition."""
     try:
-        return call(*args)
+        return task(_batches(path, options), *args)
     except DataError as exc:
         if str(exc).startswith(path):
             raise
         raise DataError(f"{path}: {exc}") from None
 
 
-# -- calibrated CVA -------------------------------------------------------------
+class PartitionRuns:
+    """The partitions as a :class:`~faultwatch.moments.RunSource`: each task
+    runs where its partition is read, on a Dask scheduler.
 
-
-def _cva_fold_task(
-    path: str,
-    options: Any,
-    n: int,
-    names: tuple[str, ...],
-    past: int,
-    folds: int,
-    gap: int,
-) -> tuple[RunMoments, list[RunMoments]]:
-    from .moments import cva_fold_moments
-
-    return _in_partition(
-        path,
-        cva_fold_moments,
-        _batches(path, options),
-        names,
-        n,
-        past,
-        past,
-        folds,
-        gap,
-    )
-
-
-def _merge_cva_folds(a: tuple, b: tuple) -> tuple[RunMoments, list[RunMoments]]:
-    return merge_run_moments(a[0], b[0]), [
-        merge_run_moments(x, y) for x, y in zip(a[1], b[1], strict=True)
-    ]
-
-
-def _fit_cva_folds(root: tuple, detector: Any, past: int) -> tuple[Any, list[Any]]:
-    """The full CVA model and each fold's (same lags and states)."""
-    from .cva import CVAMonitor
-
-    total, training = root
-    cva = fit_from_moments(
-        CVAMonitor(lags=past, n_states=detector.n_states, alarm_rule="t2r-or-q"),
-        total,
-    )
-    k = cva.n_states_
-    models = [fit_from_moments(CVAMonitor(lags=past, n_states=k), t) for t in training]
-    return cva, models
-
-
-def _cva_held_out_task(
-    path: str,
-    options: Any,
-    n: int,
-    models: list[Any],
-    past: int,
-    window: int,
-    folds: int,
-) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    """Pass 2: the smoothed held-out statistics of each of this run's blocks."""
-    from .cva import _held_out_history, _held_out_smoothed, _run_blocks
-
-    blocks = [
-        (f, _held_out_history(b[0], past, window), b[0], b[1])
-        for f, b in enumerate(_run_blocks(n, folds))
-        if b is not None
-    ]
-    ranges = [(h, stop) for _, h, _, stop in blocks]
-    out = {}
-    reader = _row_ranges(_batches(path, options), ranges)
-    for (f, history, start, _), rows in zip(blocks, reader, strict=True):
-        out[f] = _held_out_smoothed(models[f], rows, start - history, window)
-    return out
-
-
-def _fit_calibrated_cva(
-    parts: list[Partition], detector: Any, options: Any, client: Any
-) -> Any:
-    """:class:`~faultwatch.cva.CalibratedCVAMonitor` by partition folds."""
-    window, folds, _ = detector._check_params()
-    past = _explicit_lags(detector)
-    gap = 2 * past + window
-    counts, names = _counted(parts, options, client)
-    task = dask.delayed(_cva_fold_task, pure=True)
-    leaves = [
-        task(p.path, options, n, names, past, folds, gap)
-        for p, n in zip(parts, counts, strict=True)
-    ]
-    root = _tree_reduce(leaves, dask.delayed(_merge_cva_folds, pure=True))
-    fitted = dask.delayed(_fit_cva_folds, pure=True)(root, detector, past)
-    ((cva, models),) = _compute(fitted, client=client)
-    held = dask.delayed(_cva_held_out_task, pure=True)
-    shared = dask.delayed(models, pure=True, traverse=False)
-    outs = _compute(
-        *[
-            held(p.path, options, n, shared, past, window, folds)
-            for p, n in zip(parts, counts, strict=True)
-        ],
-        client=client,
-    )
-    r_all, q_all = [], []
-    for fold in range(folds):
-        for out in outs:
-            if fold in out:
-                r_all.append(out[fold][0])
-                q_all.append(out[fold][1])
-    return detector._calibrate(cva, np.concatenate(r_all), np.concatenate(q_all))
-
-
-# -- drift-aware ---------------------------------------------------------------
-
-
-def _drift_fold_task(
-    path: str,
-    options: Any,
-    n: int,
-    names: tuple[str, ...],
-    order: int,
-    window: int,
-    pieces: list[tuple[int, int]],
-) -> tuple[Any, list[Any]]:
-    from .moments import drift_fold_moments
-
-    return _in_partition(
-        path,
-        drift_fold_moments,
-        _batches(path, options),
-        names,
-        n,
-        order,
-        window,
-        pieces,
-    )
-
-
-def _drift_leaf(result: tuple, keep: bool, names: tuple[str, ...]) -> Any:
-    from .moments import empty_drift_moments
-
-    return result[0] if keep else empty_drift_moments(names)
-
-
-def _drift_training(result: tuple, k: int) -> Any:
-    return result[1][k]
-
-
-def _merge_drift(a: Any, b: Any) -> Any:
-    from .moments import merge_drift_moments
-
-    return merge_drift_moments(a, b)
-
-
-def _fit_drift_piece(params: dict[str, Any], training: Any, *others: Any) -> Any | None:
-    """One held-out piece's model: this run's remainder and the other runs;
-    None where the in-memory fit skips the piece (no data, or a DataError)."""
-    from .moments import fit_drift_core, merge_drift_moments
-
-    moments = training
-    for other in others:
-        moments = merge_drift_moments(other, moments)
-    if moments.rows.n == 0:
-        return None
-    try:
-        return fit_drift_core(
-            moments, params["order"], params["window"], params["ridge"]
-        )
-    except DataError:
-        return None
-
-
-def _fit_drift_final(params: dict[str, Any], moments: Any) -> Any:
-    from .moments import fit_drift_core
-
-    return fit_drift_core(moments, params["order"], params["window"], params["ridge"])
-
-
-def _drift_held_out_task(
-    path: str,
-    options: Any,
-    detector: Any,
-    params: dict[str, Any],
-    pieces: list[tuple[int, int, Any]],
-) -> list[tuple[np.ndarray, ...] | None]:
-    """Pass 2: the held-out statistics of this run's pieces (None: skipped)."""
-    gap = params["order"] + params["window"]
-    vectors = params["combine"] == "max"
-    live = [(lo, hi, core) for lo, hi, core in pieces if core is not None]
-    ranges = [(max(0, lo - gap), hi) for lo, hi, _ in live]
-    scored = iter(
-        detector._held_out(core, rows, lo - max(0, lo - gap), params, vectors)
-        for (lo, _, core), rows in zip(
-            live, _row_ranges(_batches(path, options), ranges), strict=True
-        )
-    )
-    return [None if core is None else next(scored) for _, _, core in pieces]
-
-
-def _tree_levels(items: list[Any], merge: Any) -> list[list[Any]]:
-    """Every level of :func:`_tree_reduce`'s tree, leaves first."""
-    levels = [list(items)]
-    while len(levels[-1]) > 1:
-        level = levels[-1]
-        levels.append(
-            [
-                merge(level[i], level[i + 1]) if i + 1 < len(level) else level[i]
-                for i in range(0, len(level), 2)
-            ]
-        )
-    return levels
-
-
-def _complement(levels: list[list[Any]], leaf: int) -> list[Any]:
-    """Subtrees that together hold every leaf but ``leaf`` (one per level)."""
-    siblings = []
-    for level in levels[:-1]:
-        if leaf ^ 1 < len(level):
-            siblings.append(level[leaf ^ 1])
-        leaf //= 2
-    return siblings
-
-
-def _fit_drift(parts: list[Partition], detector: Any, options: Any, client: Any) -> Any:
-    """:class:`~faultwatch.drift.DriftAwareMonitor` by partition folds.
-
-    Each held-out piece's model is fitted on a worker from this run's remainder
-    merged with the subtrees of the moments tree that hold every other run
-    (``log2`` of the partitions of them), so no moments are subtracted.
+    Parameters
+    ----------
+    parts : list of Partition
+    options : faultwatch.io.ReadOptions
+    client : distributed.Client or None
     """
-    from .drift import _check_lengths, _fold_pieces
 
-    params = detector._checked()
-    order, window = params["order"], params["window"]
-    counts, names = _counted(parts, options, client)
-    _check_lengths(counts, params)
-    pieces = _fold_pieces(counts, params["n_folds"])
-    local: list[list[tuple[int, int]]] = [[] for _ in parts]
-    for i, lo, hi in pieces:
-        local[i].append((lo, hi))
-    task = dask.delayed(_drift_fold_task, pure=True)
-    results = [
-        task(p.path, options, n, names, order, window, local[i])
-        for i, (p, n) in enumerate(zip(parts, counts, strict=True))
-    ]
-    leaf = dask.delayed(_drift_leaf, pure=True)
-    merge = dask.delayed(_merge_drift, pure=True)
-    short = order + window
-    levels = _tree_levels(
-        [leaf(r, n > short, names) for r, n in zip(results, counts, strict=True)], merge
-    )
-    if all((n > short) == (n > short + 1) for n in counts):
-        final_total = levels[-1][0]
-    else:  # a run of exactly order + window + 1 rows: in the folds, not the model
-        final_total = _tree_reduce(
-            [
-                leaf(r, n > short + 1, names)
-                for r, n in zip(results, counts, strict=True)
-            ],
-            merge,
+    def __init__(self, parts: list[Partition], options: Any, client: Any) -> None:
+        self.parts = list(parts)
+        self.options = options
+        self.client = client
+
+    def sizes(self) -> tuple[list[int], tuple[str, ...]]:
+        """The row count of every partition (one parallel pass); all must have
+        one set of names."""
+        task = dask.delayed(partition_rows, pure=True)
+        counted = _compute(
+            *[task(p.path, self.options) for p in self.parts], client=self.client
         )
-    final = dask.delayed(_fit_drift_final, pure=True)(params, final_total)
-    training = dask.delayed(_drift_training, pure=True)
-    fit_piece = dask.delayed(_fit_drift_piece, pure=True)
-    cores = []
-    seen = [0] * len(parts)
-    for i, _, _ in pieces:
-        k = seen[i]
-        seen[i] += 1
-        cores.append(
-            fit_piece(params, training(results[i], k), *_complement(levels, i))
-        )
-    core, *piece_cores = _compute(final, *cores, client=client)
-    per_run: list[list[tuple[int, int, Any]]] = [[] for _ in parts]
-    for (i, lo, hi), piece_core in zip(pieces, piece_cores, strict=True):
-        per_run[i].append((lo, hi, piece_core))
-    held = dask.delayed(_drift_held_out_task, pure=True)
-    outs = _compute(
-        *[
-            held(p.path, options, detector, params, per_run[i])
-            for i, p in enumerate(parts)
-        ],
-        client=client,
-    )
-    seen = [0] * len(parts)
-    parts_out: list[list[np.ndarray]] = [[], [], [], []]
-    for i, _, _ in pieces:
-        out = outs[i][seen[i]]
-        seen[i] += 1
-        if out is not None:
-            for collected, values in zip(parts_out, out, strict=True):
-                collected.append(values)
-    if not parts_out[0]:
-        stats: tuple[np.ndarray | None, ...] = (None, None, None, None)
-    else:
-        stats = tuple(np.concatenate(p, axis=0) for p in parts_out)
-        if params["combine"] != "max":
-            stats = (stats[0], None, stats[2], None)
-    return detector._finish(core, stats, list(names), sum(counts), params)
+        names = counted[0][1]
+        for part, (_, other) in zip(self.parts, counted, strict=True):
+            if other != names:
+                raise DataError(
+                    f"{part.path}: partitions have different variables: "
+                    f"{list(other)} and {list(names)}."
+                )
+        return [int(c[0]) for c in counted], names
+
+    def map(self, task: Any, args: Sequence[tuple[Any, ...]]) -> list[Any]:
+        """``task(batches, *args[i])`` on partition ``i``, deferred."""
+        run = dask.delayed(_in_partition, pure=True)
+        return [
+            run(p.path, self.options, task, *a)
+            for p, a in zip(self.parts, args, strict=True)
+        ]
+
+    def call(self, function: Any, *args: Any) -> Any:
+        """``function(*args)``, deferred."""
+        return dask.delayed(function, pure=True)(*args)
+
+    def share(self, value: Any) -> Any:
+        """``value`` sent once to the tasks that take it."""
+        return dask.delayed(value, pure=True, traverse=False)
+
+    def compute(self, *values: Any) -> tuple[Any, ...]:
+        """Compute on the client."""
+        return tuple(_compute(*values, client=self.client))
 
 
 def _labelled_moments(
@@ -927,7 +603,8 @@ def fit_dask(
     feature_names: Sequence[str] | None = None,
     client: Any = None,
 ) -> Any:
-    """Fit PCA, dynamic PCA or CVA on a dask array or dask DataFrame.
+    """Fit a detector fitted from moments (PCA, dynamic PCA, CVA) on a dask
+    array or dask DataFrame.
 
     Each row block of the array (each partition of the DataFrame) is one run:
     its moments are computed where it lives and tree-reduced.
@@ -936,8 +613,8 @@ def fit_dask(
     ----------
     X : dask.array.Array of shape (n, m) or dask.dataframe.DataFrame
         Numeric, finite.
-    detector : PCAMonitor, DynamicPCAMonitor or CVAMonitor
-        Unfitted.
+    detector : Detector
+        Unfitted, with ``partitioned_fit == "moments"``.
     feature_names : sequence of str, optional
         Variable names (default: the DataFrame's columns, or ``x0..``).
     client : distributed.Client, optional
@@ -959,7 +636,7 @@ def fit_dask(
     >>> bool(np.allclose(parallel.eigenvalues_, single.eigenvalues_, rtol=1e-12))
     True
     """
-    kind, past, future = moments_plan(detector)
+    kind, past, future = detector.moments_plan()
     if hasattr(X, "to_delayed") and hasattr(X, "columns"):  # dask DataFrame
         names = tuple(str(c) for c in (feature_names or X.columns))
         blocks = list(X.to_delayed())
@@ -975,9 +652,9 @@ def fit_dask(
         )
     task = dask.delayed(_block_moments, pure=True)
     pieces = [task(b, kind, past, future, names) for b in blocks]
-    total = _tree_reduce(pieces, dask.delayed(merge_run_moments, pure=True))
+    total = tree_reduce(pieces, dask.delayed(merge_run_moments, pure=True))
     (moments,) = _compute(total, client=client)
-    return fit_from_moments(detector, moments)
+    return detector.fit_run_moments(moments)
 
 
 # ---------------------------------------------------------------------------

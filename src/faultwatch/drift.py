@@ -69,11 +69,21 @@ Control*, Holden-Day 1976 (autoregressive prediction).
 W. Ku, R. H. Storer and C. Georgakis, "Disturbance detection and isolation by
 dynamic principal component analysis", Chemom. Intell. Lab. Syst. 30 (1995)
 179-196 (monitoring each sample with its recent past).
+
+The model is also fitted by folds over runs that live apart (the
+partitioned-fit hook of :class:`~faultwatch._base.Detector`,
+:meth:`DriftAwareMonitor.fit_folds`), from the mergeable :class:`DriftMoments`
+of every piece's training data.
+
+May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch._validation`,
+:mod:`faultwatch.alarms`, :mod:`faultwatch.exceptions`, :mod:`faultwatch.moments`,
+:mod:`faultwatch.sequential`.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -84,6 +94,22 @@ from ._base import Detector, Result, as_runs, register_detector
 from ._validation import as_named_array, check_int, check_is_fitted
 from .alarms import hysteresis
 from .exceptions import DataError
+from .moments import (
+    Moments,
+    RunSource,
+    StackedMoments,
+    WindowPieces,
+    empty_moments,
+    empty_stacked_moments,
+    feed_run,
+    lag_stack,
+    merge_moments,
+    merge_stacked_moments,
+    row_ranges,
+    tree_complement,
+    tree_levels,
+    tree_reduce,
+)
 from .sequential import moving_sums
 
 __all__ = [
@@ -328,6 +354,169 @@ def _core_from_moments(
     cov_s = (cov_s + cov_s.T) / 2
     cov_u = (cov_u + cov_u.T) / 2
     return _core(mean, scale, intercept, coef, cov_s, cov_u)
+
+
+# ---------------------------------------------------------------------------
+# mergeable moments and the passes of DriftAwareMonitor.fit_folds
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DriftMoments:
+    """Mergeable moments a drift-aware model is fitted from.
+
+    Attributes
+    ----------
+    rows : Moments
+        The training rows.
+    ar : StackedMoments
+        Per variable, ``[x_j(t), ..., x_j(t - order)]`` over the rows with a
+        full autoregressive history inside their segment.
+    windows : Moments
+        The lag vectors ``[x_j(t), ..., x_j(t - order - window + 1)]`` of all
+        variables (variable-major) over the rows whose smoothed residual is
+        defined inside their segment.
+    names : tuple of str
+    """
+
+    rows: Moments
+    ar: StackedMoments
+    windows: Moments
+    names: tuple[str, ...]
+
+
+def empty_drift_moments(names: Sequence[str]) -> DriftMoments:
+    """Moments of no rows (the neutral element of :func:`merge_drift_moments`)."""
+    return DriftMoments(
+        empty_moments(), empty_stacked_moments(), empty_moments(), tuple(names)
+    )
+
+
+def merge_drift_moments(a: DriftMoments, b: DriftMoments) -> DriftMoments:
+    """Merge the moments of two disjoint sets of segments (associative)."""
+    if a.rows.n and b.rows.n and a.names != b.names:
+        raise DataError(
+            f"Partitions have different variables: {list(b.names)} and {list(a.names)}."
+        )
+    return DriftMoments(
+        merge_moments(a.rows, b.rows),
+        merge_stacked_moments(a.ar, b.ar),
+        merge_moments(a.windows, b.windows),
+        a.names if a.rows.n else b.names,
+    )
+
+
+def _run_fold_moments(
+    batches: Iterable[np.ndarray],
+    names: Sequence[str],
+    n: int,
+    order: int,
+    window: int,
+    pieces: Sequence[tuple[int, int]],
+) -> tuple[DriftMoments, list[DriftMoments]]:
+    """One run's share of the cross-validation, in one pass over the run.
+
+    The model of a held-out piece of this run (:func:`_fold_pieces`) is fitted
+    on every other run and on what remains of this one after leaving ``order +
+    window`` rows out on each side of the piece (a remainder of ``order +
+    window`` rows or fewer is dropped).
+
+    Returns
+    -------
+    total : DriftMoments
+        The whole run.
+    training : list of DriftMoments
+        Per piece, the run's part of that piece's training data.
+    """
+    gap = order + window
+    short = order + window  # a segment of this many rows or fewer is dropped
+    widths = {"rows": 1, "ar": order + 1, "windows": order + window}
+    specs = []
+    cuts: dict[str, set[int]] = {k: set() for k in widths}
+    for lo, hi in pieces:
+        a, b = max(0, lo - gap), min(n, hi + gap)
+        ranges = {}
+        for key, width in widths.items():
+            cuts[key] |= {a - width + 1, b}
+            ranges[key] = ([(0, a - width + 1)] if a > short else []) + (
+                [(b, n)] if n - b > short else []
+            )
+        specs.append(ranges)
+    lags = order + window - 1
+    accumulators = {
+        "rows": WindowPieces(1, cuts["rows"]),
+        "ar": WindowPieces(
+            order + 1, cuts["ar"], lambda z: lag_stack(z, order), stacked=True
+        ),
+        "windows": WindowPieces(
+            order + window,
+            cuts["windows"],
+            lambda z: lag_stack(z, lags).reshape(z.shape[0] - lags, -1),
+        ),
+    }
+    feed_run(batches, n, list(accumulators.values()))
+    names = tuple(str(v) for v in names)
+
+    def part(ranges: dict[str, list[tuple[int, int]]]) -> DriftMoments:
+        rows, ar, windows = (accumulators[k].select(ranges[k]) for k in widths)
+        return DriftMoments(rows, ar, windows, names)
+
+    total = part({k: [(0, n)] for k in widths})
+    return total, [part(ranges) for ranges in specs]
+
+
+def _core_of(moments: DriftMoments, params: dict[str, Any]) -> _Core:
+    return _core_from_moments(
+        moments.rows,
+        moments.ar,
+        moments.windows,
+        params["order"],
+        params["window"],
+        params["ridge"],
+        list(moments.names),
+    )
+
+
+def _fold_leaf(result: tuple, keep: bool, names: tuple[str, ...]) -> DriftMoments:
+    return result[0] if keep else empty_drift_moments(names)
+
+
+def _fold_training(result: tuple, k: int) -> DriftMoments:
+    return result[1][k]
+
+
+def _fit_piece(
+    params: dict[str, Any], training: DriftMoments, *others: DriftMoments
+) -> _Core | None:
+    """One held-out piece's model: this run's remainder and the other runs;
+    None where the in-memory fit skips the piece (no data, or a DataError)."""
+    moments = training
+    for other in others:
+        moments = merge_drift_moments(other, moments)
+    if moments.rows.n == 0:
+        return None
+    try:
+        return _core_of(moments, params)
+    except DataError:
+        return None
+
+
+def _run_held_out(
+    batches: Iterable[np.ndarray],
+    detector: DriftAwareMonitor,
+    params: dict[str, Any],
+    pieces: list[tuple[int, int, Any]],
+) -> list[tuple[np.ndarray, ...] | None]:
+    """The held-out statistics of this run's pieces (None: skipped)."""
+    gap = params["order"] + params["window"]
+    vectors = params["combine"] == "max"
+    live = [(lo, hi, core) for lo, hi, core in pieces if core is not None]
+    ranges = [(max(0, lo - gap), hi) for lo, hi, _ in live]
+    scored = iter(
+        detector._held_out(core, rows, lo - max(0, lo - gap), params, vectors)
+        for (lo, _, core), rows in zip(live, row_ranges(batches, ranges), strict=True)
+    )
+    return [None if core is None else next(scored) for _, _, core in pieces]
 
 
 # ---------------------------------------------------------------------------
@@ -643,6 +832,105 @@ class DriftAwareMonitor(Detector):
         core = _fit_core(long_runs, order, window, params["ridge"], names)
         held = self._cross_validate(runs, params, names)
         return self._finish(core, held, names, sum(lengths), params)
+
+    # -- the partitioned-fit hook (Detector.partitioned_fit) -------------------------
+    partitioned_fit = "folds"
+
+    def fold_plan(self) -> dict[str, Any]:
+        """The checked parameters (as :meth:`fit` checks them).
+
+        Raises
+        ------
+        DataError
+            A bad parameter.
+        """
+        return self._checked()
+
+    def fit_folds(self, runs: RunSource) -> DriftAwareMonitor:
+        """Fit by folds over runs that live apart, in three passes: the row
+        counts (which fix the pieces); per run the moments of the run and of its
+        part of each of its pieces' training data; per run the held-out
+        statistics of its pieces. Each piece's model is fitted from this run's
+        remainder merged with the subtrees of the moments tree that hold every
+        other run (:func:`~faultwatch.moments.tree_complement`), so no moments
+        are subtracted. Equals :meth:`fit` on the runs to rounding.
+
+        Parameters
+        ----------
+        runs : faultwatch.moments.RunSource
+
+        Returns
+        -------
+        self
+        """
+        params = self.fold_plan()
+        order, window = params["order"], params["window"]
+        counts, names = runs.sizes()
+        _check_lengths(counts, params)
+        pieces = _fold_pieces(counts, params["n_folds"])
+        local: list[list[tuple[int, int]]] = [[] for _ in counts]
+        for i, lo, hi in pieces:
+            local[i].append((lo, hi))
+        results = runs.map(
+            _run_fold_moments,
+            [(names, n, order, window, local[i]) for i, n in enumerate(counts)],
+        )
+
+        def merge(a: Any, b: Any) -> Any:
+            return runs.call(merge_drift_moments, a, b)
+
+        short = order + window
+        levels = tree_levels(
+            [
+                runs.call(_fold_leaf, r, n > short, names)
+                for r, n in zip(results, counts, strict=True)
+            ],
+            merge,
+        )
+        if all((n > short) == (n > short + 1) for n in counts):
+            final_total = levels[-1][0]
+        else:  # a run of exactly order + window + 1 rows: in the folds, not the model
+            final_total = tree_reduce(
+                [
+                    runs.call(_fold_leaf, r, n > short + 1, names)
+                    for r, n in zip(results, counts, strict=True)
+                ],
+                merge,
+            )
+        final = runs.call(_core_of, final_total, params)
+        cores = []
+        seen = [0] * len(counts)
+        for i, _, _ in pieces:
+            k = seen[i]
+            seen[i] += 1
+            training = runs.call(_fold_training, results[i], k)
+            cores.append(
+                runs.call(_fit_piece, params, training, *tree_complement(levels, i))
+            )
+        core, *piece_cores = runs.compute(final, *cores)
+        per_run: list[list[tuple[int, int, Any]]] = [[] for _ in counts]
+        for (i, lo, hi), piece_core in zip(pieces, piece_cores, strict=True):
+            per_run[i].append((lo, hi, piece_core))
+        outs = runs.compute(
+            *runs.map(
+                _run_held_out, [(self, params, per_run[i]) for i in range(len(counts))]
+            )
+        )
+        seen = [0] * len(counts)
+        parts_out: list[list[np.ndarray]] = [[], [], [], []]
+        for i, _, _ in pieces:
+            out = outs[i][seen[i]]
+            seen[i] += 1
+            if out is not None:
+                for collected, values in zip(parts_out, out, strict=True):
+                    collected.append(values)
+        if not parts_out[0]:
+            stats: tuple[np.ndarray | None, ...] = (None, None, None, None)
+        else:
+            stats = tuple(np.concatenate(p, axis=0) for p in parts_out)
+            if params["combine"] != "max":
+                stats = (stats[0], None, stats[2], None)
+        return self._finish(core, stats, list(names), sum(counts), params)
 
     def _finish(
         self,

@@ -16,6 +16,13 @@ never a silent NaN:
   in ``warming_up``; detectors do not raise alarms on such rows.
 - ``warmup="drop"`` (fitting): rows without full history are left out, so a model
   is learnt only from real lagged vectors.
+
+:class:`DynamicPCAMonitor` is also fitted from the merged moments of its lag
+vectors (the partitioned-fit hook of :class:`~faultwatch._base.Detector`).
+
+May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch._validation`,
+:mod:`faultwatch.alarms`, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.monitor` (the PCA of the lag vectors).
 """
 
 from __future__ import annotations
@@ -27,7 +34,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ._base import Detector, Result, as_runs, register_detector
+from ._base import (
+    Detector,
+    Result,
+    as_runs,
+    check_moments_plan,
+    register_detector,
+)
 from ._validation import as_named_array, check_array
 from .alarms import combine_alarms
 from .exceptions import DataError
@@ -581,6 +594,65 @@ class DynamicPCAMonitor(Detector):
         self.feature_names_in_ = list(names)
         self.n_features_in_ = len(names)
         return self
+
+    # -- the partitioned-fit hook (Detector.partitioned_fit) -------------------------
+    partitioned_fit = "moments"
+
+    def moments_plan(self) -> tuple[str, int, int]:
+        """The moments of the lag vectors: ``("lags", lags, 0)``.
+
+        Raises
+        ------
+        DataError
+            ``lags="ku"`` (chosen from the data in one place) or a bad number.
+        """
+        lags = self.lags
+        if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
+            raise DataError(
+                f"lags={lags!r} chooses the lags from the data in one place; give an "
+                "explicit number to fit from moments (e.g. --param lags=2)."
+            )
+        if lags < 0:
+            raise DataError(f"lags must be a non-negative integer; got {int(lags)}.")
+        return "lags", int(lags), 0
+
+    def fit_run_moments(self, moments: Any) -> DynamicPCAMonitor:
+        """Fit from merged :class:`~faultwatch.moments.RunMoments` of kind
+        ``"lags"``: PCA of the lag vectors from their moments; equals
+        :meth:`fit` on the runs to rounding. Returns self."""
+        from .monitor import PCAMonitor
+
+        check_moments_plan(self, moments)
+        names = list(moments.names)
+        lags = moments.past
+        windows = moments.windows
+        if windows.n == 0:
+            raise DataError(f"No run is longer than the {lags} lag(s).")
+        pca = PCAMonitor(
+            n_components=self.n_components,
+            cpv_target=self.cpv_target,
+            confidence=self.confidence,
+            q_limit_method=self.q_limit_method,
+            alarm_rule=self.alarm_rule,
+        )
+        pca.fit_moments(
+            windows.mean,
+            windows.scatter,
+            windows.n,
+            feature_names=lag_names(names, lags),
+        )
+        self.lag_selection_ = None
+        self.lags_ = lags
+        self.pca_ = pca
+        self.feature_names_in_ = list(names)
+        self.n_features_in_ = len(names)
+        return self
+
+    @property
+    def n_training_rows_(self) -> int:
+        """The lag vectors its PCA was fitted on."""
+        self.check_fitted()
+        return int(self.pca_.n_samples_)
 
     def evaluate(self, X: object, *, state: DynamicPCAState | None = None) -> Result:
         """T², Q, limits and alarms of each sample (no alarm while warming up).

@@ -8,34 +8,38 @@ pass in constant memory (:func:`fit_table_out_of_core`, via
 is associative, so the same moments can be tree-reduced across processes.
 
 The dynamic detectors need moments of lagged vectors too: :class:`RunMoments`
-holds the moments of the rows and of the windows of consecutive rows that dynamic
-PCA (the lag vectors of eq. 3.1) and CVA (the stacked past and future vectors)
-are fitted on, accumulated run by run with :class:`RunMomentsAccumulator` (a
-window never spans two runs, and a run may arrive in batches), merged with
-:func:`merge_run_moments` and turned into a fitted detector by
-:func:`fit_from_moments`. :mod:`faultwatch.dask` computes them per partition and
-tree-reduces them.
+holds the moments of the rows and of the windows of consecutive rows (the lag
+vectors of dynamic PCA, eq. 3.1, or the stacked past and future vectors of CVA:
+:func:`lag_vectors`, :func:`hankel_stacks`), accumulated run by run with
+:class:`RunMomentsAccumulator` (a window never spans two runs, and a run may
+arrive in batches) and merged with :func:`merge_run_moments`. A detector states
+which moments it is fitted from (``Detector.moments_plan()``) and fits itself
+from their merge (``Detector.fit_run_moments``); :mod:`faultwatch.dask`
+computes them per partition and tree-reduces them (:func:`tree_reduce`).
 
 The detectors whose limits are cross-validated need the moments of each fold's
-training data: :func:`cva_fold_moments` (calibrated CVA) and
-:func:`drift_fold_moments` (drift-aware, with :class:`DriftMoments` and
-:func:`fit_drift_core`) compute, in one pass over a run, the moments of the run
-and of its part of every fold, kept in pieces between the fold cuts so that each
-fold's moments are merges, never differences.
+training data: :class:`WindowPieces` accumulates, in one pass over a run, the
+moments of its windows in pieces between the fold cuts (:func:`feed_run`), so
+that each fold's moments are merges, never differences; :class:`StackedMoments`
+keeps per-variable groups apart. Such a detector writes its passes against a
+:class:`RunSource` (runs that live apart; :class:`InMemoryRuns` holds them in
+memory), with :func:`tree_levels` / :func:`tree_complement` for "every run but
+this one" and :func:`row_ranges` for the held-out rows. Nothing here knows a
+detector.
 
-May import: NumPy, pandas, pyarrow, :mod:`faultwatch.io` (the column resolution
-and the cell checks every table reader shares), :mod:`faultwatch.monitor`,
-:mod:`faultwatch.dynamic`, :mod:`faultwatch.cva`, :mod:`faultwatch.drift` and
-:mod:`faultwatch.stats`.
+May import: NumPy, pandas, pyarrow, :mod:`faultwatch._validation`,
+:mod:`faultwatch.exceptions`, :mod:`faultwatch.io` (the column resolution and
+the cell checks every table reader shares) and :mod:`faultwatch.monitor` (the
+PCA default of :func:`fit_from_batches` and :func:`fit_table_out_of_core`).
 """
 
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
@@ -47,28 +51,34 @@ from .monitor import PCAMonitor
 
 __all__ = [
     "MOMENT_KINDS",
-    "DriftMoments",
+    "InMemoryRuns",
     "Moments",
     "RunMoments",
     "RunMomentsAccumulator",
+    "RunSource",
     "StackedMoments",
+    "WindowPieces",
     "batch_moments",
     "batch_stacked_moments",
-    "cva_fold_moments",
-    "drift_fold_moments",
-    "empty_drift_moments",
-    "fit_drift_core",
+    "empty_moments",
+    "empty_stacked_moments",
+    "feed_run",
     "fit_from_batches",
-    "fit_from_moments",
     "fit_table_out_of_core",
+    "hankel_stacks",
     "iter_table_batches",
     "iter_timed_batches",
-    "merge_drift_moments",
+    "lag_stack",
+    "lag_vectors",
     "merge_moments",
     "merge_run_moments",
     "merge_stacked_moments",
-    "moments_plan",
+    "row_ranges",
+    "run_moments",
     "table_columns",
+    "tree_complement",
+    "tree_levels",
+    "tree_reduce",
 ]
 
 
@@ -493,13 +503,14 @@ def fit_table_out_of_core(
 MOMENT_KINDS = ("rows", "lags", "pairs")
 
 
-def _empty_moments() -> Moments:
+def empty_moments() -> Moments:
+    """Moments of no rows (the neutral element of :func:`merge_moments`)."""
     return Moments(0, np.zeros(0), np.zeros((0, 0)))
 
 
 @dataclass(frozen=True)
 class RunMoments:
-    """Mergeable moments of training runs, for :func:`fit_from_moments`.
+    """Mergeable moments of training runs, for ``Detector.fit_run_moments``.
 
     Attributes
     ----------
@@ -527,14 +538,53 @@ class RunMoments:
     names: tuple[str, ...]
 
 
+def lag_stack(block: np.ndarray, lags: int) -> np.ndarray:
+    """``(n - lags, m, lags + 1)``: entry ``[i, j, d] = block[i + lags - d, j]``."""
+    n = block.shape[0]
+    return np.stack([block[lags - d : n - d] for d in range(lags + 1)], axis=2)
+
+
+def lag_vectors(block: np.ndarray, lags: int) -> np.ndarray:
+    """The lag vectors ``[x_1(t), x_1(t-1), ..., x_1(t-L), x_2(t), ...]`` of
+    every row of ``block`` with a full history (variable-major, thesis eq. 3.1).
+
+    Parameters
+    ----------
+    block : ndarray of shape (n, m), n > lags
+    lags : int
+
+    Returns
+    -------
+    ndarray of shape (n - lags, m * (lags + 1))
+    """
+    stacked = lag_stack(block, lags)
+    return stacked.reshape(stacked.shape[0], -1)
+
+
+def hankel_stacks(
+    Z: np.ndarray, past: int, future: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Past and future stacks (time-major) for every row with full past and future.
+
+    Returns
+    -------
+    P : ndarray of shape (n - past - future + 1, past * m)
+        ``[z(t-1), ..., z(t-past)]``.
+    F : ndarray of shape (n - past - future + 1, future * m)
+        ``[z(t), ..., z(t+future-1)]``.
+    """
+    n = Z.shape[0]
+    rows = np.arange(past, n - future + 1)
+    P = np.hstack([Z[rows - j] for j in range(1, past + 1)])
+    F = np.hstack([Z[rows + j] for j in range(future)])
+    return P, F
+
+
 def _window_vectors(block: np.ndarray, kind: str, past: int, future: int) -> np.ndarray:
     """The window vectors of ``block`` that lie completely inside it."""
-    from .cva import _hankel
-    from .dynamic import lag_matrix
-
     if kind == "lags":
-        return lag_matrix(block, past)
-    P, F = _hankel(block, past, future)
+        return lag_vectors(block, past)
+    P, F = hankel_stacks(block, past, future)
     return np.hstack([P, F])
 
 
@@ -575,8 +625,8 @@ class RunMomentsAccumulator:
         self.past = int(past)
         self.future = int(future)
         self.width = {"rows": 1, "lags": self.past + 1, "pairs": past + future}[kind]
-        self._rows = _empty_moments()
-        self._windows = _empty_moments()
+        self._rows = empty_moments()
+        self._windows = empty_moments()
         self._tail = np.empty((0, len(self.names)))
 
     def update(self, X: object) -> None:
@@ -643,194 +693,8 @@ def merge_run_moments(a: RunMoments, b: RunMoments) -> RunMoments:
     )
 
 
-def moments_plan(detector: object) -> tuple[str, int, int]:
-    """Which moments fit ``detector`` (unfitted): ``(kind, past, future)``.
-
-    Parameters
-    ----------
-    detector : PCAMonitor, DynamicPCAMonitor or CVAMonitor
-        With an explicit number of lags (the Ku et al. rule needs the data).
-
-    Raises
-    ------
-    DataError
-        Another detector (its fit needs the data itself), or ``lags="ku"``.
-    """
-    method = getattr(detector, "method", None)
-    if method == "pca":
-        return "rows", 0, 0
-    if method not in ("dpca", "cva"):
-        raise DataError(
-            f"--method {method} cannot be fitted from merged moments (its fit needs "
-            "the data in one place); choose pca, dpca or cva, or fit one model per "
-            "asset with 'faultwatch fleet fit'."
-        )
-    lags = detector.lags  # type: ignore[attr-defined]
-    if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
-        raise DataError(
-            f"lags={lags!r} chooses the lags from the data in one place; give an "
-            "explicit number to fit from moments (e.g. --param lags=2)."
-        )
-    lags = int(lags)
-    if method == "dpca":
-        if lags < 0:
-            raise DataError(f"lags must be a non-negative integer; got {lags}.")
-        return "lags", lags, 0
-    if lags < 1:
-        raise DataError(f"lags must be at least 1 for CVA; got {lags}.")
-    future = detector.future_lags  # type: ignore[attr-defined]
-    future = lags if future is None else int(future)
-    if future < 1:
-        raise DataError(f"future_lags must be at least 1; got {future}.")
-    return "pairs", lags, future
-
-
-def fit_from_moments(detector: Any, moments: RunMoments) -> Any:
-    """Fit an unfitted PCA, dynamic PCA or CVA detector from merged moments.
-
-    The model equals the detector's ``fit`` on the list of runs the moments were
-    accumulated from, to rounding (``tests/test_dask.py`` checks 1e-10): PCA
-    through :meth:`PCAMonitor.fit_moments`; dynamic PCA as PCA of the lag
-    vectors; CVA from the covariances of the autoscaled past/future vectors
-    (the output matrix ``C`` by the normal equations, which equal the least
-    squares of the in-memory fit since the states are white).
-
-    Parameters
-    ----------
-    detector : PCAMonitor, DynamicPCAMonitor or CVAMonitor
-        Unfitted, carrying the parameters; :func:`moments_plan` must give the
-        kind of ``moments``.
-    moments : RunMoments
-
-    Returns
-    -------
-    The fitted detector.
-
-    Raises
-    ------
-    DataError
-        No rows, too few windows, constant variables, bad parameters.
-    """
-    plan = moments_plan(detector)
-    if plan != (moments.kind, moments.past, moments.future):
-        raise DataError(
-            f"The moments ({moments.kind}, {moments.past}, {moments.future}) do not "
-            f"fit this detector, which needs {plan}."
-        )
-    if moments.rows.n == 0:
-        raise DataError("No training rows: every partition was empty.")
-    names = list(moments.names)
-    if moments.kind == "rows":
-        rows = moments.rows
-        return detector.fit_moments(
-            rows.mean, rows.scatter, rows.n, feature_names=names
-        )
-    if moments.kind == "lags":
-        return _fit_dynamic_pca(detector, moments, names)
-    return _fit_cva(detector, moments, names)
-
-
-def _fit_dynamic_pca(detector: Any, moments: RunMoments, names: list[str]) -> Any:
-    from .dynamic import lag_names
-
-    lags = moments.past
-    windows = moments.windows
-    if windows.n == 0:
-        raise DataError(f"No run is longer than the {lags} lag(s).")
-    pca = PCAMonitor(
-        n_components=detector.n_components,
-        cpv_target=detector.cpv_target,
-        confidence=detector.confidence,
-        q_limit_method=detector.q_limit_method,
-        alarm_rule=detector.alarm_rule,
-    )
-    pca.fit_moments(
-        windows.mean, windows.scatter, windows.n, feature_names=lag_names(names, lags)
-    )
-    detector.lag_selection_ = None
-    detector.lags_ = lags
-    detector.pca_ = pca
-    detector.feature_names_in_ = list(names)
-    detector.n_features_in_ = len(names)
-    return detector
-
-
-def _fit_cva(detector: Any, moments: RunMoments, names: list[str]) -> Any:
-    from .cva import _CVA_RULES, CVA_ALARM_RULES, _inverse_sqrt
-    from .stats import spe_limit, t2_limit
-
-    if detector.alarm_rule not in _CVA_RULES:
-        raise DataError(
-            f"Unknown alarm rule {detector.alarm_rule!r}; expected one of "
-            f"{CVA_ALARM_RULES}."
-        )
-    rows, windows = moments.rows, moments.windows
-    past, future = moments.past, moments.future
-    m = rows.mean.size
-    mean = rows.mean
-    scale = (
-        np.sqrt(np.maximum(np.diag(rows.scatter), 0.0) / (rows.n - 1))
-        if rows.n > 1
-        else np.zeros(m)
-    )
-    constant = scale <= 1e-12 * np.maximum(1.0, np.abs(mean))
-    if constant.any():
-        bad = [names[i] for i in np.flatnonzero(constant)]
-        raise DataError(
-            f"Variable(s) {bad} are constant in the training data, so they cannot "
-            "be autoscaled. Remove them."
-        )
-    n_pairs = windows.n
-    dim = past * m
-    if n_pairs <= dim + 1:
-        raise DataError(
-            f"CVA with {past} past lag(s) of {m} variables needs more than "
-            f"{dim + 1} past/future pairs; the data give {n_pairs}. Use more "
-            "data or fewer lags."
-        )
-    # Σ over pairs of (w - μ)(w - μ)ᵀ about the rows' mean, then autoscaled
-    tiled_mean = np.tile(mean, past + future)
-    tiled_scale = np.tile(scale, past + future)
-    offset = windows.mean - tiled_mean
-    products = windows.scatter + np.outer(offset, offset) * n_pairs
-    covariance = products / np.outer(tiled_scale, tiled_scale) / (n_pairs - 1)
-    s_pp = covariance[:dim, :dim]
-    s_ff = covariance[dim:, dim:]
-    s_fp = covariance[dim:, :dim]
-    w_p = _inverse_sqrt(s_pp)
-    w_f = _inverse_sqrt(s_ff)
-    _, correlations, vt = np.linalg.svd(w_f @ s_fp @ w_p)
-    v = vt.T
-    k = detector._choose_states(correlations, dim)
-    J = v[:, :k].T @ w_p
-    L = v[:, k:].T @ w_p
-    gram = J @ s_pp @ J.T  # covariance of the states
-    cross = J @ s_fp[:m].T  # states x current sample
-    C = np.linalg.solve(gram, cross)
-    errors = s_ff[:m, :m] - cross.T @ C
-    error_eigenvalues = np.linalg.eigvalsh((errors + errors.T) / 2)
-    detector.mean_ = mean
-    detector.scale_ = scale
-    detector.lag_selection_ = None
-    detector.lags_ = past
-    detector.future_lags_ = future
-    detector.n_states_ = k
-    detector.canonical_correlations_ = correlations
-    detector.state_matrix_ = J
-    detector.residual_matrix_ = L
-    detector.output_matrix_ = C
-    detector.n_samples_ = int(rows.n)
-    detector.n_pairs_ = int(n_pairs)
-    detector.n_features_in_ = m
-    detector.feature_names_in_ = list(names)
-    detector.t2_states_limit_ = t2_limit(k, n_pairs, detector.confidence)
-    detector.t2_residual_limit_ = t2_limit(dim - k, n_pairs, detector.confidence)
-    detector.q_limit_ = spe_limit(error_eigenvalues[::-1], detector.confidence)
-    return detector
-
-
 # ---------------------------------------------------------------------------
-# moments of the cross-validation folds (calibrated CVA, drift-aware)
+# moments of the cross-validation folds: windows kept in pieces
 # ---------------------------------------------------------------------------
 
 
@@ -874,34 +738,56 @@ def merge_stacked_moments(a: StackedMoments, b: StackedMoments) -> StackedMoment
     return StackedMoments(n, mean, a.scatter + b.scatter + outer * (a.n * b.n / n))
 
 
-def _empty_stacked() -> StackedMoments:
+def empty_stacked_moments() -> StackedMoments:
+    """Stacked moments of no rows (the neutral element of the merge)."""
     return StackedMoments(0, np.zeros((0, 0)), np.zeros((0, 0, 0)))
 
 
-class _Pieces:
+def _rows_of(block: np.ndarray) -> np.ndarray:
+    return block
+
+
+class WindowPieces:
     """Moments of the windows of one run (``width`` consecutive rows each),
     kept in pieces: a window starting at row ``τ`` belongs to the piece between
-    the cut points around ``τ``. The run arrives in consecutive batches."""
+    the cut points around ``τ``. The run arrives in consecutive batches.
+
+    A cross-validation fold's training data are then merges of pieces
+    (:meth:`select`), never differences.
+
+    Parameters
+    ----------
+    width : int
+        Rows per window (1: the rows themselves).
+    cuts : iterable of int
+        Run rows where a new piece starts (those <= 0 are ignored).
+    vectors : callable, optional
+        ``vectors(block)``: the window vectors of a block of consecutive rows
+        (one per window inside it, in order); default the rows themselves.
+    stacked : bool
+        The vectors have shape (n, g, w): keep :class:`StackedMoments`.
+    """
 
     def __init__(
         self,
         width: int,
         cuts: Iterable[int],
-        vectors: Any,
+        vectors: Any = None,
         stacked: bool = False,
     ) -> None:
         self.width = int(width)
         self.cuts = np.array(sorted({int(c) for c in cuts if c > 0}), dtype=np.int64)
-        self.vectors = vectors
+        self.vectors = _rows_of if vectors is None else vectors
         self.batch = batch_stacked_moments if stacked else batch_moments
         self.merge = merge_stacked_moments if stacked else merge_moments
-        empty = _empty_stacked() if stacked else _empty_moments()
+        empty = empty_stacked_moments() if stacked else empty_moments()
         self.empty = empty
         self.moments = [empty] * (self.cuts.size + 1)
         self.tail: np.ndarray | None = None
         self.seen = 0
 
     def update(self, array: np.ndarray) -> None:
+        """Add the run's next rows."""
         carried = 0 if self.tail is None else self.tail.shape[0]
         block = array if not carried else np.vstack([self.tail, array])
         first = self.seen - carried  # the run's row of block[0]
@@ -928,17 +814,16 @@ class _Pieces:
         return total
 
 
-def _rows_of(block: np.ndarray) -> np.ndarray:
-    return block
+def feed_run(
+    batches: Iterable[np.ndarray], n: int, accumulators: Sequence[WindowPieces]
+) -> None:
+    """Feed a run's batches to every accumulator; check it had ``n`` rows.
 
-
-def _lag_stack(block: np.ndarray, lags: int) -> np.ndarray:
-    """``(n - lags, m, lags + 1)``: entry ``[i, j, d] = block[i + lags - d, j]``."""
-    n = block.shape[0]
-    return np.stack([block[lags - d : n - d] for d in range(lags + 1)], axis=2)
-
-
-def _feed(batches: Iterable[np.ndarray], n: int, accumulators: list[_Pieces]) -> None:
+    Raises
+    ------
+    DataError
+        The run did not have the ``n`` rows counted before.
+    """
     count = 0
     for batch in batches:
         array = np.asarray(batch, dtype=np.float64)
@@ -954,216 +839,198 @@ def _feed(batches: Iterable[np.ndarray], n: int, accumulators: list[_Pieces]) ->
         )
 
 
-def cva_fold_moments(
-    batches: Iterable[np.ndarray],
-    names: Sequence[str],
-    n: int,
-    past: int,
-    future: int,
-    folds: int,
-    gap: int,
-) -> tuple[RunMoments, list[RunMoments]]:
-    """One run's share of the cross-validation of a calibrated CVA model.
+def row_ranges(
+    batches: Iterable[np.ndarray], ranges: Sequence[tuple[int, int]]
+) -> Iterator[np.ndarray]:
+    """The rows ``lo:hi`` of each range of a run read in batches (ranges in
+    increasing order of both ends); memory is about the largest range.
 
-    :class:`faultwatch.cva.CalibratedCVAMonitor` holds out block ``f`` of
-    every run (``np.array_split`` of its rows into ``folds`` blocks) and fits
-    fold ``f``'s model on the rest of every run, leaving out ``gap`` rows on each
-    side of the block and no past/future pair across the cut. This computes, in
-    one pass over the run, the moments of the whole run and of its part of each
-    fold's training data: the windows are accumulated in pieces between the
-    cuts, so every fold's moments are merges (no subtraction).
+    Raises
+    ------
+    DataError
+        The run ends before the last range.
+    """
+    pending = list(ranges)
+    buffer: list[np.ndarray] = []
+    start = end = 0  # run rows held in buffer: start:end
+    for batch in batches:
+        buffer.append(batch)
+        end += batch.shape[0]
+        while pending and pending[0][1] <= end:
+            lo, hi = pending.pop(0)
+            held = np.vstack(buffer) if len(buffer) > 1 else buffer[0]
+            yield held[lo - start : hi - start]
+            keep_from = pending[0][0] if pending else end
+            keep_from = max(start, min(keep_from, end))
+            buffer = [held[keep_from - start :]]
+            start = keep_from
+        if not pending:
+            return
+    if pending:
+        raise DataError("the partition ended before its held-out rows.")
+
+
+# ---------------------------------------------------------------------------
+# merge trees and runs that live apart
+# ---------------------------------------------------------------------------
+
+
+def tree_reduce(items: Sequence[Any], merge: Callable[[Any, Any], Any]) -> Any:
+    """Pairwise tree of ``merge`` over ``items`` (depth log2 n), left to right."""
+    level = list(items)
+    while len(level) > 1:
+        level = [
+            merge(level[i], level[i + 1]) if i + 1 < len(level) else level[i]
+            for i in range(0, len(level), 2)
+        ]
+    return level[0]
+
+
+def tree_levels(items: Sequence[Any], merge: Callable[[Any, Any], Any]) -> list[list]:
+    """Every level of :func:`tree_reduce`'s tree, leaves first."""
+    levels = [list(items)]
+    while len(levels[-1]) > 1:
+        level = levels[-1]
+        levels.append(
+            [
+                merge(level[i], level[i + 1]) if i + 1 < len(level) else level[i]
+                for i in range(0, len(level), 2)
+            ]
+        )
+    return levels
+
+
+def tree_complement(levels: Sequence[Sequence[Any]], leaf: int) -> list[Any]:
+    """Subtrees of :func:`tree_levels` that together hold every leaf but
+    ``leaf`` (one per level): merged, the data of all other runs."""
+    siblings = []
+    for level in levels[:-1]:
+        if leaf ^ 1 < len(level):
+            siblings.append(level[leaf ^ 1])
+        leaf //= 2
+    return siblings
+
+
+class RunSource(Protocol):
+    """Training runs that live apart, and how to compute where they live.
+
+    A detector fitted by folds (``Detector.partitioned_fit == "folds"``)
+    receives one in :meth:`~faultwatch._base.Detector.fit_folds` and writes its
+    passes with it: :meth:`map` runs a task on every run where it is read,
+    :meth:`call` defers a merge or a fit, :meth:`compute` brings values back.
+    :mod:`faultwatch.dask` implements it over partitions on a cluster;
+    :class:`InMemoryRuns` over a list of arrays (same numbers: the tasks and
+    the merge trees are the same).
+    """
+
+    def sizes(self) -> tuple[list[int], tuple[str, ...]]:
+        """The rows of every run (as the fit reads them) and the variables."""
+        ...  # pragma: no cover
+
+    def map(
+        self, task: Callable[..., Any], args: Sequence[tuple[Any, ...]]
+    ) -> list[Any]:
+        """``task(batches, *args[i])`` on run ``i``'s batches of rows, deferred."""
+        ...  # pragma: no cover
+
+    def call(self, function: Callable[..., Any], *args: Any) -> Any:
+        """``function(*args)``, deferred (``args`` may hold deferred values)."""
+        ...  # pragma: no cover
+
+    def share(self, value: Any) -> Any:
+        """``value`` as one shared input of many tasks."""
+        ...  # pragma: no cover
+
+    def compute(self, *values: Any) -> tuple[Any, ...]:
+        """The values of deferred results, in order."""
+        ...  # pragma: no cover
+
+
+class InMemoryRuns:
+    """A :class:`RunSource` over runs held in memory (computed at once).
 
     Parameters
     ----------
-    batches : iterable of ndarray of shape (n_i, m)
-        The run's rows in order.
+    runs : sequence of ndarray of shape (n_i, m)
+        Finite training runs.
     names : sequence of str
-    n : int
-        The run's number of rows (checked).
-    past, future : int
-        CVA horizons.
-    folds, gap : int
-        Cross-validation blocks, and rows left out on each side of a block.
-
-    Returns
-    -------
-    total : RunMoments
-        Kind ``"pairs"``, of the whole run.
-    training : list of RunMoments
-        Per fold, the run's training part (the whole run when it is too short to
-        have a block ``f``).
-    """
-    from .cva import _run_blocks
-
-    width = past + future
-    names = tuple(str(v) for v in names)
-    blocks = _run_blocks(n, folds)
-    row_cuts: set[int] = set()
-    window_cuts: set[int] = set()
-    for block in blocks:
-        if block is None:
-            continue
-        a, b = max(0, block[0] - gap), min(n, block[1] + gap)
-        row_cuts |= {a, b}
-        window_cuts |= {a - width + 1, b}
-    rows = _Pieces(1, row_cuts, _rows_of)
-    windows = _Pieces(
-        width, window_cuts, lambda z: _window_vectors(z, "pairs", past, future)
-    )
-    _feed(batches, n, [rows, windows])
-
-    def run(row_ranges: list[tuple[int, int]], window_ranges: list) -> RunMoments:
-        part = rows.select(row_ranges)
-        return RunMoments(
-            "pairs",
-            past,
-            future,
-            part,
-            windows.select(window_ranges),
-            1 if part.n else 0,
-            names,
-        )
-
-    total = run([(0, n)], [(0, n)])
-    training = []
-    for block in blocks:
-        if block is None:
-            training.append(total)
-            continue
-        a, b = max(0, block[0] - gap), min(n, block[1] + gap)
-        training.append(run([(0, a), (b, n)], [(0, a - width + 1), (b, n)]))
-    return total, training
-
-
-@dataclass(frozen=True)
-class DriftMoments:
-    """Mergeable moments a drift-aware model is fitted from.
-
-    Attributes
-    ----------
-    rows : Moments
-        The training rows.
-    ar : StackedMoments
-        Per variable, ``[x_j(t), ..., x_j(t - order)]`` over the rows with a
-        full autoregressive history inside their segment.
-    windows : Moments
-        The lag vectors ``[x_j(t), ..., x_j(t - order - window + 1)]`` of all
-        variables (variable-major) over the rows whose smoothed residual is
-        defined inside their segment.
-    names : tuple of str
+        Variable names.
+    batch_rows : int, optional
+        Hand each run to the tasks in batches of this many rows (default: one
+        batch), as a partition is read.
     """
 
-    rows: Moments
-    ar: StackedMoments
-    windows: Moments
-    names: tuple[str, ...]
+    def __init__(
+        self,
+        runs: Sequence[np.ndarray],
+        names: Sequence[str],
+        *,
+        batch_rows: int | None = None,
+    ) -> None:
+        self.runs = [check_array(run, name="run") for run in runs]
+        self.names = tuple(str(v) for v in names)
+        self.batch_rows = batch_rows
+
+    def _batches(self, run: np.ndarray) -> Iterator[np.ndarray]:
+        step = run.shape[0] if self.batch_rows is None else self.batch_rows
+        for lo in range(0, run.shape[0], max(step, 1)):
+            yield run[lo : lo + step]
+
+    def sizes(self) -> tuple[list[int], tuple[str, ...]]:
+        """The rows of every run and the variables."""
+        return [int(run.shape[0]) for run in self.runs], self.names
+
+    def map(
+        self, task: Callable[..., Any], args: Sequence[tuple[Any, ...]]
+    ) -> list[Any]:
+        """``task(batches, *args[i])`` on every run, now."""
+        return [
+            task(self._batches(run), *a) for run, a in zip(self.runs, args, strict=True)
+        ]
+
+    def call(self, function: Callable[..., Any], *args: Any) -> Any:
+        """``function(*args)``, now."""
+        return function(*args)
+
+    def share(self, value: Any) -> Any:
+        """``value`` itself."""
+        return value
+
+    def compute(self, *values: Any) -> tuple[Any, ...]:
+        """The values themselves."""
+        return values
 
 
-def empty_drift_moments(names: Sequence[str]) -> DriftMoments:
-    """Moments of no rows (the neutral element of :func:`merge_drift_moments`)."""
-    return DriftMoments(
-        _empty_moments(), _empty_stacked(), _empty_moments(), tuple(names)
-    )
-
-
-def merge_drift_moments(a: DriftMoments, b: DriftMoments) -> DriftMoments:
-    """Merge the moments of two disjoint sets of segments (associative)."""
-    if a.rows.n and b.rows.n and a.names != b.names:
-        raise DataError(
-            f"Partitions have different variables: {list(b.names)} and {list(a.names)}."
-        )
-    return DriftMoments(
-        merge_moments(a.rows, b.rows),
-        merge_stacked_moments(a.ar, b.ar),
-        merge_moments(a.windows, b.windows),
-        a.names if a.rows.n else b.names,
-    )
-
-
-def drift_fold_moments(
-    batches: Iterable[np.ndarray],
+def run_moments(
+    runs: Sequence[np.ndarray],
     names: Sequence[str],
-    n: int,
-    order: int,
-    window: int,
-    pieces: Sequence[tuple[int, int]],
-) -> tuple[DriftMoments, list[DriftMoments]]:
-    """One run's share of the cross-validation of a drift-aware model.
-
-    :class:`faultwatch.drift.DriftAwareMonitor` holds out contiguous pieces of
-    the runs (``faultwatch.drift._fold_pieces``); the model of a piece of this
-    run is fitted on every other run and on what remains of this one after
-    leaving ``order + window`` rows out on each side of the piece (a remainder
-    of ``order + window`` rows or fewer is dropped). One pass over the run gives
-    the moments of the whole run and of that remainder for each piece.
+    plan: tuple[str, int, int],
+    *,
+    batch_rows: int | None = None,
+) -> RunMoments:
+    """The merged :class:`RunMoments` of runs in memory, one accumulator per
+    run, tree-merged as :mod:`faultwatch.dask` merges partitions.
 
     Parameters
     ----------
-    batches : iterable of ndarray of shape (n_i, m)
+    runs : sequence of ndarray of shape (n_i, m)
     names : sequence of str
-    n : int
-        The run's number of rows (checked).
-    order, window : int
-        The model's autoregressive order and smoothing window.
-    pieces : sequence of (lo, hi)
-        The run's held-out pieces (rows ``lo:hi``).
+    plan : (kind, past, future)
+        From ``Detector.moments_plan()``.
+    batch_rows : int, optional
+        Feed each run in batches of this many rows (default: at once).
 
     Returns
     -------
-    total : DriftMoments
-        The whole run.
-    training : list of DriftMoments
-        Per piece, the run's part of that piece's training data.
+    RunMoments
     """
-    gap = order + window
-    short = order + window  # a segment of this many rows or fewer is dropped
-    widths = {"rows": 1, "ar": order + 1, "windows": order + window}
-    specs = []
-    cuts: dict[str, set[int]] = {k: set() for k in widths}
-    for lo, hi in pieces:
-        a, b = max(0, lo - gap), min(n, hi + gap)
-        ranges = {}
-        for key, width in widths.items():
-            cuts[key] |= {a - width + 1, b}
-            ranges[key] = ([(0, a - width + 1)] if a > short else []) + (
-                [(b, n)] if n - b > short else []
-            )
-        specs.append(ranges)
-    lags = order + window - 1
-    accumulators = {
-        "rows": _Pieces(1, cuts["rows"], _rows_of),
-        "ar": _Pieces(
-            order + 1, cuts["ar"], lambda z: _lag_stack(z, order), stacked=True
-        ),
-        "windows": _Pieces(
-            order + window,
-            cuts["windows"],
-            lambda z: _lag_stack(z, lags).reshape(z.shape[0] - lags, -1),
-        ),
-    }
-    _feed(batches, n, list(accumulators.values()))
-    names = tuple(str(v) for v in names)
-
-    def part(ranges: dict[str, list[tuple[int, int]]]) -> DriftMoments:
-        rows, ar, windows = (accumulators[k].select(ranges[k]) for k in widths)
-        return DriftMoments(rows, ar, windows, names)
-
-    total = part({k: [(0, n)] for k in widths})
-    return total, [part(ranges) for ranges in specs]
-
-
-def fit_drift_core(moments: DriftMoments, order: int, window: int, ridge: float) -> Any:
-    """The fitted core of a drift-aware model (scaling, autoregressions,
-    covariances) from :class:`DriftMoments`; equals the in-memory fit on the
-    same segments to rounding. Raises DataError as the in-memory fit does."""
-    from .drift import _core_from_moments
-
-    return _core_from_moments(
-        moments.rows,
-        moments.ar,
-        moments.windows,
-        order,
-        window,
-        ridge,
-        list(moments.names),
-    )
+    kind, past, future = plan
+    pieces = []
+    for run in runs:
+        accumulator = RunMomentsAccumulator(kind, names, past=past, future=future)
+        array = check_array(run, name="run")
+        step = array.shape[0] if batch_rows is None else batch_rows
+        for lo in range(0, array.shape[0], max(step, 1)):
+            accumulator.update(array[lo : lo + step])
+        pieces.append(accumulator.finish())
+    return tree_reduce(pieces, merge_run_moments)

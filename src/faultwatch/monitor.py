@@ -3,6 +3,15 @@
 :class:`PCAMonitor` learns normal operation from training data (autoscaling,
 covariance, eigen-decomposition, number of components, control limits) and scores
 new samples with Hotelling's T² and Q, against fixed or time-varying thresholds.
+It is fitted from data or from merged moments (:meth:`PCAMonitor.fit_moments`,
+the partitioned-fit hook of :class:`~faultwatch._base.Detector`); rows with
+missing values are scored by :mod:`faultwatch.pca_missing`.
+
+May import: NumPy, pandas, :mod:`faultwatch._kernels`, :mod:`faultwatch._base`,
+:mod:`faultwatch._validation`, :mod:`faultwatch.alarms`,
+:mod:`faultwatch.components`, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.pca_missing`, :mod:`faultwatch.stats`,
+:mod:`faultwatch.thresholds`.
 """
 
 from __future__ import annotations
@@ -14,9 +23,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import _kernels
+from . import _kernels, pca_missing
 from . import components as _components
-from ._base import Detector, Result, as_runs, check_columns, register_detector
+from ._base import (
+    Detector,
+    Result,
+    as_runs,
+    check_columns,
+    check_moments_plan,
+    register_detector,
+)
 from ._validation import as_named_array, check_array, check_is_fitted
 from .alarms import combine_alarms
 from .exceptions import DataError
@@ -31,7 +47,7 @@ from .thresholds import (
     time_varying_threshold,
 )
 
-__all__ = ["MonitorResult", "MonitorState", "PCAMonitor", "PCARowScorer"]
+__all__ = ["MonitorState", "PCAMonitor", "PCARowScorer"]
 
 #: Ways to combine the T² and Q alarms (see :func:`faultwatch.alarms.combine_alarms`).
 ALARM_RULES = ("t2", "q", "either", "both")
@@ -61,7 +77,6 @@ class MonitorState:
 
 
 #: Earlier name of :class:`faultwatch.Result` for PCA results (kept one release).
-MonitorResult = Result
 
 
 #: Rows per block of the fit's scatter matrix (each block centred in a reused,
@@ -136,7 +151,7 @@ class PCAMonitor(Detector):
     adaptive_confidence : float, default 0.97
         ``1 - α`` giving ``z = Φ⁻¹(1 - α/2)`` (3.20); 0.97 gives the thesis' 2.17.
     alarm_rule : {"t2", "q", "either", "both"}, default "either"
-        Which statistic raises :attr:`MonitorResult.alarm`.
+        Which statistic raises :attr:`Result.alarm`.
 
     Attributes
     ----------
@@ -307,6 +322,28 @@ class PCAMonitor(Detector):
                 "used when fitting from moments; choose another n_components rule."
             )
         return self._fit_moments(mean, scatter, int(n_samples), data=None)
+
+    # -- the partitioned-fit hook (Detector.partitioned_fit) -------------------------
+    partitioned_fit = "moments"
+
+    def moments_plan(self) -> tuple[str, int, int]:
+        """PCA is fitted from the moments of the rows: ``("rows", 0, 0)``."""
+        return "rows", 0, 0
+
+    def fit_run_moments(self, moments: Any) -> PCAMonitor:
+        """Fit from merged :class:`~faultwatch.moments.RunMoments` of kind
+        ``"rows"`` (:meth:`fit_moments` of their rows); returns self.
+
+        Raises
+        ------
+        DataError
+            Moments of another kind, no rows, or the reasons of :meth:`fit_moments`.
+        """
+        check_moments_plan(self, moments)
+        rows = moments.rows
+        return self.fit_moments(
+            rows.mean, rows.scatter, rows.n, feature_names=list(moments.names)
+        )
 
     def _check_shape(self, n: int, m: int) -> None:
         names = list(self.feature_names_in_)
@@ -498,7 +535,7 @@ class PCAMonitor(Detector):
         alarm_rule: str | None = None,
         state: MonitorState | None = None,
         missing: str = "error",
-    ) -> MonitorResult:
+    ) -> Result:
         """Statistics, thresholds and alarms of each sample of ``X``.
 
         Parameters
@@ -516,7 +553,7 @@ class PCAMonitor(Detector):
 
         Returns
         -------
-        MonitorResult
+        Result
         """
         check_is_fitted(self, "loadings_")
         if missing == "score":
@@ -577,7 +614,7 @@ class PCAMonitor(Detector):
         alarm_rule: str | None = None,
         state: MonitorState | None = None,
         index: pd.Index | None = None,
-    ) -> MonitorResult:
+    ) -> Result:
         """Thresholds and alarms for precomputed T² and Q (see :meth:`evaluate`)."""
         check_is_fitted(self, "loadings_")
         kind, rule, w, z = self._scoring_settings(
@@ -603,59 +640,19 @@ class PCAMonitor(Detector):
             threshold=kind,
         )
 
-    # -- rows with missing values ---------------------------------------------------
+    # -- rows with missing values (faultwatch.pca_missing) ----------------------------
     supports_missing = True
     rows_independent = True
-
-    def _missing_input(self, X: object) -> tuple[np.ndarray, pd.Index | None]:
-        """``X`` as a float array that may hold NaN (never inf or text)."""
-        from ._base import check_columns
-        from ._validation import frame_to_array
-
-        names = [str(v) for v in self.feature_names_in_]
-        index = None
-        if isinstance(X, pd.DataFrame):
-            columns = [str(c) for c in X.columns]
-            if columns != names:
-                check_columns(columns, names, source="X")
-                X = X[names]
-            index = X.index
-            array = frame_to_array(X, name="X")
-        else:
-            try:
-                array = np.asarray(X, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise DataError(f"X must be numeric ({exc}).") from None
-        if array.ndim != 2 or array.shape[1] != len(names):
-            raise DataError(f"X must have shape (n, {len(names)}); got {array.shape}.")
-        if np.isinf(array).any():
-            rows, cols = np.nonzero(np.isinf(array))
-            raise DataError(
-                f"X contains inf at row {int(rows[0])}, variable "
-                f"'{names[int(cols[0])]}'. Remove infinite values first."
-            )
-        return array, index
 
     def missing_statistics(
         self, X: object
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """T², Q and their fixed limits for rows with missing values.
 
-        A row with observed variables ``o`` (autoscaled ``z_o``) is scored by
-        the conditional mean of its scores given ``z_o`` under the model's
-        correlation matrix ``R = P Λ Pᵀ`` (trimmed score regression with the
-        full covariance, Arteaga & Ferrer 2002; projection to the model plane,
-        Nelson, Taylor & MacGregor 1996, is its special case without the
-        residual covariance):
-
-        ``t̂ = Λ_a P_oᵀ R_oo⁻¹ z_o``, ``C_t = Λ_a P_oᵀ R_oo⁻¹ P_o Λ_a``,
-        ``T² = t̂ᵀ C_t⁺ t̂`` with the limit of (3.11) for ``rank C_t``
-        components; the observed residual ``e_o = z_o - P_o t̂`` gives
-        ``Q = e_oᵀ e_o``, whose limit is Jackson–Mudholkar's (or Box's) from the
-        eigenvalues of its covariance ``M R_oo Mᵀ``, ``M = I - P_o Λ_a P_oᵀ
-        R_oo⁻¹``. A complete row gets exactly (3.10), (3.12) and the model's
-        limits. Rows with fewer than ``a + 1`` variables present, or no
-        residual direction left, are not scored (NaN, ``scored`` False).
+        Each row is scored from the variables present by the conditional mean
+        of its scores (trimmed score regression, Arteaga & Ferrer 2002; see
+        :func:`faultwatch.pca_missing.missing_statistics`); a complete row gets
+        exactly (3.10), (3.12) and the model's limits.
 
         Parameters
         ----------
@@ -667,99 +664,10 @@ class PCAMonitor(Detector):
         t2, q, t2_limit, q_limit : ndarray of shape (n,)
             NaN for rows not scored.
         scored : ndarray of bool, shape (n,)
-
-        References
-        ----------
-        Nelson, P. R. C., Taylor, P. A., MacGregor, J. F. (1996). Missing data
-        methods in PCA and PLS: score calculations with incomplete
-        observations. Chemometrics and Intelligent Laboratory Systems 35, 45–65.
-        Arteaga, F., Ferrer, A. (2002). Dealing with missing data in MSPC:
-        several methods, different interpretations, some examples. Journal of
-        Chemometrics 16, 408–418.
         """
         check_is_fitted(self, "loadings_")
-        array, _ = self._missing_input(X)
-        return self._missing_statistics(array)
-
-    def _missing_statistics(
-        self, array: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        n = array.shape[0]
-        a = int(self.n_components_)
-        absent = np.isnan(array)
-        complete = ~absent.any(axis=1)
-        t2 = np.full(n, np.nan)
-        q = np.full(n, np.nan)
-        t2_lim = np.full(n, np.nan)
-        q_lim = np.full(n, np.nan)
-        scored = np.zeros(n, dtype=bool)
-        if complete.any():
-            t2[complete], q[complete] = self._raw_statistics(
-                np.ascontiguousarray(array[complete])
-            )
-            t2_lim[complete] = self.t2_limit_
-            q_lim[complete] = self.q_limit_
-            scored[complete] = True
-        rows = np.flatnonzero(~complete)
-        if not rows.size:
-            return t2, q, t2_lim, q_lim, scored
-        P_all, lam_all = self.loadings_, self.eigenvalues_
-        R = (P_all * lam_all) @ P_all.T
-        P, lam = P_all[:, :a], lam_all[:a]
-        patterns, inverse = np.unique(absent[rows], axis=0, return_inverse=True)
-        inverse = np.asarray(inverse).reshape(-1)
-        for k, pattern in enumerate(patterns):
-            observed = np.flatnonzero(~pattern)
-            members = rows[inverse == k]
-            limits = self._pattern_limits(R, P, lam, observed, a)
-            if limits is None:
-                continue
-            G, C_pinv, t2_limit_o, q_limit_o, _ = limits
-            Z = (array[np.ix_(members, observed)] - self.mean_[observed]) / (
-                self.scale_[observed]
-            )
-            scores = Z @ G.T
-            t2[members] = np.einsum("ij,jk,ik->i", scores, C_pinv, scores)
-            residual = Z - scores @ P[observed].T
-            q[members] = np.einsum("ij,ij->i", residual, residual)
-            t2_lim[members] = t2_limit_o
-            q_lim[members] = q_limit_o
-            scored[members] = True
-        return t2, q, t2_lim, q_lim, scored
-
-    def _pattern_limits(
-        self,
-        R: np.ndarray,
-        P: np.ndarray,
-        lam: np.ndarray,
-        observed: np.ndarray,
-        a: int,
-    ) -> tuple[np.ndarray, np.ndarray, float, float, int] | None:
-        """Score map, score covariance pseudo-inverse and limits of one pattern."""
-        k = observed.size
-        if k < a + 1:
-            return None
-        R_oo = R[np.ix_(observed, observed)]
-        R_inv = np.linalg.pinv(R_oo, rcond=1e-10, hermitian=True)
-        P_o = P[observed]
-        G = (lam[:, None] * P_o.T) @ R_inv  # (a, k): t̂ = G z_o
-        C_t = G @ R_oo @ G.T
-        C_t = 0.5 * (C_t + C_t.T)
-        values, vectors = np.linalg.eigh(C_t)
-        keep = values > 1e-10 * max(float(values.max()), 1e-300)
-        rank = int(keep.sum())
-        if rank == 0:
-            return None
-        C_pinv = (vectors[:, keep] / values[keep]) @ vectors[:, keep].T
-        M = np.eye(k) - P_o @ G
-        residual_cov = M @ R_oo @ M.T
-        residual_eigs = np.linalg.eigvalsh(0.5 * (residual_cov + residual_cov.T))
-        residual_eigs = residual_eigs[residual_eigs > 1e-10 * float(lam[0])]
-        if not residual_eigs.size:
-            return None
-        t2_limit_o = t2_limit(rank, self.n_samples_, self.confidence)
-        q_limit_o = spe_limit(residual_eigs[::-1], self.confidence, self.q_limit_method)
-        return G, C_pinv, float(t2_limit_o), float(q_limit_o), rank
+        array, _ = pca_missing.missing_input(X, self.feature_names_in_)
+        return pca_missing.missing_statistics(self, array, self._raw_statistics)
 
     def _evaluate_missing(
         self,
@@ -770,57 +678,16 @@ class PCAMonitor(Detector):
         adaptive_confidence: float | None,
         alarm_rule: str | None,
         state: MonitorState | None,
-    ) -> MonitorResult:
-        """:meth:`evaluate` with ``missing="score"``.
-
-        Time-varying thresholds run on the scored rows only, on each row's
-        statistic rescaled to the complete-data limit (``T² · T_α / T_α,o``),
-        and the threshold is scaled back, so a row with missing values is
-        judged against its own limit.
-        """
-        array, index = self._missing_input(X)
-        t2, q, t2_lim, q_lim, scored = self._missing_statistics(array)
-        kind, rule, w, z = self._scoring_settings(
+    ) -> Result:
+        """:meth:`evaluate` with ``missing="score"``
+        (:func:`faultwatch.pca_missing.evaluate_missing`)."""
+        array, index = pca_missing.missing_input(X, self.feature_names_in_)
+        settings = self._scoring_settings(
             threshold, window, adaptive_confidence, alarm_rule
         )
         state = MonitorState() if state is None else state
-        t2_ratio = self.t2_limit_ / t2_lim[scored]
-        q_ratio = self.q_limit_ / q_lim[scored]
-        t2_thr = time_varying_threshold(
-            t2[scored] * t2_ratio,
-            self.t2_limit_,
-            kind=kind,
-            window=w,
-            z=z,
-            state=state.t2,
-        )
-        q_thr = time_varying_threshold(
-            q[scored] * q_ratio,
-            self.q_limit_,
-            kind=kind,
-            window=w,
-            z=z,
-            state=state.q,
-        )
-        t2_limit_rows = np.full(t2.size, np.nan)
-        q_limit_rows = np.full(q.size, np.nan)
-        t2_limit_rows[scored] = np.asarray(t2_thr.threshold) / t2_ratio
-        q_limit_rows[scored] = np.asarray(q_thr.threshold) / q_ratio
-        alarm_t2 = np.zeros(t2.size, dtype=bool)
-        alarm_q = np.zeros(q.size, dtype=bool)
-        alarm_t2[scored] = t2[scored] > t2_limit_rows[scored]
-        alarm_q[scored] = q[scored] > q_limit_rows[scored]
-        alarm = combine_alarms({"t2": alarm_t2, "q": alarm_q}, rule) & scored
-        return Result(
-            statistics={"t2": t2, "q": q},
-            limits={"t2": t2_limit_rows, "q": q_limit_rows},
-            exceed={"t2": alarm_t2, "q": alarm_q},
-            alarm=alarm,
-            rule=rule,
-            state=MonitorState(t2=t2_thr.state, q=q_thr.state),
-            index=index,
-            threshold=kind,
-            scored=scored,
+        return pca_missing.evaluate_missing(
+            self, array, index, self._raw_statistics, settings, state
         )
 
     # -- blame ------------------------------------------------------------------

@@ -178,7 +178,7 @@ class OnlineMonitor:
                     "later samples), so it cannot be used on a stream. Use a fitted "
                     "CausalWaveletDenoiser."
                 )
-            if not hasattr(denoiser, "sigma_"):
+            if not denoiser.is_fitted():
                 raise DataError("The CausalWaveletDenoiser is not fitted; call fit(X).")
             denoiser = copy.deepcopy(denoiser).reset()
         self.denoiser = denoiser

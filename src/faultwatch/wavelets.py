@@ -14,6 +14,9 @@ Two transformers are provided:
 Both follow the scikit-learn transformer conventions (``fit`` / ``transform``
 / ``fit_transform`` / ``get_params`` / ``set_params``) without depending on
 scikit-learn, and both serialise to JSON-able dictionaries.
+
+May import: NumPy, pandas, PyWavelets, :mod:`faultwatch._base`,
+:mod:`faultwatch._validation`, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations
@@ -267,6 +270,10 @@ class _ParamsMixin(ParamsMixin):
         """
         return self.fit(X).transform(X)
 
+    def is_fitted(self) -> bool:
+        """True once :meth:`fit` has set the noise levels (``sigma_``)."""
+        return "sigma_" in vars(self)
+
     def _fit_sigma(
         self, values: np.ndarray, wave: pywt.Wavelet, extension: str
     ) -> None:
@@ -278,7 +285,7 @@ class _ParamsMixin(ParamsMixin):
     def _base_dict(self) -> dict[str, Any]:
         """``{"class", "format_version", "params", "fitted"}`` of :meth:`to_dict`."""
         fitted = None
-        if hasattr(self, "sigma_"):
+        if self.is_fitted():
             fitted = {
                 "sigma": [float(s) for s in self.sigma_],
                 "feature_names": self.feature_names_in_,

@@ -14,7 +14,6 @@ dask and distributed), numpy and the library only inside the handlers.
 from __future__ import annotations
 
 import argparse
-from typing import Any
 
 from ..exceptions import DataError
 
@@ -121,7 +120,7 @@ def fit_with_dask(args: argparse.Namespace) -> int:
             sep=args.sep,
             batch_rows=args.batch_rows,
         )
-    n_rows = _training_rows(detector)
+    n_rows = detector.n_training_rows_
     save_model(
         args.output,
         detector,
@@ -146,15 +145,6 @@ def fit_with_dask(args: argparse.Namespace) -> int:
     )
     print(f"model written to {args.output}")
     return 0
-
-
-def _training_rows(detector: Any) -> int:
-    """Training rows (dynamic PCA: the lag vectors, which its PCA was fitted on)."""
-    if hasattr(detector, "n_samples_"):
-        return int(detector.n_samples_)
-    if hasattr(detector, "cva_"):  # calibrated CVA
-        return int(detector.cva_.n_samples_)
-    return int(detector.pca_.n_samples_)
 
 
 def monitor_with_dask(args: argparse.Namespace) -> int:
