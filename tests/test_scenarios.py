@@ -7,7 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from faultwatch.studies.suite import build_suite, run_scenario, run_suite
+from faultwatch.studies.scenarios import run_scenario
+from faultwatch.studies.suite import build_suite, run_suite
 
 
 def test_suite_size_and_coverage():

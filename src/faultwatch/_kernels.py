@@ -35,6 +35,9 @@ kernel as plain Python (slow; for debugging).
 
 It may import NumPy and numba (numba inside :func:`kernel`'s first call only);
 nothing of faultwatch.
+
+May import: NumPy and numba (the kernels compile on first call); no faultwatch
+module.
 """
 
 from __future__ import annotations

@@ -1,4 +1,8 @@
-"""Checks at the boundary: arrays and tables are validated once, with clear errors."""
+"""Checks at the boundary: arrays and tables are validated once, with clear errors.
+
+May import: NumPy, pandas, :mod:`faultwatch.exceptions`; :mod:`faultwatch._base`
+inside functions.
+"""
 
 from __future__ import annotations
 

@@ -8,6 +8,9 @@ classic causal alarm filters of alarm management: on-/off-delays
 also has a streaming form (:class:`AlarmDelayFilter`, :class:`KOfNFilter`)
 that carries a JSON-able state between chunks; chunked output equals batch
 output.
+
+May import: NumPy, :mod:`faultwatch._validation`, :mod:`faultwatch.exceptions`;
+:mod:`faultwatch._kernels` inside functions.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ __all__ = [
     "alarm_run_peaks",
     "alarm_runs",
     "apply_alarm_delays",
+    "check_bool_signal",
+    "check_times",
     "combine_alarms",
     "hysteresis",
     "k_of_n",
@@ -41,7 +46,7 @@ __all__ = [
 # ---------------------------------------------------------------------------
 
 
-def _check_bool_signal(values: object, *, name: str = "alarm") -> np.ndarray:
+def check_bool_signal(values: object, *, name: str = "alarm") -> np.ndarray:
     """Return a 1-D bool array; accept bool or numbers that are all 0 or 1."""
     array = np.asarray(values)
     if array.ndim != 1:
@@ -70,7 +75,8 @@ def _check_bool_signal(values: object, *, name: str = "alarm") -> np.ndarray:
     return array.astype(bool)
 
 
-def _check_time(time: object, n: int) -> np.ndarray:
+def check_times(time: object, n: int) -> np.ndarray:
+    """Return ``time`` as floats: one finite, increasing stamp per sample."""
     array = check_statistic(time, name="time")
     if array.size != n:
         raise DataError(
@@ -115,7 +121,7 @@ def alarm_runs(alarm: object) -> tuple[np.ndarray, np.ndarray]:
     >>> alarm_runs([0, 1, 1, 0, 1])
     (array([1, 4]), array([3, 5]))
     """
-    values = _check_bool_signal(alarm)
+    values = check_bool_signal(alarm)
     padded = np.concatenate(([False], values, [False])).astype(np.int8)
     edges = np.diff(padded)
     return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
@@ -233,10 +239,10 @@ def alarm_events(
         On length mismatches, non-finite values, a non-positive threshold, or
         a threshold without a statistic.
     """
-    values = _check_bool_signal(alarm)
+    values = check_bool_signal(alarm)
     n = values.size
     starts, ends = alarm_runs(values)
-    times = None if time is None else _check_time(time, n)
+    times = None if time is None else check_times(time, n)
     peaks = peak_index = ratios = None
     if threshold is not None and statistic is None:
         raise DataError(
@@ -621,7 +627,7 @@ class _ChunkFilter:
         -------
         ndarray of shape (n_chunk,), dtype bool
         """
-        return self._filter(_check_bool_signal(chunk, name="chunk"))
+        return self._filter(check_bool_signal(chunk, name="chunk"))
 
     def state_dict(self) -> dict[str, Any]:
         """Return the filter's configuration and stream state as a JSON-able dict.
@@ -799,7 +805,7 @@ class KOfNFilter(_ChunkFilter):
         return {"history": [int(v) for v in self._history]}
 
     def _restore(self, history: Any) -> None:
-        values = _check_bool_signal(np.asarray(history, dtype=np.int64), name="history")
+        values = check_bool_signal(np.asarray(history, dtype=np.int64), name="history")
         if values.size > self.n - 1:
             raise DataError(
                 f"state 'history' holds {values.size} samples; at most n - 1 = "

@@ -3,6 +3,8 @@
 Each rule takes the eigenvalues of the correlation matrix (sorted in decreasing
 order) and returns a number of components ``a`` with ``1 <= a <= m - 1`` (one
 residual direction at least, so Q has a limit). PRESS needs the data itself.
+
+May import: NumPy, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations

@@ -34,6 +34,9 @@ References
    process monitoring", Automatica 45(7), 2009.
 .. [2] C. F. Alcala and S. J. Qin, "Analysis and generalization of fault
    diagnosis methods for process monitoring", J. Process Control 21(3), 2011.
+
+May import: NumPy, pandas, :mod:`faultwatch._validation`,
+:mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 Four correlated variables driven by two latent factors (a feed rate and a
 temperature), sampled every second, with an optional sensor bias fault.
+
+May import: NumPy and pandas; no faultwatch module.
 """
 
 from __future__ import annotations

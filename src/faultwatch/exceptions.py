@@ -9,6 +9,9 @@ The hierarchy::
     FaultwatchWarning        (UserWarning)
 
 Every message states what is wrong, what was expected, and how to fix it.
+
+May import: the standard library only (the bottom of the package: every other module
+may import this one).
 """
 
 from __future__ import annotations

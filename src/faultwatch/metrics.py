@@ -18,6 +18,9 @@ delay, from
 A rate whose denominator is empty (e.g. a detection rate when there is no
 fault) is undefined: the functions raise :class:`~faultwatch.exceptions.DataError`
 and :func:`evaluate_alarms` reports ``None``; no NaN is ever returned.
+
+May import: NumPy, :mod:`faultwatch._validation`, :mod:`faultwatch.alarms`,
+:mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from ._validation import check_statistic
-from .alarms import _check_bool_signal, _check_time, alarm_runs
+from .alarms import alarm_runs, check_bool_signal, check_times
 from .exceptions import DataError
 
 __all__ = [
@@ -223,7 +226,7 @@ def time_intervals_to_samples(time: object, intervals: object) -> list[tuple[int
     [(1, 3)]
     """
     stamps = check_statistic(time, name="time")
-    stamps = _check_time(stamps, stamps.size)
+    stamps = check_times(stamps, stamps.size)
     array = np.asarray(intervals, dtype=np.float64)
     if array.size == 0:
         return []
@@ -263,7 +266,7 @@ def _faults(faults: object, n: int) -> tuple[np.ndarray, np.ndarray]:
                 f"fault mask has {array.size} value(s) but the alarm signal has {n}. "
                 "A single interval must be written as [(start, end)]."
             )
-        mask = _check_bool_signal(array, name="fault mask")
+        mask = check_bool_signal(array, name="fault mask")
         starts, ends = alarm_runs(mask)
         return mask, np.stack([starts, ends], axis=1).astype(np.int64)
     intervals = _check_intervals(array, n)
@@ -273,7 +276,7 @@ def _faults(faults: object, n: int) -> tuple[np.ndarray, np.ndarray]:
 def _mask(values: object, n: int, name: str) -> np.ndarray:
     if values is None:
         return np.zeros(n, dtype=bool)
-    mask = _check_bool_signal(values, name=name)
+    mask = check_bool_signal(values, name=name)
     if mask.size != n:
         raise DataError(
             f"{name} has {mask.size} value(s) but the alarm signal has {n}."
@@ -282,7 +285,7 @@ def _mask(values: object, n: int, name: str) -> np.ndarray:
 
 
 def _alarm(alarm: object) -> np.ndarray:
-    return _check_bool_signal(alarm, name="alarm")
+    return check_bool_signal(alarm, name="alarm")
 
 
 def _alarm_and_faults(
@@ -482,7 +485,7 @@ def detection_delay(
     if time is None:
         delay = (first - starts).astype(np.float64)
     else:
-        stamps = _check_time(time, n)
+        stamps = check_times(time, n)
         delay = stamps[np.minimum(first, max(n - 1, 0))] - stamps[starts]
     delay = np.where(detected, delay, np.inf)
     return delay, detected

@@ -9,6 +9,10 @@
 * :func:`fixed_band`, :func:`adaptive_band`, :func:`residual_alarms` — residual
   evaluation: a fixed band from fault-free residuals (as in 5.1.1), a causal
   moving-window band, and the 0/1 alarm signal.
+
+May import: NumPy, pandas, SciPy, :mod:`faultwatch._validation`,
+:mod:`faultwatch.exceptions` and :mod:`faultwatch.plants` (the DC motor's
+parameters).
 """
 
 from __future__ import annotations

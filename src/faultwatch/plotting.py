@@ -9,6 +9,10 @@ returned figure.
 
 The monitoring charts follow the thesis' chapter-5 layout (Figure 5.19): the
 statistic with its threshold, and the 0/1 alarm signal it produces.
+
+May import: NumPy, pandas, matplotlib, :mod:`faultwatch._validation`,
+:mod:`faultwatch.alarms`, :mod:`faultwatch.contributions`,
+:mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations

@@ -14,6 +14,9 @@ Examples
 >>> html = report.to_html()
 >>> "No alarm &lt; 2 s &amp; &gt; 5 s." in html
 True
+
+May import: pandas, matplotlib, :mod:`faultwatch.exceptions` and the top-level
+package (``__version__``).
 """
 
 from __future__ import annotations

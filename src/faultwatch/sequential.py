@@ -19,8 +19,7 @@ the chunking; :func:`cusum` is a loop over samples (the ``max(0, ·)`` is not
 linear), compiled by numba (:func:`faultwatch._kernels.cusum_kernel`), and so is
 :func:`quadratic_form`.
 
-It may import NumPy, SciPy and the library modules :mod:`faultwatch._kernels`,
-:mod:`faultwatch.alarms` and :mod:`faultwatch.exceptions`.
+May import: NumPy, SciPy, :mod:`faultwatch._kernels`, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 Pure kernels on arrays: the estimator (:class:`faultwatch.PCAMonitor`), the online
 monitor and the benchmarks all call these, so batch and streaming share one path.
+
+May import: NumPy, SciPy, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations

@@ -11,6 +11,9 @@ blocks of ``window`` samples aligned to the absolute sample index (prefix sums i
 current block plus suffix sums of the previous block), so the floating-point
 operations, and hence the results, do not depend on how a series is chunked, and no
 error accumulates over long series as it would with one global running sum.
+
+May import: NumPy, :mod:`faultwatch._kernels`, :mod:`faultwatch._validation`,
+:mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations

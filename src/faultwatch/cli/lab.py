@@ -3,13 +3,13 @@
 
 Holds the parsers and handlers of the lab commands, :func:`parse_fault` (the
 ``--fault TYPE[:SIGNAL]@START+DURATION[=VALUE]`` syntax) and :func:`run_demo`
-(the README's main job, ``make demo``: the thesis re-run). Moved from
-``faultwatch.lab`` and ``faultwatch.demo`` (kept one release as re-exports).
+(the README's main job, ``make demo``: the thesis re-run).
 
-May import: the standard library at module level; :mod:`faultwatch.plants`,
-:mod:`faultwatch.studies.thesis` and :mod:`faultwatch.studies.suite` only inside
-the handlers (and :mod:`faultwatch.live.plant` for ``simulate --serve opcua``).
-Nothing in the library imports this module.
+May import: the standard library and :mod:`faultwatch.exceptions` at module level;
+:mod:`faultwatch.plants`, :mod:`faultwatch.studies.thesis`,
+:mod:`faultwatch.studies.suite`, :mod:`faultwatch.studies.families` only inside the
+handlers (and :mod:`faultwatch.live.plant` for ``simulate --serve opcua``). Nothing
+in the library imports this module.
 """
 
 from __future__ import annotations

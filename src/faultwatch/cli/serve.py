@@ -4,9 +4,9 @@ Holds the ``serve`` parser (:func:`add_parser`) and its handler
 (:func:`run_serve`), which runs :func:`faultwatch.live.server.run_server`
 (Starlette + uvicorn; see ``docs/live.md``).
 
-May import: the standard library and :mod:`faultwatch.exceptions` at module
-level; :mod:`faultwatch.live.server` only inside the handler. Nothing in the
-library imports this module.
+May import: the standard library and :mod:`faultwatch.exceptions` at module level;
+:mod:`faultwatch.live` and :mod:`faultwatch.live.server` only inside the handler.
+Nothing in the library imports this module.
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 The Tennessee Eastman process data of Russell, Chiang and Braatz are vendored
 in the package (about 4 MB), so they load with no network access.
+
+May import: its own submodule :mod:`faultwatch.datasets._tep` only.
 """
 
 from __future__ import annotations

@@ -4,6 +4,9 @@ The 44 files ``d00.dat`` .. ``d21.dat`` (training) and ``d00_te.dat`` ..
 ``d21_te.dat`` (testing) are vendored, unchanged in value, as one compressed
 NumPy archive (``data/tep_braatz.npz``). Its provenance, checksums and licences
 are in ``data/TEP_PROVENANCE.md``; the conventions are in ``docs/data/tep.md``.
+
+May import: NumPy, pandas, :mod:`faultwatch.exceptions` (the vendored archive is
+read through :mod:`importlib.resources`).
 """
 
 from __future__ import annotations

@@ -12,6 +12,8 @@ rates is stored as ``1 - rate`` and says so in ``"reported_as"``.
 
 Status (searched for this release; see ``"search_notes"``): neither table was
 found in a stored public text, so no published number is recorded yet.
+
+May import: the standard library, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations

@@ -14,8 +14,8 @@
 The third-party packages (starlette, uvicorn, asyncua, paho-mqtt, PyYAML) are
 imported by the submodules only, so ``import faultwatch.live`` stays cheap.
 
-May import: the standard library and the faultwatch library (layers 0-3); never
-:mod:`faultwatch.cli` or :mod:`faultwatch.studies`.
+May import: the standard library and :mod:`faultwatch.exceptions`; the submodules
+import the rest. Never :mod:`faultwatch.cli` or :mod:`faultwatch.studies`.
 """
 
 from __future__ import annotations

@@ -14,8 +14,8 @@ a client subscribed with a queue receives every sample, and the values of one
 sample share one timestamp (that is how
 :class:`faultwatch.live.sources.OpcUaSource` puts rows back together).
 
-May import: the standard library, numpy, pandas and asyncua (inside the
-functions); never :mod:`faultwatch.cli`.
+May import: the standard library, pandas and asyncua (inside the functions) and
+:mod:`faultwatch.live`; never :mod:`faultwatch.cli`.
 """
 
 from __future__ import annotations

@@ -7,6 +7,9 @@
 * :mod:`faultwatch.plants.thesis` — the runs of the thesis' chapter 5.
 
 Parameter choices are documented in ``docs/plants.md``.
+
+May import: its own submodules (``faultwatch.plants._*`` and
+:mod:`faultwatch.plants.thesis`) only.
 """
 
 from __future__ import annotations

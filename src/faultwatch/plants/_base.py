@@ -1,4 +1,7 @@
-"""The interface every simulated plant implements (internal)."""
+"""The interface every simulated plant implements (internal).
+
+May import: NumPy, :mod:`faultwatch.plants._control`.
+"""
 
 from __future__ import annotations
 

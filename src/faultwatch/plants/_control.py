@@ -1,4 +1,7 @@
-"""Discrete PI / PID controller with output saturation and anti-windup."""
+"""Discrete PI / PID controller with output saturation and anti-windup.
+
+May import: the standard library, :mod:`faultwatch.exceptions`.
+"""
 
 from __future__ import annotations
 

@@ -6,6 +6,8 @@ voltage that reaches the plant (after the controller, so ``u_cmd`` in the data i
 command as sent); load disturbances add a load torque (motor) or an extra outflow
 (tank). Any combination may be injected; effects on one signal compose as
 ``reading = gain * (true + noise) + offset`` and a disconnection overrides all.
+
+May import: NumPy, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations

@@ -1,4 +1,8 @@
-"""DC motor driving a load through a flexible shaft (thesis eq. 4.1-4.7)."""
+"""DC motor driving a load through a flexible shaft (thesis eq. 4.1-4.7).
+
+May import: NumPy, SciPy, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.plants._base`, :mod:`faultwatch.plants._control`.
+"""
 
 from __future__ import annotations
 

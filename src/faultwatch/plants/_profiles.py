@@ -3,6 +3,8 @@
 A profile maps sample times to values. Every profile used by :func:`simulate` is
 sampled once at the sample instants ``t_k = k * ts`` and held constant between
 samples (zero-order hold, like the DAQ card's analogue output).
+
+May import: NumPy, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations

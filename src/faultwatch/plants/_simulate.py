@@ -1,4 +1,9 @@
-"""Run a plant in open or closed loop with noise, DAQ quantisation and faults."""
+"""Run a plant in open or closed loop with noise, DAQ quantisation and faults.
+
+May import: NumPy, pandas, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.plants._base`, :mod:`faultwatch.plants._control`,
+:mod:`faultwatch.plants._faults`, :mod:`faultwatch.plants._profiles`.
+"""
 
 from __future__ import annotations
 

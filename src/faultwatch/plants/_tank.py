@@ -1,4 +1,8 @@
-"""Pump / vessel level process (thesis 4.2, Table 4.3)."""
+"""Pump / vessel level process (thesis 4.2, Table 4.3).
+
+May import: NumPy, :mod:`faultwatch.exceptions`, :mod:`faultwatch.plants._base`,
+:mod:`faultwatch.plants._control`.
+"""
 
 from __future__ import annotations
 

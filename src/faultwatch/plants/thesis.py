@@ -20,6 +20,10 @@ Examples
 >>> exp = thesis_experiment("5.2.1-exp2", scale=0.2)
 >>> [f["type"] for f in exp.labels["faults"]]
 ['sensor_disconnection']
+
+May import: NumPy, :mod:`faultwatch.exceptions`, :mod:`faultwatch.plants._faults`,
+:mod:`faultwatch.plants._motor`, :mod:`faultwatch.plants._profiles`,
+:mod:`faultwatch.plants._simulate`, :mod:`faultwatch.plants._tank`.
 """
 
 from __future__ import annotations

@@ -18,10 +18,16 @@ family has
 Methods, parameters and defaults are chosen on the ``development`` family only; the
 others are held out. :func:`run_families` fits every detector on each family's own
 training runs (so the method, not one fitted model, must generalise), scores each
-family's runs with the suite's scoring (:func:`~faultwatch.studies.suite.score_run`:
+family's runs with the suite's scoring (:func:`~faultwatch.studies.scenarios.score_run`:
 observable samples against a fault-free twin with the same noise, transients 1 s /
 25 s after an operating change) and reports development against held-out, and the
-gap.
+gap. The fault types are the suite's catalogue
+(:func:`~faultwatch.studies.scenarios.fault_catalogue`), sized by the family.
+
+May import: NumPy, pandas, matplotlib (for the chart), :mod:`faultwatch.plants`,
+:mod:`faultwatch.kalman`, :mod:`faultwatch.residual` and
+:mod:`faultwatch.studies.scenarios`; never :mod:`faultwatch.cli` or the other
+studies. Nothing in the library imports this module.
 """
 
 from __future__ import annotations
@@ -37,13 +43,14 @@ import numpy as np
 import pandas as pd
 
 from .. import plants as P
-from .suite import (
+from .scenarios import (
     TARGETS,
     Scenario,
     ScenarioRun,
-    _regions,
-    observable_mask,
+    fault_catalogue,
+    plant_noise,
     pooled_scores,
+    run_scenario,
     score_run,
 )
 
@@ -182,10 +189,6 @@ def family_plant(family: Family, plant: str) -> P.Plant:
     return P.TankProcess(replace(base, **changes))
 
 
-def _noise(plant: P.Plant, scale: float) -> dict[str, float]:
-    return {k: v * scale for k, v in plant.default_noise.items()}
-
-
 # ---------------------------------------------------------------------------
 # profiles
 # ---------------------------------------------------------------------------
@@ -287,34 +290,6 @@ class FamilyRun:
     run: ScenarioRun = field(repr=False)
 
 
-def _simulate(plant: P.Plant, scenario: Scenario) -> P.SimulationResult:
-    loop = (
-        {"setpoint": scenario.profile}
-        if scenario.loop == "closed"
-        else {"u": scenario.profile}
-    )
-    return P.simulate(
-        plant,
-        scenario.duration,
-        faults=scenario.faults,
-        noise=_noise(plant, scenario.noise_scale),
-        initial=scenario.initial,
-        rng=scenario.seed,
-        **loop,
-    )
-
-
-def _run(plant: P.Plant, scenario: Scenario) -> ScenarioRun:
-    run = _simulate(plant, scenario)
-    if not scenario.faults:
-        return ScenarioRun(scenario, run, None, np.zeros(len(run.data), dtype=bool), [])
-    twin = run.fault_free()
-    observable = observable_mask(run, twin, _noise(plant, scenario.noise_scale))
-    return ScenarioRun(
-        scenario, run, twin, observable, _regions(run, observable, scenario.plant)
-    )
-
-
 def family_training(
     family: Family, plant: str, *, scale: float = 1.0
 ) -> dict[str, list[P.SimulationResult]]:
@@ -338,7 +313,7 @@ def family_training(
                 instance,
                 long,
                 setpoint=_steps(levels, dwell, long, rng),
-                noise=_noise(instance, noise),
+                noise=plant_noise(instance, noise),
                 initial="steady",
                 rng=family.seed * 100 + k,
             )
@@ -348,7 +323,7 @@ def family_training(
             instance,
             long,
             u=_steps(volts, dwell, long, rng),
-            noise=_noise(instance, 1.0),
+            noise=plant_noise(instance, 1.0),
             initial="steady",
             rng=family.seed * 100 + 10,
         )
@@ -359,7 +334,7 @@ def family_training(
             long / 4,
             setpoint=P.constant(nominal),
             initial="rest",
-            noise=_noise(instance, 1.0),
+            noise=plant_noise(instance, 1.0),
             rng=family.seed * 100 + 11,
         )
     )
@@ -369,7 +344,7 @@ def family_training(
             long / 2,
             setpoint=P.constant(nominal),
             initial="steady",
-            noise=_noise(instance, 1.0),
+            noise=plant_noise(instance, 1.0),
             rng=family.seed * 100 + 12,
         )
     ]
@@ -379,136 +354,15 @@ def family_training(
 def _fault_makers(
     plant: str, instance: P.Plant, family: Family
 ) -> list[tuple[str, Callable[[float, float], P.Fault], str]]:
-    s = family.fault_scale
-    if plant == "motor":
-        span = max(family.speed_levels) - min(family.speed_levels)
-        return [
-            (
-                "actuator-disconnection",
-                lambda a, d: P.ActuatorDisconnection(start=a, duration=d),
-                "both",
-            ),
-            (
-                "actuator-offset",
-                lambda a, d: P.ActuatorOffset(offset=-1.0 * s, start=a, duration=d),
-                "both",
-            ),
-            (
-                "actuator-loss",
-                lambda a, d: P.ActuatorGain(gain=1 - 0.3 * s, start=a, duration=d),
-                "both",
-            ),
-            (
-                "speed-disconnection",
-                lambda a, d: P.SensorDisconnection(signal="speed", start=a, duration=d),
-                "both",
-            ),
-            (
-                "current-disconnection",
-                lambda a, d: P.SensorDisconnection(
-                    signal="current", start=a, duration=d
-                ),
-                "open",
-            ),
-            (
-                "speed-bias-5pct",
-                lambda a, d: P.SensorBias(
-                    signal="speed", bias=0.05 * span * s, start=a, duration=d
-                ),
-                "both",
-            ),
-            (
-                "current-bias",
-                lambda a, d: P.SensorBias(
-                    signal="current", bias=0.03 * s, start=a, duration=d
-                ),
-                "open",
-            ),
-            (
-                "speed-drift",
-                lambda a, d: P.SensorDrift(
-                    signal="speed", slope=8.0 * s, start=a, duration=d
-                ),
-                "both",
-            ),
-            (
-                "speed-gain",
-                lambda a, d: P.SensorGain(
-                    signal="speed", gain=1 + 0.05 * s, start=a, duration=d
-                ),
-                "both",
-            ),
-            (
-                "load",
-                lambda a, d: P.LoadDisturbance(amount=0.004 * s, start=a, duration=d),
-                "both",
-            ),
-            (
-                "speed-pulses",
-                lambda a, d: P.SensorPulses(
-                    signal="speed",
-                    pulses=(
-                        (a, 0.4, 70.0 * s),
-                        (a + 1.5, 0.4, -90.0 * s),
-                        (a + 3.0, 0.4, 110.0 * s),
-                    ),
-                ),
-                "both",
-            ),
-        ]
-    span = max(family.level_levels) - min(family.level_levels)
+    span = (
+        max(family.speed_levels) - min(family.speed_levels)
+        if plant == "motor"
+        else max(family.level_levels) - min(family.level_levels)
+    )
     return [
-        (
-            "pump-disconnection",
-            lambda a, d: P.ActuatorDisconnection(start=a, duration=d),
-            "both",
-        ),
-        (
-            "pump-offset",
-            lambda a, d: P.ActuatorOffset(offset=-0.8 * s, start=a, duration=d),
-            "both",
-        ),
-        (
-            "pump-loss",
-            lambda a, d: P.ActuatorGain(gain=1 - 0.3 * s, start=a, duration=d),
-            "both",
-        ),
-        (
-            "level-disconnection",
-            lambda a, d: P.SensorDisconnection(signal="level", start=a, duration=d),
-            "both",
-        ),
-        (
-            "flow-disconnection",
-            lambda a, d: P.SensorDisconnection(signal="flow", start=a, duration=d),
-            "open",
-        ),
-        (
-            "level-bias-5pct",
-            lambda a, d: P.SensorBias(
-                signal="level", bias=0.05 * span * s, start=a, duration=d
-            ),
-            "both",
-        ),
-        (
-            "flow-bias",
-            lambda a, d: P.SensorBias(
-                signal="flow", bias=0.25 * s, start=a, duration=d
-            ),
-            "both",
-        ),
-        (
-            "level-drift",
-            lambda a, d: P.SensorDrift(
-                signal="level", slope=0.005 * s, start=a, duration=d
-            ),
-            "both",
-        ),
-        (
-            "outflow-leak",
-            lambda a, d: P.LoadDisturbance(amount=0.3 * s, start=a, duration=d),
-            "closed",
-        ),
+        (fault.name, fault.make, fault.loops)
+        for fault in fault_catalogue(plant, span, family.fault_scale)
+        if "families" in fault.studies
     ]
 
 
@@ -817,7 +671,7 @@ def run_families(
                 progress(
                     f"[{family.name}/{plant}] [{i}/{len(scenarios)}] {scenario.name}"
                 )
-                run = _run(instance, scenario)
+                run = run_scenario(scenario, instance)
                 for (detector, setting), model in models.items():
                     score = score_run(run, _alarm(model, run.data))
                     rows.append(

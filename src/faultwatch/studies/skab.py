@@ -34,6 +34,10 @@ described in its README), implemented here from that description:
 
 ``tests/test_skab.py`` checks that this scorer reproduces, to the printed
 digits, the numbers of SKAB's published predictions on the development subset.
+
+May import: NumPy, pandas, matplotlib, :mod:`faultwatch.exceptions`;
+:mod:`faultwatch._base` and :mod:`faultwatch.report` inside functions; never
+:mod:`faultwatch.cli`. Nothing in the library imports this module.
 """
 
 from __future__ import annotations

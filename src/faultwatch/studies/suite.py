@@ -19,154 +19,49 @@ after a fault (until the twin is matched again) belong to that fault.
 :func:`run_suite` runs the suite and writes its report (``faultwatch experiment
 suite``, :mod:`faultwatch.cli.lab`).
 
-Moved from ``faultwatch.scenarios`` (kept one release as a re-export).
-May import: numpy, pandas and any library module of faultwatch (``plants``,
-``monitor``, ``residual``, ``wavelets``, ``stats``, ``plotting``, ``report``);
-never :mod:`faultwatch.cli`. Nothing in the library imports this module.
+The scenarios, their scoring and the fault catalogue are in
+:mod:`faultwatch.studies.scenarios` (shared with the held-out families).
+
+May import: NumPy, pandas, :mod:`faultwatch.plants`, :mod:`faultwatch.kalman`,
+:mod:`faultwatch.monitor`, :mod:`faultwatch.residual`, :mod:`faultwatch.wavelets`,
+:mod:`faultwatch.stats`, :mod:`faultwatch.plotting`, :mod:`faultwatch.report`,
+:mod:`faultwatch.studies.scenarios` and :mod:`faultwatch.studies.families`; never
+:mod:`faultwatch.cli`. Nothing in the library imports this module.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from .. import plants as P
-from ..metrics import merge_intervals
+from .scenarios import (
+    TARGETS,
+    Scenario,
+    fault_catalogue,
+    nominal_plant,
+    plant_noise,
+    pooled_scores,
+    run_scenario,
+    score_run,
+)
 
 __all__ = [
-    "Scenario",
-    "ScenarioRun",
     "build_suite",
-    "observable_mask",
-    "score_run",
+    "detector_alarms",
+    "fit_detectors",
+    "run_suite",
     "training_runs",
 ]
 
-TRANSIENT_SECONDS = {"motor": 1.0, "tank": 25.0}
-#: a fault's after-effect may start a moment after its end (the plant's fastest lag:
-#: the motor's electrical time constant, the tank's 0.5 s pump lag), or flicker below
-#: the 3-sigma line while it fades: gaps up to this long are bridged (seconds)
-AFTER_EFFECT_GAP_SECONDS = {"motor": 0.05, "tank": 0.5}
 SPEED_LEVELS = (600.0, 800.0, 1000.0, 1112.0, 1300.0, 1440.0)  # rpm, closed loop
 VOLT_LEVELS = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0)  # V, open loop motor
 LEVEL_LEVELS = (4.0, 5.0, 6.0, 7.5, 9.0, 10.0)  # cm, closed loop tank
 PUMP_LEVELS = (6.5, 7.0, 7.5, 8.0, 8.5)  # V, open loop tank
 NOISE_SCALES = (0.7, 1.0, 1.4)
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """The recipe of one run."""
-
-    name: str
-    plant: str  # "motor" or "tank"
-    loop: str  # "open" or "closed"
-    duration: float
-    profile: P.Profile
-    faults: tuple[P.Fault, ...] = ()
-    noise_scale: float = 1.0
-    initial: str = "steady"
-    seed: int = 0
-    description: str = ""
-
-
-@dataclass
-class ScenarioRun:
-    """A simulated scenario with its fault-free twin and labels."""
-
-    scenario: Scenario
-    run: P.SimulationResult
-    twin: P.SimulationResult | None
-    observable: np.ndarray
-    fault_regions: list[tuple[int, int]] = field(default_factory=list)
-
-    @property
-    def data(self) -> pd.DataFrame:
-        return self.run.data
-
-
-def _plant(name: str) -> P.Plant:
-    return P.DCMotor() if name == "motor" else P.TankProcess()
-
-
-def _noise(plant: P.Plant, scale: float) -> dict[str, float]:
-    return {k: v * scale for k, v in plant.default_noise.items()}
-
-
-def simulate_scenario(scenario: Scenario) -> P.SimulationResult:
-    """Simulate a scenario (deterministic for its seed)."""
-    plant = _plant(scenario.plant)
-    loop = (
-        {"setpoint": scenario.profile}
-        if scenario.loop == "closed"
-        else {"u": scenario.profile}
-    )
-    return P.simulate(
-        plant,
-        scenario.duration,
-        faults=scenario.faults,
-        noise=_noise(plant, scenario.noise_scale),
-        initial=scenario.initial,
-        rng=scenario.seed,
-        **loop,
-    )
-
-
-def observable_mask(
-    run: P.SimulationResult, twin: P.SimulationResult, noise: dict[str, float]
-) -> np.ndarray:
-    """Samples where a measured signal differs from the twin by > 3 noise std."""
-    mask = np.zeros(len(run.data), dtype=bool)
-    for signal in run.plant.signals:
-        diff = np.abs(run.data[signal].to_numpy() - twin.data[signal].to_numpy())
-        mask |= diff > 3.0 * noise[signal]
-    return mask
-
-
-def _regions(
-    run: P.SimulationResult, observable: np.ndarray, plant: str | None = None
-) -> list[tuple[int, int]]:
-    """Each fault interval, extended by its after-effect: the observable samples
-    right after it, bridging gaps of up to ``AFTER_EFFECT_GAP_SECONDS`` (a plant's
-    response starts a moment after the fault ends, and a fading difference flickers
-    around the 3-sigma line)."""
-    time = run.data["time"].to_numpy()
-    n = time.size
-    name = plant or run.plant.name
-    step = float(time[1] - time[0]) if n > 1 else 1.0
-    gap = round(AFTER_EFFECT_GAP_SECONDS.get(name, 0.0) / step)
-    regions = []
-    for fault in run.labels["faults"]:
-        spans = fault.get("intervals") or [(fault["start"], fault["end"])]
-        for start, end in spans:
-            end = time[-1] + 1 if end is None else end
-            i0 = int(np.searchsorted(time, start - 1e-9))
-            i1 = int(np.searchsorted(time, end - 1e-9))
-            while i1 < n:
-                ahead = np.flatnonzero(observable[i1 : i1 + gap + 1])
-                if not ahead.size:
-                    break
-                i1 += int(ahead[0]) + 1
-            if i1 > i0:
-                regions.append((i0, i1))
-    return merge_intervals(regions)
-
-
-def run_scenario(scenario: Scenario) -> ScenarioRun:
-    """Simulate a scenario and, if it has faults, its fault-free twin."""
-    run = simulate_scenario(scenario)
-    plant = run.plant
-    if not scenario.faults:
-        return ScenarioRun(scenario, run, None, np.zeros(len(run.data), dtype=bool), [])
-    twin = run.fault_free()
-    observable = observable_mask(run, twin, _noise(plant, scenario.noise_scale))
-    return ScenarioRun(
-        scenario, run, twin, observable, _regions(run, observable, scenario.plant)
-    )
 
 
 def _steps(
@@ -200,7 +95,7 @@ def training_runs(
     """
     out: dict[str, dict[str, list[P.SimulationResult]]] = {}
     for plant_name in plants:
-        plant = _plant(plant_name)
+        plant = nominal_plant(plant_name)
         long = (240.0 if plant_name == "motor" else 2400.0) * scale
         dwell = (1.0, 4.0) if plant_name == "motor" else (40.0, 120.0)
         levels = SPEED_LEVELS if plant_name == "motor" else LEVEL_LEVELS
@@ -213,7 +108,7 @@ def training_runs(
                     plant,
                     long / 2,
                     setpoint=_steps(levels, dwell, long / 2, seed + k),
-                    noise=_noise(plant, scale),
+                    noise=plant_noise(plant, scale),
                     initial="steady",
                     rng=seed + k,
                 )
@@ -223,7 +118,7 @@ def training_runs(
                 plant,
                 long / 2,
                 u=_steps(volts, dwell, long / 2, seed + 10),
-                noise=_noise(plant, 1.0),
+                noise=plant_noise(plant, 1.0),
                 initial="steady",
                 rng=seed + 10,
             )
@@ -235,7 +130,7 @@ def training_runs(
                 cold,
                 setpoint=P.constant(nominal_sp),
                 initial="rest",
-                noise=_noise(plant, 1.0),
+                noise=plant_noise(plant, 1.0),
                 rng=seed + 11,
             )
         )
@@ -245,7 +140,7 @@ def training_runs(
                 long / 4,
                 setpoint=P.constant(nominal_sp),
                 initial="steady",
-                noise=_noise(plant, 1.0),
+                noise=plant_noise(plant, 1.0),
                 rng=seed + 12,
             )
         ]
@@ -319,66 +214,10 @@ def build_suite(seed: int = 0, *, quick: bool = False) -> list[Scenario]:
     # ---- motor ---------------------------------------------------------------
     md = 20.0
     speed_range = SPEED_LEVELS[-1] - SPEED_LEVELS[0]
-    motor_faults: list[tuple[str, Callable[[float, float], P.Fault], str]] = [
-        (
-            "actuator-disconnection",
-            lambda s, d: P.ActuatorDisconnection(start=s, duration=d),
-            "both",
-        ),
-        (
-            "actuator-offset",
-            lambda s, d: P.ActuatorOffset(offset=-1.0, start=s, duration=d),
-            "both",
-        ),
-        (
-            "actuator-loss-30",
-            lambda s, d: P.ActuatorGain(gain=0.7, start=s, duration=d),
-            "both",
-        ),
-        (
-            "speed-disconnection",
-            lambda s, d: P.SensorDisconnection(signal="speed", start=s, duration=d),
-            "both",
-        ),
-        (
-            "current-disconnection",
-            lambda s, d: P.SensorDisconnection(signal="current", start=s, duration=d),
-            "open",
-        ),
-        (
-            "speed-bias-5pct",
-            lambda s, d: P.SensorBias(
-                signal="speed", bias=0.05 * speed_range, start=s, duration=d
-            ),
-            "both",
-        ),
-        (
-            "speed-bias-20pct",
-            lambda s, d: P.SensorBias(
-                signal="speed", bias=-0.2 * speed_range, start=s, duration=d
-            ),
-            "closed",
-        ),
-        (
-            "current-bias",
-            lambda s, d: P.SensorBias(signal="current", bias=0.03, start=s, duration=d),
-            "open",
-        ),
-        (
-            "speed-drift-slow",
-            lambda s, d: P.SensorDrift(signal="speed", slope=8.0, start=s, duration=d),
-            "both",
-        ),
-        (
-            "speed-gain",
-            lambda s, d: P.SensorGain(signal="speed", gain=1.05, start=s, duration=d),
-            "both",
-        ),
-        (
-            "load",
-            lambda s, d: P.LoadDisturbance(amount=0.004, start=s, duration=d),
-            "both",
-        ),
+    motor_faults = [
+        (fault.suite_name, fault.make, fault.loops)
+        for fault in fault_catalogue("motor", speed_range)
+        if "suite" in fault.studies
     ]
     add_fault_runs(
         "motor",
@@ -389,11 +228,9 @@ def build_suite(seed: int = 0, *, quick: bool = False) -> list[Scenario]:
         {"closed": SPEED_LEVELS, "open": VOLT_LEVELS},
     )
     # faults during set-point tracking
-    for name, make in [
-        ("speed-bias-5pct", motor_faults[5][1]),
-        ("actuator-loss-30", motor_faults[2][1]),
-        ("speed-disconnection", motor_faults[3][1]),
-    ]:
+    motor_makers = {name: make for name, make, _ in motor_faults}
+    for name in ("speed-bias-5pct", "actuator-loss-30", "speed-disconnection"):
+        make = motor_makers[name]
         start, duration = t0(7, 9), t0(3, 5)
         add(
             f"motor-closed-tracking-{name}",
@@ -465,56 +302,10 @@ def build_suite(seed: int = 0, *, quick: bool = False) -> list[Scenario]:
     # ---- tank ----------------------------------------------------------------
     td = 400.0
     level_range = LEVEL_LEVELS[-1] - LEVEL_LEVELS[0]
-    tank_faults: list[tuple[str, Callable[[float, float], P.Fault], str]] = [
-        (
-            "pump-disconnection",
-            lambda s, d: P.ActuatorDisconnection(start=s, duration=d),
-            "both",
-        ),
-        (
-            "pump-offset",
-            lambda s, d: P.ActuatorOffset(offset=-0.8, start=s, duration=d),
-            "both",
-        ),
-        (
-            "pump-loss-30",
-            lambda s, d: P.ActuatorGain(gain=0.7, start=s, duration=d),
-            "both",
-        ),
-        (
-            "level-disconnection",
-            lambda s, d: P.SensorDisconnection(signal="level", start=s, duration=d),
-            "both",
-        ),
-        (
-            "flow-disconnection",
-            lambda s, d: P.SensorDisconnection(signal="flow", start=s, duration=d),
-            "open",
-        ),
-        (
-            "level-bias-5pct",
-            lambda s, d: P.SensorBias(
-                signal="level", bias=0.05 * level_range, start=s, duration=d
-            ),
-            "both",
-        ),
-        (
-            "flow-bias",
-            lambda s, d: P.SensorBias(signal="flow", bias=0.25, start=s, duration=d),
-            "both",
-        ),
-        (
-            "level-drift-slow",
-            lambda s, d: P.SensorDrift(
-                signal="level", slope=0.005, start=s, duration=d
-            ),
-            "both",
-        ),
-        (
-            "outflow-leak",
-            lambda s, d: P.LoadDisturbance(amount=0.3, start=s, duration=d),
-            "closed",
-        ),
+    tank_faults = [
+        (fault.suite_name, fault.make, fault.loops)
+        for fault in fault_catalogue("tank", level_range)
+        if "suite" in fault.studies
     ]
     add_fault_runs(
         "tank",
@@ -566,63 +357,6 @@ def build_suite(seed: int = 0, *, quick: bool = False) -> list[Scenario]:
         }
         scenarios = [s for s in scenarios if s.name in keep]
     return scenarios
-
-
-def score_run(run: ScenarioRun, alarm: np.ndarray) -> dict[str, Any]:
-    """Metrics of one alarm signal on one scenario run.
-
-    Returns
-    -------
-    dict
-        Counts (so that pooled rates can be formed) and per-run rates:
-        ``n_transient, fa_transient, n_elsewhere, fa_elsewhere, n_observable,
-        detected_observable, observable_faults, faults_without_alarm, fragments,
-        delays`` (seconds from the first observable sample to the first alarm, per
-        observable fault) and ``isas``.
-    """
-    data = run.data
-    time = data["time"].to_numpy()
-    n = time.size
-    alarm = np.asarray(alarm, dtype=bool)
-    in_fault = np.zeros(n, dtype=bool)
-    for start, end in run.fault_regions:
-        in_fault[start:end] = True
-    transient = np.zeros(n, dtype=bool)
-    for change in run.run.labels.get("operating_changes", []):
-        transient |= (time >= change) & (
-            time < change + TRANSIENT_SECONDS[run.scenario.plant]
-        )
-    normal = ~in_fault
-    fragments, delays, missed, n_faults = [], [], 0, 0
-    for start, end in run.fault_regions:
-        observed = run.observable[start:end]
-        if not observed.any():
-            continue
-        n_faults += 1
-        inside = alarm[start:end]
-        if not inside.any():
-            missed += 1
-        # alarm fragments overlapping the region
-        edges = np.diff(np.concatenate([[0], inside.astype(np.int8), [0]]))
-        fragments.append(int((edges == 1).sum()))
-        first_observable = int(np.flatnonzero(observed)[0])
-        after = np.flatnonzero(inside[first_observable:])
-        if after.size:
-            delays.append(float(after[0]) * float(time[1] - time[0]))
-    observable = run.observable & in_fault
-    return {
-        "n_transient": int((normal & transient).sum()),
-        "fa_transient": int((alarm & normal & transient).sum()),
-        "n_elsewhere": int((normal & ~transient).sum()),
-        "fa_elsewhere": int((alarm & normal & ~transient).sum()),
-        "n_observable": int(observable.sum()),
-        "detected_observable": int((alarm & observable).sum()),
-        "observable_faults": n_faults,
-        "faults_without_alarm": missed,
-        "fragments": fragments,
-        "delays": delays,
-        "isas": float(alarm.sum()),
-    }
 
 
 # ---------------------------------------------------------------------------
@@ -706,46 +440,6 @@ def detector_alarms(
     )
     del z
     return out
-
-
-def pooled_scores(rows: list[dict[str, Any]]) -> pd.DataFrame:
-    """Pool per-run counts into the suite's metrics, per detector (and per plant)."""
-    frame = pd.DataFrame(rows)
-    out = []
-    for (detector, plant), group in list(frame.groupby(["detector", "plant"])) + [
-        ((d, "all"), g) for d, g in frame.groupby("detector")
-    ]:
-        fragments = [f for fs in group["fragments"] for f in fs]
-        delays = [d for ds in group["delays"] for d in ds]
-        out.append(
-            {
-                "detector": detector,
-                "plant": plant,
-                "far_transient": group.fa_transient.sum()
-                / max(group.n_transient.sum(), 1),
-                "far_elsewhere": group.fa_elsewhere.sum()
-                / max(group.n_elsewhere.sum(), 1),
-                "detection_rate": group.detected_observable.sum()
-                / max(group.n_observable.sum(), 1),
-                "observable_faults": int(group.observable_faults.sum()),
-                "faults_without_alarm": int(group.faults_without_alarm.sum()),
-                "fragments_per_fault": float(np.sum(fragments))
-                / max(len(fragments), 1),
-                "mean_delay_s": float(np.mean(delays)) if delays else None,
-                "isas": float(group.isas.sum()),
-            }
-        )
-    return pd.DataFrame(out).sort_values(["plant", "detector"]).reset_index(drop=True)
-
-
-TARGETS = {
-    "far_transient": 0.01,
-    "far_elsewhere": 0.005,
-    "detection_rate": 0.95,
-    "faults_without_alarm": 0,
-    "fragments_per_fault": 1.05,
-    "mean_delay_s": {"motor": 0.1, "tank": 2.0},
-}
 
 
 def run_suite(

@@ -31,10 +31,12 @@ per-fault bound on the mean delay at <= 1 % false alarms.
 Run it with ``faultwatch benchmark tep --out DIR`` (the command is in
 :mod:`faultwatch.cli.benchmark`) or :func:`run_benchmark`.
 
-Moved from ``faultwatch.tep_benchmark`` (kept one release as a re-export).
-May import: numpy, pandas, matplotlib and any library module of faultwatch
-(``cva``, ``dynamic``, ``monitor``, ``datasets``, ``report`` ...); never
-:mod:`faultwatch.cli`. Nothing in the library imports this module.
+May import: NumPy, pandas, matplotlib, :mod:`faultwatch.cva`,
+:mod:`faultwatch.cva_mewma`, :mod:`faultwatch.dynamic`, :mod:`faultwatch.monitor`,
+:mod:`faultwatch.datasets`, :mod:`faultwatch.datasets.tep_published`,
+:mod:`faultwatch.exceptions`; :mod:`faultwatch.wavelets` and
+:mod:`faultwatch.report` inside functions; never :mod:`faultwatch.cli`. Nothing in
+the library imports this module.
 """
 
 from __future__ import annotations

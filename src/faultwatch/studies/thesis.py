@@ -7,11 +7,12 @@ scores them with :mod:`faultwatch.metrics`, and writes the report, the rebuilt
 Tables 5.1 and 5.2, the metrics and the charts. ``faultwatch experiment thesis``
 and ``faultwatch demo`` (:mod:`faultwatch.cli.lab`) run it.
 
-Moved from ``faultwatch.experiments`` (kept one release as a re-export).
-May import: numpy, pandas and any library module of faultwatch (``metrics``,
-``monitor``, ``stats``, ``wavelets``, ``observers``, ``plants``, ``plotting``,
-``report``, ``contributions``); never :mod:`faultwatch.cli`. Nothing in the
-library imports this module.
+May import: NumPy, pandas, matplotlib, :mod:`faultwatch.metrics`,
+:mod:`faultwatch.monitor`, :mod:`faultwatch.stats`, :mod:`faultwatch.wavelets`;
+:mod:`faultwatch.contributions`, :mod:`faultwatch.observers`,
+:mod:`faultwatch.plants.thesis`, :mod:`faultwatch.plotting`,
+:mod:`faultwatch.report` inside functions; never :mod:`faultwatch.cli`. Nothing in
+the library imports this module.
 """
 
 from __future__ import annotations
