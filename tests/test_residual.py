@@ -1,4 +1,4 @@
-"""The recommended detector: streaming == batch, persistence, and what it detects."""
+"""ResidualMonitor (the earlier command-driven detector): streaming, persistence."""
 
 from __future__ import annotations
 
@@ -81,6 +81,20 @@ def test_save_load_identical(motor_model, tmp_path):
         loaded.evaluate(data).to_frame(),
         motor_model.evaluate(data).to_frame(),
         check_exact=True,
+    )
+
+
+def test_a_model_saved_with_the_old_name_of_lambda_loads(motor_model):
+    old = motor_model.to_dict()
+    params = old["params"]
+    old["params"] = {("ewma" if k == "lam" else k): v for k, v in params.items()}
+    loaded = ResidualMonitor.from_dict(json.loads(json.dumps(old)))
+    assert loaded.lam == motor_model.lam == 0.2
+    assert loaded.to_dict() == motor_model.to_dict()
+    data = _test_run().data.drop(columns=["time", "setpoint"])
+    np.testing.assert_array_equal(
+        loaded.evaluate(data).statistics["t2"],
+        motor_model.evaluate(data).statistics["t2"],
     )
 
 

@@ -1,4 +1,10 @@
-"""faultwatch's recommended detector: a command-driven model and its residuals.
+"""The command-driven residual detector: a simulation model and its residuals.
+
+:class:`ResidualMonitor` (``--method residual``) is faultwatch's earlier
+command-driven detector, the default before the Kalman detector
+(:mod:`faultwatch.kalman`), which is the default when commands are named: on the
+development family it meets more of the suite's targets (docs/detector.md compares
+the two).
 
 The thesis' adaptive thresholds adapt to the *statistic*; a persistent fault then
 raises its own threshold and the alarm drops out. :class:`ResidualMonitor` adapts to
@@ -14,7 +20,7 @@ the *commands* instead:
    move the command, and an actuator fault makes the plant answer the command
    differently: both break the command-to-output relation.
 2. **Scaled, smoothed residuals.** Residuals are divided by their out-of-fold
-   scale on the training data and smoothed by an EWMA (``ewma``), which lowers the
+   scale on the training data and smoothed by an EWMA (``lam``), which lowers the
    noise so that small biases and slow drifts stand out.
 3. **Two statistics of the residual vector**: T² (Mahalanobis distance with the
    out-of-fold covariance) and Q (the squared norm).
@@ -33,6 +39,10 @@ the *commands* instead:
 
 Every step is causal and carries its state, so streaming in chunks gives the batch
 result.
+
+May import: NumPy, pandas, SciPy, :mod:`faultwatch._base`, :mod:`faultwatch._kernels`,
+:mod:`faultwatch._validation`, :mod:`faultwatch.alarms`, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.hinge`.
 """
 
 from __future__ import annotations
@@ -51,8 +61,9 @@ from ._kernels import low_pass_bank
 from ._validation import check_array, check_is_fitted, frame_to_array
 from .alarms import hysteresis
 from .exceptions import DataError
+from .hinge import hinge_basis, hinge_knots
 
-__all__ = ["ResidualMonitor", "ResidualResult", "ResidualState"]
+__all__ = ["ResidualMonitor", "ResidualState"]
 
 
 def _as_frames(X: object) -> list[pd.DataFrame]:
@@ -112,10 +123,6 @@ class ResidualState:
             raise DataError(f"Corrupt ResidualMonitor state: {exc!r}.") from None
 
 
-#: Earlier name of :class:`faultwatch.Result` for this detector (kept one release).
-ResidualResult = Result
-
-
 @dataclass
 class _Design:
     taus: np.ndarray  # filter time constants [samples]
@@ -166,7 +173,7 @@ class ResidualMonitor(Detector):
     max_time_constant : int, optional
         Longest filter time constant in samples; default: 1/8 of the longest
         training run, at most 2**16.
-    ewma : float, default 0.2
+    lam : float, default 0.2
         EWMA weight λ of the residual smoothing.
     quantile : float, default 0.999
         Quantile of the out-of-fold training statistics in each activity bin.
@@ -188,7 +195,7 @@ class ResidualMonitor(Detector):
         Extra samples above the limit before an alarm starts.
     off_delay : int, optional
         Extra samples below the release level before an alarm ends; default
-        ``round(2/ewma)``.
+        ``round(2/lam)``.
     n_folds : int, default 5
         Contiguous folds for the out-of-fold residuals that set scales and limits.
     ridge : float, default 1e-8
@@ -226,7 +233,7 @@ class ResidualMonitor(Detector):
         inputs: Sequence[str] = ("u_cmd",),
         exclude: Sequence[str] = ("time", "timestamp", "setpoint"),
         max_time_constant: int | None = None,
-        ewma: float = 0.2,
+        lam: float = 0.2,
         quantile: float = 0.999,
         margin: float | None = None,
         target_alarm_rate: float = 0.001,
@@ -242,7 +249,7 @@ class ResidualMonitor(Detector):
         self.inputs = inputs
         self.exclude = exclude
         self.max_time_constant = max_time_constant
-        self.ewma = ewma
+        self.lam = lam
         self.quantile = quantile
         self.margin = margin
         self.target_alarm_rate = target_alarm_rate
@@ -322,11 +329,7 @@ class ResidualMonitor(Detector):
         terms are filtered: the mean of a noisy controller output then passes
         through unchanged, whatever the noise level.
         """
-        z = (u - self.input_mean_) / self.input_scale_
-        parts = [z]
-        for k in range(self.knots_.shape[0]):
-            parts.append(np.maximum(z - self.knots_[k], 0.0))
-        return np.hstack(parts)
+        return hinge_basis((u - self.input_mean_) / self.input_scale_, self.knots_)
 
     def _n_features(self) -> int:
         p = (1 + self.knots_.shape[0]) * len(self.inputs_)
@@ -500,7 +503,7 @@ class ResidualMonitor(Detector):
     def _ewma(
         self, r: np.ndarray, state: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray]:
-        lam = float(self.ewma)
+        lam = float(self.lam)
         start = np.zeros(r.shape[1]) if state is None else state
         e, _ = lfilter(
             [lam], [1.0, lam - 1.0], r, axis=0, zi=((1.0 - lam) * start)[None, :]
@@ -523,8 +526,8 @@ class ResidualMonitor(Detector):
         -------
         self
         """
-        if not 0 < float(self.ewma) <= 1:
-            raise DataError(f"ewma must lie in (0, 1]; got {self.ewma}.")
+        if not 0 < float(self.lam) <= 1:
+            raise DataError(f"lam must lie in (0, 1]; got {self.lam}.")
         if not 0.5 < float(self.quantile) < 1:
             raise DataError(f"quantile must lie in (0.5, 1); got {self.quantile}.")
         frames = _as_frames(X)
@@ -547,7 +550,7 @@ class ResidualMonitor(Detector):
                 "cannot be learnt. Train on runs that visit the operating envelope."
             )
         z_all = (u_all - self.input_mean_) / self.input_scale_
-        self.knots_ = np.quantile(z_all, np.linspace(0.02, 0.98, self.n_knots), axis=0)
+        self.knots_ = hinge_knots(z_all, self.n_knots)
         output_scale = y_all.std(axis=0, ddof=1)
         self.output_mean_ = y_all.mean(axis=0)
         self.output_scale_ = output_scale
@@ -607,7 +610,9 @@ class ResidualMonitor(Detector):
         if self.cross_outputs:
             oof = self._fit_cross(arrays, starts)
         else:
-            oof = self._fit_robust(features, [y for _, y in arrays])
+            self.weights_, oof = huber_fit(
+                features, [y for _, y in arrays], self.n_folds, self.ridge
+            )
         del features
         residuals = np.vstack(oof)
         median = np.median(residuals, axis=0)
@@ -628,9 +633,15 @@ class ResidualMonitor(Detector):
         self.precision_ = np.linalg.pinv(covariance)
         t2 = np.einsum("ij,jk,ik->i", E, self.precision_, E)
         q = np.einsum("ij,ij->i", E, E)
-        self._learn_curves(A, t2, q)
+        (
+            self.bin_edges_,
+            self.t2_curve_,
+            self.q_curve_,
+            self.t2_release_curve_,
+            self.q_release_curve_,
+        ) = activity_curves(A, t2, q, self.n_bins, self.quantile, self.release_quantile)
         self.off_delay_ = (
-            round(2.0 / float(self.ewma))
+            round(2.0 / float(self.lam))
             if self.off_delay is None
             else int(self.off_delay)
         )
@@ -652,86 +663,10 @@ class ResidualMonitor(Detector):
         self.training_alarm_rate_ = float(np.mean(np.concatenate(alarms)))
         return self
 
-    def _fit_robust(
-        self, features: list[np.ndarray], ys: list[np.ndarray]
-    ) -> list[np.ndarray]:
-        """Huber-weighted least squares (IRLS), then out-of-fold residuals.
-
-        A stretch of training data that the model cannot represent (a start-up
-        from an empty vessel, far outside the operating range) would otherwise
-        pull the fit everywhere; Huber weights ``min(1, 2 s / |r|)`` (``s`` the
-        robust residual scale of each output) limit its pull. Folds: ``n_folds``
-        contiguous blocks inside every run.
-        """
-        m = ys[0].shape[1]
-        folds = self.n_folds
-        edges = [np.linspace(0, len(F), folds + 1).astype(int) for F in features]
-        weights = [np.ones_like(y) for y in ys]
-
-        def grams(weights):
-            G = np.zeros((folds, m, features[0].shape[1], features[0].shape[1]))
-            b = np.zeros((folds, m, features[0].shape[1]))
-            for F, y, w, e in zip(features, ys, weights, edges, strict=True):
-                for fold in range(folds):
-                    Fs, ys_, ws = (
-                        F[e[fold] : e[fold + 1]],
-                        y[e[fold] : e[fold + 1]],
-                        w[e[fold] : e[fold + 1]],
-                    )
-                    for j in range(m):
-                        weighted = Fs * ws[:, j : j + 1]
-                        G[fold, j] += Fs.T @ weighted
-                        b[fold, j] += weighted.T @ ys_[:, j]
-            return G, b
-
-        def solve(G, b):
-            W = np.empty((G.shape[-1], m))
-            for j in range(m):
-                A = G[j].copy()
-                A[np.diag_indices_from(A)] += (
-                    float(self.ridge) * np.trace(A) / A.shape[0]
-                )
-                W[:, j] = np.linalg.solve(A, b[j])
-            return W
-
-        for _ in range(3):
-            G, b = grams(weights)
-            W = solve(G.sum(axis=0), b.sum(axis=0))
-            residuals = [y - F @ W for F, y in zip(features, ys, strict=True)]
-            stacked = np.vstack(residuals)
-            scale = 1.4826 * np.median(
-                np.abs(stacked - np.median(stacked, axis=0)), axis=0
-            )
-            scale = np.where(scale > 0, scale, stacked.std(axis=0) + 1e-12)
-            weights = [
-                np.minimum(1.0, 2.0 * scale / np.maximum(np.abs(r), 1e-300))
-                for r in residuals
-            ]
-        G, b = grams(weights)
-        self.weights_ = solve(G.sum(axis=0), b.sum(axis=0))
-        oof = []
-        fold_weights = [
-            solve(G.sum(axis=0) - G[k], b.sum(axis=0) - b[k]) for k in range(folds)
-        ]
-        for F, y, e in zip(features, ys, edges, strict=True):
-            r = np.empty_like(y)
-            for fold in range(folds):
-                a, z = e[fold], e[fold + 1]
-                r[a:z] = y[a:z] - F[a:z] @ fold_weights[fold]
-            oof.append(r)
-        return oof
-
     def _solve_gram(self, G: np.ndarray, b: np.ndarray) -> np.ndarray:
         A = G.copy()
         A[np.diag_indices_from(A)] += float(self.ridge) * np.trace(A) / A.shape[0]
         return np.linalg.solve(A, b)
-
-    def _solve(self, F: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        gram = F.T @ F
-        gram[np.diag_indices_from(gram)] += (
-            float(self.ridge) * np.trace(gram) / gram.shape[0]
-        )
-        return np.linalg.solve(gram, F.T @ Y)
 
     def _settling_samples(self) -> int:
         """Time for the fitted model's step responses to settle within 5 %."""
@@ -753,43 +688,6 @@ class ResidualMonitor(Detector):
                         worst = max(worst, int(idx[-1]) + 1)
         return worst
 
-    def _learn_curves(
-        self, activity: np.ndarray, t2: np.ndarray, q: np.ndarray
-    ) -> None:
-        quiet = activity <= np.quantile(activity, 0.5)
-        edges = np.unique(np.quantile(activity[~quiet], np.linspace(0, 1, self.n_bins)))
-        edges = np.concatenate([[0.0], edges])
-        t2_curve, q_curve, t2_rel, q_rel = [], [], [], []
-        for k in range(edges.size):
-            low = edges[k]
-            high = edges[k + 1] if k + 1 < edges.size else np.inf
-            in_bin = (
-                (activity >= low) & (activity < high) if k else activity <= edges[1]
-            )
-            if in_bin.sum() < 20:
-                t2_curve.append(
-                    t2_curve[-1] if t2_curve else np.quantile(t2, self.quantile)
-                )
-                q_curve.append(
-                    q_curve[-1] if q_curve else np.quantile(q, self.quantile)
-                )
-                t2_rel.append(
-                    t2_rel[-1] if t2_rel else np.quantile(t2, self.release_quantile)
-                )
-                q_rel.append(
-                    q_rel[-1] if q_rel else np.quantile(q, self.release_quantile)
-                )
-                continue
-            t2_curve.append(np.quantile(t2[in_bin], self.quantile))
-            q_curve.append(np.quantile(q[in_bin], self.quantile))
-            t2_rel.append(np.quantile(t2[in_bin], self.release_quantile))
-            q_rel.append(np.quantile(q[in_bin], self.release_quantile))
-        self.bin_edges_ = edges
-        self.t2_curve_ = np.maximum.accumulate(np.asarray(t2_curve))
-        self.q_curve_ = np.maximum.accumulate(np.asarray(q_curve))
-        self.t2_release_curve_ = np.maximum.accumulate(np.asarray(t2_rel))
-        self.q_release_curve_ = np.maximum.accumulate(np.asarray(q_rel))
-
     def _alarm_rate(self, t2, q, activity, lengths) -> float:
         """Alarm rate of the full alarm logic on out-of-fold training statistics."""
         t2_limit, q_limit = self._limits(activity)
@@ -805,22 +703,14 @@ class ResidualMonitor(Detector):
         return alarms / max(int(lengths[-1]), 1)
 
     def _release_levels(self, activity, t2_limit, q_limit):
-        index = np.clip(
-            np.searchsorted(self.bin_edges_, activity, side="right") - 1,
-            0,
-            self.bin_edges_.size - 1,
-        )
+        index = _activity_bin(self.bin_edges_, activity)
         return (
             np.minimum(self.t2_release_curve_[index], t2_limit),
             np.minimum(self.q_release_curve_[index], q_limit),
         )
 
     def _limits(self, activity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        index = np.clip(
-            np.searchsorted(self.bin_edges_, activity, side="right") - 1,
-            0,
-            self.bin_edges_.size - 1,
-        )
+        index = _activity_bin(self.bin_edges_, activity)
         return self.t2_curve_[index], self.q_curve_[index]
 
     # -- scoring ----------------------------------------------------------------
@@ -1031,7 +921,10 @@ class ResidualMonitor(Detector):
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ResidualMonitor:
         """Rebuild a fitted detector from :meth:`to_dict` output."""
-        monitor = cls(**data["params"])
+        params = dict(data["params"])
+        if "ewma" in params:  # a model saved before λ was named lam
+            params["lam"] = params.pop("ewma")
+        monitor = cls(**params)
         monitor.inputs_ = list(data["inputs"])
         monitor.outputs_ = list(data["outputs"])
         taus = np.asarray(data["taus"], dtype=np.float64)
@@ -1064,6 +957,121 @@ class ResidualMonitor(Detector):
         if monitor.weights_.shape != (monitor._n_features(), len(monitor.outputs_)):
             raise DataError("Corrupt ResidualMonitor: weights do not match the design.")
         return monitor
+
+
+def huber_fit(
+    features: list[np.ndarray], ys: list[np.ndarray], n_folds: int, ridge: float
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Huber-weighted least squares (IRLS): the weights and out-of-fold residuals.
+
+    A stretch of training data that the model cannot represent (a start-up
+    from an empty vessel, far outside the operating range) would otherwise
+    pull the fit everywhere; Huber weights ``min(1, 2 s / |r|)`` (``s`` the
+    robust residual scale of each output) limit its pull. Folds: ``n_folds``
+    contiguous blocks inside every run.
+    """
+    m = ys[0].shape[1]
+    folds = n_folds
+    edges = [np.linspace(0, len(F), folds + 1).astype(int) for F in features]
+    weights = [np.ones_like(y) for y in ys]
+
+    def grams(weights):
+        G = np.zeros((folds, m, features[0].shape[1], features[0].shape[1]))
+        b = np.zeros((folds, m, features[0].shape[1]))
+        for F, y, w, e in zip(features, ys, weights, edges, strict=True):
+            for fold in range(folds):
+                Fs, ys_, ws = (
+                    F[e[fold] : e[fold + 1]],
+                    y[e[fold] : e[fold + 1]],
+                    w[e[fold] : e[fold + 1]],
+                )
+                for j in range(m):
+                    weighted = Fs * ws[:, j : j + 1]
+                    G[fold, j] += Fs.T @ weighted
+                    b[fold, j] += weighted.T @ ys_[:, j]
+        return G, b
+
+    def solve(G, b):
+        W = np.empty((G.shape[-1], m))
+        for j in range(m):
+            A = G[j].copy()
+            A[np.diag_indices_from(A)] += float(ridge) * np.trace(A) / A.shape[0]
+            W[:, j] = np.linalg.solve(A, b[j])
+        return W
+
+    for _ in range(3):
+        G, b = grams(weights)
+        W = solve(G.sum(axis=0), b.sum(axis=0))
+        residuals = [y - F @ W for F, y in zip(features, ys, strict=True)]
+        stacked = np.vstack(residuals)
+        scale = 1.4826 * np.median(np.abs(stacked - np.median(stacked, axis=0)), axis=0)
+        scale = np.where(scale > 0, scale, stacked.std(axis=0) + 1e-12)
+        weights = [
+            np.minimum(1.0, 2.0 * scale / np.maximum(np.abs(r), 1e-300))
+            for r in residuals
+        ]
+    G, b = grams(weights)
+    coef = solve(G.sum(axis=0), b.sum(axis=0))
+    oof = []
+    fold_weights = [
+        solve(G.sum(axis=0) - G[k], b.sum(axis=0) - b[k]) for k in range(folds)
+    ]
+    for F, y, e in zip(features, ys, edges, strict=True):
+        r = np.empty_like(y)
+        for fold in range(folds):
+            a, z = e[fold], e[fold + 1]
+            r[a:z] = y[a:z] - F[a:z] @ fold_weights[fold]
+        oof.append(r)
+    return coef, oof
+
+
+def activity_curves(
+    activity: np.ndarray,
+    t2: np.ndarray,
+    q: np.ndarray,
+    n_bins: int,
+    quantile: float,
+    release_quantile: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Limit and release curves over the command activity.
+
+    Bin edges (0, then quantiles of the activity above its median), and per bin
+    the ``quantile`` and ``release_quantile`` of ``t2`` and ``q`` (a bin with
+    under 20 samples takes the previous bin's), made non-decreasing. Returns
+    ``edges, t2_curve, q_curve, t2_release_curve, q_release_curve``.
+    """
+    quiet = activity <= np.quantile(activity, 0.5)
+    edges = np.unique(np.quantile(activity[~quiet], np.linspace(0, 1, n_bins)))
+    edges = np.concatenate([[0.0], edges])
+    t2_curve, q_curve, t2_rel, q_rel = [], [], [], []
+    for k in range(edges.size):
+        low = edges[k]
+        high = edges[k + 1] if k + 1 < edges.size else np.inf
+        in_bin = (activity >= low) & (activity < high) if k else activity <= edges[1]
+        if in_bin.sum() < 20:
+            t2_curve.append(t2_curve[-1] if t2_curve else np.quantile(t2, quantile))
+            q_curve.append(q_curve[-1] if q_curve else np.quantile(q, quantile))
+            t2_rel.append(t2_rel[-1] if t2_rel else np.quantile(t2, release_quantile))
+            q_rel.append(q_rel[-1] if q_rel else np.quantile(q, release_quantile))
+            continue
+        t2_curve.append(np.quantile(t2[in_bin], quantile))
+        q_curve.append(np.quantile(q[in_bin], quantile))
+        t2_rel.append(np.quantile(t2[in_bin], release_quantile))
+        q_rel.append(np.quantile(q[in_bin], release_quantile))
+    return (
+        edges,
+        np.maximum.accumulate(np.asarray(t2_curve)),
+        np.maximum.accumulate(np.asarray(q_curve)),
+        np.maximum.accumulate(np.asarray(t2_rel)),
+        np.maximum.accumulate(np.asarray(q_rel)),
+    )
+
+
+def _activity_bin(edges: np.ndarray, activity: np.ndarray) -> np.ndarray:
+    """Index of the activity bin of each sample (bins start at ``edges``)."""
+    return np.clip(
+        np.searchsorted(edges, activity, side="right") - 1, 0, edges.size - 1
+    )
 
 
 def _alarm_logic(
