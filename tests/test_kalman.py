@@ -240,6 +240,18 @@ def test_json_round_trip_gives_identical_results_and_evaluate_is_pure(tank):
         KalmanMonitor(cusum_hold="yes").fit(frame)
 
 
+def test_a_model_saved_with_the_old_name_of_lambda_loads(tank):
+    model, plant, _ = tank
+    frame = _data(_record(plant, 20.0, 6, setpoint=6.0))
+    old = model.to_dict()
+    params = old["params"]
+    old["params"] = {("ewma" if k == "lam" else k): v for k, v in params.items()}
+    loaded = KalmanMonitor.from_dict(json.loads(json.dumps(old)))
+    assert loaded.lam == model.lam == 0.2 and "ewma" not in loaded.get_params()
+    assert loaded.to_dict() == model.to_dict()
+    np.testing.assert_array_equal(loaded.evaluate(frame).t2, model.evaluate(frame).t2)
+
+
 def test_retention_rule_against_a_simulated_bias():
     """The steady-state filter keeps the requested share of a persistent bias; checked
     by running the innovation recursion on a step instead of the closed form."""

@@ -51,7 +51,7 @@ from cross-validated training statistics.
 4. **Statistic.** The innovations divided by their predicted standard deviation
    and by the normal spread of their operating region (quantile bins of the plant
    input; the spread from the cross-validated training innovations, at least 1)
-   go into a MEWMA (``ewma`` = λ); ``T² = z' Σ_z⁻¹ z`` with ``Σ_z`` the covariance
+   go into a MEWMA (``lam`` = λ); ``T² = z' Σ_z⁻¹ z`` with ``Σ_z`` the covariance
    of ``z`` on the cross-validated training innovations.
 5. **Limits and alarm.** Each training fold is filtered by the model fitted
    without it, started cold, as a new record. The limit is the ``quantile`` of

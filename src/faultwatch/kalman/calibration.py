@@ -57,7 +57,7 @@ class Calibration:
         # cross-validated innovations: each fold filtered cold by a model fitted
         # without it
         segments, inside = self._oof_innovations(runs, folds)
-        lam = float(self.ewma)
+        lam = float(self.lam)
         commands = [
             self._z(u[a:b])[:, 0]
             for (u, _), rf in zip(runs, folds, strict=True)
@@ -302,7 +302,7 @@ class Calibration:
                 ranges[f, 0] = np.fmin(ranges[f, 0], lo)
                 ranges[f, 1] = np.fmax(ranges[f, 1], hi)
         taus = [float(t) for m in full_models for t in m.taus]
-        memory = int(np.ceil(5.0 / float(self.ewma) + 5.0 * max(taus, default=0.0)))
+        memory = int(np.ceil(5.0 / float(self.lam) + 5.0 * max(taus, default=0.0)))
         segments, inside = [], []
         for (u, y), run_folds in zip(runs, folds, strict=True):
             for a, b, f in run_folds:

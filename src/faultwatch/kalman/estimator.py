@@ -53,7 +53,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
     n_knots : int, default 7
         Hinge knots of the full input basis (quantiles of the training inputs);
         the cross-validation also tries 3 knots and none.
-    ewma : float, default 0.2
+    lam : float, default 0.2
         MEWMA weight λ.
     retention : float, default 0.8
         Share of a persistent bias the steady-state filter keeps in its innovation;
@@ -62,7 +62,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         Skip the measurement update of an output whose whitened innovation is
         beyond this many standard deviations.
     smooth_protect : float or None, default 6.0
-        Also skip it while the EWMA (weight ``ewma``) of an identified output's
+        Also skip it while the EWMA (weight ``lam``) of an identified output's
         whitened innovations is beyond this many times its white-noise spread
         ``sqrt(λ / (2 - λ))``: a moderate persistent fault (below ``protect``
         per sample) is then not absorbed into the state, so it leaves no tail
@@ -109,10 +109,10 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         Quantile of the cross-validated T² below which an alarm may end.
     on_delay : int, optional
         Extra samples above the limit before an alarm starts; default
-        ``round(1/ewma)`` (the MEWMA's time constant).
+        ``round(1/lam)`` (the MEWMA's time constant).
     off_delay : int, optional
         Extra samples below the release level before an alarm ends; default
-        ``round(2/ewma)``.
+        ``round(2/lam)``.
     region_bins : int or None, default 8
         Operating regions for the innovations' normal spread: quantile bins of the
         (first) plant input over the training samples. In each region the
@@ -167,7 +167,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         exclude: Sequence[str] = ("time", "timestamp", "setpoint"),
         max_poles: int = 2,
         n_knots: int = 7,
-        ewma: float = 0.2,
+        lam: float = 0.2,
         retention: float = 0.8,
         protect: float = 4.0,
         smooth_protect: float | None = 6.0,
@@ -189,7 +189,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         self.exclude = exclude
         self.max_poles = max_poles
         self.n_knots = n_knots
-        self.ewma = ewma
+        self.lam = lam
         self.retention = retention
         self.protect = protect
         self.smooth_protect = smooth_protect
@@ -298,8 +298,8 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         return (u[:, self.plant_index_] - self.input_mean_) / self.input_scale_
 
     def _check_params(self) -> None:
-        if not 0 < float(self.ewma) <= 1:
-            raise DataError(f"ewma must lie in (0, 1]; got {self.ewma}.")
+        if not 0 < float(self.lam) <= 1:
+            raise DataError(f"lam must lie in (0, 1]; got {self.lam}.")
         if not 0.5 < float(self.quantile) < 1:
             raise DataError(f"quantile must lie in (0.5, 1); got {self.quantile}.")
         if not 0 < float(self.retention) <= 1:
@@ -430,14 +430,14 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         return (
             int(self.on_delay)
             if self.on_delay is not None
-            else round(1 / float(self.ewma))
+            else round(1 / float(self.lam))
         )
 
     def _off_delay(self) -> int:
         return (
             int(self.off_delay)
             if self.off_delay is not None
-            else round(2 / float(self.ewma))
+            else round(2 / float(self.lam))
         )
 
     def _clip(self, eps: np.ndarray) -> np.ndarray:
@@ -567,7 +567,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         clipped = self._clip(eps)
         t2, z, z_last = mewma(
             clipped,
-            float(self.ewma),
+            float(self.lam),
             self.precision_,
             np.asarray(state.z, dtype=np.float64),
         )
@@ -709,6 +709,8 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
                 "cusum_hold": False,
                 **data["params"],
             }
+            if "ewma" in params:  # a model saved before λ was named lam
+                params["lam"] = params.pop("ewma")
             monitor = cls(**params)
             monitor.inputs_ = list(data["inputs"])
             monitor.outputs_ = list(data["outputs"])

@@ -260,7 +260,7 @@ class Filtering:
                 state.P[j],
                 None if skip is None else skip[:, j],
                 aux_field(state.aux[j], AUX_SMOOTH, 0.0),
-                float(self.ewma),
+                float(self.lam),
                 self._smooth_gate(),
             )
             aux[j] = [g]
@@ -276,7 +276,7 @@ class Filtering:
         EWMA's spread on white noise, ``sqrt(λ / (2 - λ))``)."""
         if self.smooth_protect is None:
             return math.inf
-        lam = float(self.ewma)
+        lam = float(self.lam)
         return float(self.smooth_protect) * math.sqrt(lam / (2.0 - lam))
 
     def _closed_loop(
