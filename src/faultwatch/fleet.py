@@ -1296,7 +1296,8 @@ class FleetWatcher:
 
     def _score_lines(self, lines: list[bytes], first_line: int) -> None:
         """Parse a batch of lines, split it by asset, score each asset's rows."""
-        from .io import check_block, comma_decimals
+        from .io import check_block
+        from .lines import read_lines_frame
 
         groups: dict[str, list[int]] = {}
         texts: list[str] = []
@@ -1326,18 +1327,14 @@ class FleetWatcher:
             return
         needed = {n for asset in groups for n in self.streams[asset].names}
         usecols = [c for c in self.columns if c in needed or c == self.time_name]
-        frame = pd.read_csv(
-            io.StringIO("\n".join(texts)),
+        frame = read_lines_frame(
+            texts,
+            self.columns,
+            usecols,
             sep=self.sep,
-            header=None,
-            names=self.columns,
-            usecols=usecols,
-            dtype=None if self.time_name is None else {self.time_name: str},
-            skip_blank_lines=False,
+            time_name=self.time_name,
             decimal=self.decimal,
         )
-        if self.decimal == ",":
-            frame = comma_decimals(frame, skip=[self.time_name])
         tokens = None
         if self.time_name is not None:
             tokens = frame[self.time_name].str.strip()

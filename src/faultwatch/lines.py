@@ -8,28 +8,35 @@ while the input is quiet:
   followed as it grows like ``tail -f``, or a pipe), with byte offsets;
 - :func:`open_lines`: open a file or standard input (``-``), read its header
   (:func:`read_header`) and, on resume, :func:`position` it where a
-  checkpoint stopped (a byte offset in a file, a count of lines on stdin).
+  checkpoint stopped (a byte offset in a file, a count of lines on stdin);
+- :func:`read_lines_frame`: a batch of checked lines as a table, read as
+  :func:`faultwatch.io.read_table` reads a file (then checked by
+  :func:`faultwatch.io.check_block`).
 
 OPC UA and MQTT sources (:mod:`faultwatch.live.sources`) give the same
 interface (``read(n)``, ``closed``, ``poll``, ``regular``; ``live = True``:
 never re-read on resume); they are opened by the caller and handed to the
 watcher, since ``live`` sits above this module.
 
-May import: the standard library and :mod:`faultwatch.exceptions`.
+May import: the standard library, pandas, :mod:`faultwatch.exceptions` and
+:mod:`faultwatch.io`.
 """
 
 from __future__ import annotations
 
+import io
 import os
 import select
 import sys
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
+
+import pandas as pd
 
 from .exceptions import DataError
 
-__all__ = ["LineSource", "open_lines", "position", "read_header"]
+__all__ = ["LineSource", "open_lines", "position", "read_header", "read_lines_frame"]
 
 
 class LineSource:
@@ -232,3 +239,52 @@ def position(source: LineSource, path: str, resume: dict[str, Any]) -> None:
                 )
             continue
         skip -= len(lines)
+
+
+def read_lines_frame(
+    texts: Sequence[str],
+    columns: Sequence[str],
+    usecols: Sequence[str],
+    *,
+    sep: str,
+    time_name: str | None,
+    decimal: str,
+) -> pd.DataFrame:
+    """Lines of delimited text (each with the header's number of fields) as a
+    table of the columns ``usecols``.
+
+    Parameters
+    ----------
+    texts : sequence of str
+        The lines, without their newline.
+    columns : sequence of str
+        The header's column names.
+    usecols : sequence of str
+        The columns to read.
+    sep : str
+        Field separator.
+    time_name : str or None
+        The time column, read as text (stripped).
+    decimal : str
+        Decimal mark (with ``,``, decimal-comma cells of text columns too:
+        :func:`faultwatch.io.comma_decimals`).
+
+    Returns
+    -------
+    DataFrame
+    """
+    from .io import comma_decimals
+
+    frame = pd.read_csv(
+        io.StringIO("\n".join(texts)),
+        sep=sep,
+        header=None,
+        names=list(columns),
+        usecols=list(usecols),
+        dtype=None if time_name is None else {time_name: str},
+        skip_blank_lines=False,
+        decimal=decimal,
+    )
+    if decimal == ",":
+        frame = comma_decimals(frame, skip=[time_name])
+    return frame

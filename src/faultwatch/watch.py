@@ -41,7 +41,7 @@ the ``samples`` table (one row per ``sample_rows`` rows: statistics, limits,
 alarm, variable means; the newest ``keep_samples`` kept) that ``faultwatch
 serve`` draws (``docs/live.md``).
 
-May import: the standard library, NumPy, pandas, :mod:`faultwatch.exceptions`,
+May import: the standard library, NumPy, :mod:`faultwatch.exceptions`,
 :mod:`faultwatch.alarmfile`, :mod:`faultwatch.lines`, :mod:`faultwatch.io`,
 :mod:`faultwatch.streaming`, :mod:`faultwatch.wavelets` and
 :mod:`faultwatch.quality` (inside the methods for rows with missing values).
@@ -50,7 +50,6 @@ May import: the standard library, NumPy, pandas, :mod:`faultwatch.exceptions`,
 from __future__ import annotations
 
 import csv
-import io
 import json
 import os
 import sys
@@ -60,7 +59,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from .alarmfile import (
     Checkpoint,
@@ -76,11 +74,10 @@ from .exceptions import DataError
 from .io import (
     TimeMark,
     check_block,
-    comma_decimals,
     resolve_columns,
     sniff_separator,
 )
-from .lines import LineSource, open_lines, read_header
+from .lines import LineSource, open_lines, read_header, read_lines_frame
 
 __all__ = ["Watcher"]
 
@@ -647,21 +644,14 @@ class Watcher(_ChunkScoring):
             texts.append(text)
         if not texts:
             return np.empty((0, len(self.names))), []
-        frame = pd.read_csv(
-            io.StringIO("\n".join(texts)),
+        frame = read_lines_frame(
+            texts,
+            self.columns,
+            [*self.names, *([] if self.time_name is None else [self.time_name])],
             sep=self.sep,
-            header=None,
-            names=self.columns,
-            usecols=[
-                *self.names,
-                *([] if self.time_name is None else [self.time_name]),
-            ],
-            dtype=None if self.time_name is None else {self.time_name: str},
-            skip_blank_lines=False,
+            time_name=self.time_name,
             decimal=self.decimal,
         )
-        if self.decimal == ",":
-            frame = comma_decimals(frame, skip=[self.time_name])
         if self.time_name is not None:
             frame[self.time_name] = frame[self.time_name].str.strip()
         last = (
