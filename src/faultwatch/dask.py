@@ -20,12 +20,14 @@ scheduler address), and on Dask's local schedulers:
 - :func:`score_partitions` scores every partition with a saved model and writes
   one Parquet file per partition; a Parquet partition is read, scored and
   written in blocks of rows (its row groups one at a time), so a worker holds
-  one block, not one partition. Statistics with memory carry their state
-  across partitions: PCA computes T² and Q of all partitions in parallel, then
-  the moving-window thresholds with the window state rebuilt at each partition's
-  start from the previous statistics; any other detector runs a sequential
-  state pass (``evaluate(X, state=...)`` partition after partition, which the
-  detector protocol makes equal to one call). The output is written into a
+  one block, not one partition. Each block is scored by
+  :func:`faultwatch.scoring.score_table`, as ``faultwatch monitor`` scores a
+  table (missing values, gap restarts, data-quality columns), its
+  :class:`~faultwatch.scoring.ScoringState` carried from partition to
+  partition (a chain of tasks), so the output equals ``monitor`` on the
+  concatenation; a detector whose rows are independent
+  (``rows_independent``, fixed limits) without a data-quality reference
+  scores all partitions in parallel. The output is written into a
   temporary directory and renamed when complete, so a failed job leaves no
   output that looks complete.
 - :func:`fit_dask` and :func:`evaluate_dask` take dask arrays and dask
@@ -38,7 +40,8 @@ scheduler accepted by ``dask.compute``); None uses Dask's current default.
 May import: dask and distributed (only this module and
 :mod:`faultwatch.fleet`'s Dask path do, and ``import faultwatch`` never imports
 either), NumPy, pandas, pyarrow and the faultwatch library below the CLI
-(``io``, ``moments``, ``monitor``, ``alarms``, ``thresholds``, ``_base``).
+(``io``, ``moments``, ``monitor``, ``alarms``, ``thresholds``, ``_base``,
+``scoring``).
 """
 
 from __future__ import annotations
@@ -730,7 +733,7 @@ def _model_columns(
         list(columns),
         list(detector.variables_),
         left_out=set(metadata.get("excluded_columns", [])),
-        optional=set(getattr(detector, "optional_variables_", ())),
+        optional=set(detector.optional_variables_),
         ignore_extra=ignore_extra,
         source=source,
     )
@@ -739,11 +742,13 @@ def _model_columns(
 
 @dataclass(frozen=True)
 class _Block:
-    """Consecutive rows of one partition: the model's variables and the time."""
+    """Consecutive rows of one partition: the model's variables, the time and
+    the cells that held a status word (``Table.status`` of those columns)."""
 
     data: pd.DataFrame
     time: pd.Series | None
     time_name: str | None
+    status: np.ndarray | None = None
 
 
 def _batch_columns(path: str, options: Any) -> tuple[str | None, list[str]] | None:
@@ -790,7 +795,11 @@ def _partition_blocks(
         present = _model_columns(
             detector, metadata, table.data.columns, ignore_extra, table.source
         )
-        yield _Block(table.data[present], table.time, table.time_name)
+        status = None
+        if table.status is not None:
+            columns = list(table.data.columns)
+            status = table.status[:, [columns.index(c) for c in present]]
+        yield _Block(table.data[present], table.time, table.time_name, status)
         return
     from .moments import iter_timed_batches
 
@@ -879,7 +888,8 @@ class _Trace:
 
     def add(self, result: Any, time: pd.Series | None) -> None:
         self.alarm.append(np.asarray(result.alarm, dtype=bool))
-        self.severity.append(np.asarray(result.severity, dtype=float))
+        # rows not scored have NaN severity: no peak (as faultwatch monitor)
+        self.severity.append(np.nan_to_num(np.asarray(result.severity, dtype=float)))
         for key, value in result.exceed.items():
             self.exceed.setdefault(key, []).append(np.asarray(value, dtype=bool))
         if time is not None:
@@ -914,13 +924,6 @@ class _Trace:
         )
 
 
-def _frame(result: Any, block: _Block) -> pd.DataFrame:
-    out = result.to_frame().reset_index(drop=True)
-    if block.time is not None:
-        out.insert(0, block.time_name, block.time.to_numpy())
-    return out
-
-
 def _score_chained(
     path: str,
     detector: Any,
@@ -929,115 +932,35 @@ def _score_chained(
     target: str,
     options: Any,
     ignore_extra: bool,
+    scoring: dict[str, Any],
 ) -> tuple[Any, _PartOutcome]:
-    """Score one partition block by block continuing ``state``; write it; return
-    the new state."""
+    """Score one partition block by block with
+    :func:`faultwatch.scoring.score_table` continuing ``state`` (a
+    :class:`~faultwatch.scoring.ScoringState`); write it; return the new state.
+
+    ``scoring`` holds the ``reference`` and ``max_gap`` of ``score_table``."""
+    from .scoring import score_table
+
     trace = _Trace()
 
     def frames() -> Iterator[pd.DataFrame]:
         nonlocal state
         for block in _partition_blocks(path, detector, metadata, options, ignore_extra):
-            result = detector.evaluate(block.data, state=state)
-            state = result.state
-            trace.add(result, block.time)
-            yield _frame(result, block)
+            scored = score_table(
+                detector,
+                block.data,
+                time=block.time,
+                time_name=block.time_name,
+                status=block.status,
+                state=state,
+                **scoring,
+            )
+            state = scored.state
+            trace.add(scored.result, block.time)
+            yield scored.frame
 
     _write_frames(frames(), Path(target))
     return state, trace.outcome()
-
-
-def _pca_statistics(
-    path: str,
-    detector: Any,
-    metadata: dict,
-    scratch: str,
-    options: Any,
-    ignore_extra: bool,
-    tail: int,
-) -> tuple[int, np.ndarray, np.ndarray]:
-    """PCA phase 1: T² and Q of one partition (block by block), kept in a
-    scratch file; returns the row count and the last ``tail`` statistics (for
-    the window state)."""
-    rows = 0
-    t2_tail = q_tail = np.empty(0)
-
-    def frames() -> Iterator[pd.DataFrame]:
-        nonlocal rows, t2_tail, q_tail
-        for block in _partition_blocks(path, detector, metadata, options, ignore_extra):
-            t2, q = detector.statistics(block.data)
-            rows += t2.size
-            t2_tail = np.concatenate([t2_tail, t2])[-tail:] if tail else t2_tail
-            q_tail = np.concatenate([q_tail, q])[-tail:] if tail else q_tail
-            frame = pd.DataFrame({"t2": t2, "q": q})
-            if block.time is not None:
-                frame.insert(0, block.time_name, block.time.to_numpy())
-            yield frame
-
-    _write_frames(frames(), Path(scratch))
-    return rows, t2_tail.copy(), q_tail.copy()
-
-
-def _pca_thresholds(
-    scratch: str, detector: Any, state: Any, target: str, time_name: str | None
-) -> _PartOutcome:
-    """PCA phase 2: thresholds and alarms of one partition from its statistics."""
-    stats = pd.read_parquet(scratch)
-    t2 = stats["t2"].to_numpy()
-    q = stats["q"].to_numpy()
-    result = detector.evaluate_statistics(t2, q, state=state)
-    time = None
-    if time_name is not None and time_name in stats.columns:
-        time = stats[time_name]
-    _write_atomic(_frame(result, _Block(stats, time, time_name)), Path(target))
-    # the scratch file stays until the job is done: a re-run of this task
-    # (its worker died before reporting) reads it again
-    trace = _Trace()
-    trace.add(result, time)
-    return trace.outcome()
-
-
-def _window_state_at(history: np.ndarray, n_seen: int, window: int) -> Any:
-    """The moving-window state after ``n_seen`` values whose last ones are
-    ``history`` (at least ``n_seen % window + window`` of them, or all)."""
-    from .thresholds import WindowState
-
-    in_block = n_seen % window
-    block = history[history.size - in_block :] if in_block else np.empty(0)
-    previous = np.empty(0)
-    if n_seen >= window:
-        stop = history.size - in_block
-        previous = history[stop - window : stop]
-    return WindowState(
-        window=window, n_seen=n_seen, block=block.copy(), previous_block=previous.copy()
-    )
-
-
-def _pca_states(
-    detector: Any, counts: list[int], tails: list[tuple[np.ndarray, np.ndarray]]
-) -> list[Any]:
-    """The PCA stream state at the start of each partition (the thesis'
-    moving windows, rebuilt from the statistics before it)."""
-    from .monitor import MonitorState
-
-    if detector.threshold == "fixed":
-        return [None] * len(counts)
-    window = int(detector.window)
-    need = 2 * window
-    states: list[Any] = [None]
-    n_seen = 0
-    hist_t2 = np.empty(0)
-    hist_q = np.empty(0)
-    for k in range(len(counts) - 1):
-        n_seen += counts[k]
-        hist_t2 = np.concatenate([hist_t2, tails[k][0]])[-need:]
-        hist_q = np.concatenate([hist_q, tails[k][1]])[-need:]
-        states.append(
-            MonitorState(
-                t2=_window_state_at(hist_t2, n_seen, window),
-                q=_window_state_at(hist_q, n_seen, window),
-            )
-        )
-    return states
 
 
 def _join_events(outcomes: list[_PartOutcome], offsets: list[int]) -> pd.DataFrame:
@@ -1108,14 +1031,15 @@ def score_partitions(
     non_numeric: str = "error",
     sep: str | None = None,
     ignore_extra: bool = False,
+    max_gap: float | None = None,
     batch_rows: int = 32768,
 ) -> ScoreReport:
     """Score partitioned data with a saved model; one Parquet file per partition.
 
     The partitions (in :func:`find_partitions` order) are one series: the
-    output equals ``faultwatch monitor`` on their concatenation (the same rows
-    and columns; the numbers to the chunked-equals-batch tolerance of the
-    detectors, 1e-12).
+    output equals ``faultwatch monitor`` on their concatenation (the same rows,
+    columns and numbers: every block is scored by
+    :func:`faultwatch.scoring.score_table` with the state carried).
 
     Parameters
     ----------
@@ -1140,6 +1064,15 @@ def score_partitions(
         partitions, text time columns and ``nan_policy``/``non_numeric`` other
         than ``"error"``/``"drop"`` are read whole (as ``faultwatch monitor``
         reads them).
+    max_gap : float, optional
+        A step in time longer than this restarts the detector and is a
+        data-quality gap (default: the model's data-quality reference's). Each
+        partition is scored by :func:`faultwatch.scoring.score_table`, so the
+        rows carry ``n_missing``, ``status`` and, for a model fitted by
+        ``faultwatch fit``, the ``dq_*`` and ``quality`` columns, as
+        ``faultwatch monitor`` writes them; ``nan_policy="score"`` and
+        ``non_numeric="status"`` score rows with missing values and status
+        words.
 
     Returns
     -------
@@ -1155,6 +1088,7 @@ def score_partitions(
         ``output``.
     """
     from .io import SavedModel, load_model
+    from .scoring import model_reference
 
     if isinstance(model, str | Path):
         model = load_model(model)
@@ -1177,6 +1111,11 @@ def score_partitions(
         alarm_rule=alarm_rule,
     )
     metadata = saved.metadata or {}
+    reference = model_reference(saved, max_gap=max_gap)
+    scoring = {
+        "reference": reference,
+        "max_gap": max_gap if reference is None else reference.max_gap,
+    }
     parts = _as_partitions(source)
     options = _read_options(
         time_column=time_column,
@@ -1191,24 +1130,25 @@ def score_partitions(
 
     temporary = staging_dir(output, MANIFEST)
     targets = [str(temporary / f"part-{k:05d}.parquet") for k in range(len(parts))]
+    # rows scored apart (fixed limits) and nothing carried by the data-quality
+    # check: the partitions are independent tasks; else one chain of tasks
+    independent = (
+        detector.rows_independent
+        and detector.get_params().get("threshold", "fixed") == "fixed"
+        and reference is None
+    )
     try:
-        from .monitor import PCAMonitor
-
-        if isinstance(detector, PCAMonitor):
-            outcomes = _score_pca(
-                parts,
-                detector,
-                metadata,
-                temporary,
-                targets,
-                options,
-                ignore_extra,
-                client,
-            )
-        else:
-            outcomes = _score_sequential(
-                parts, detector, metadata, targets, options, ignore_extra, client
-            )
+        outcomes = _score_all(
+            parts,
+            detector,
+            metadata,
+            targets,
+            options,
+            ignore_extra,
+            scoring,
+            client,
+            chained=not independent,
+        )
         for scratch in temporary.glob(".*"):  # scratch and half-written files
             scratch.unlink()
         _check_time_order(parts, outcomes)
@@ -1256,68 +1196,33 @@ def score_partitions(
     return report
 
 
-def _score_sequential(
+def _score_all(
     parts: list[Partition],
     detector: Any,
     metadata: dict,
     targets: list[str],
     options: Any,
     ignore_extra: bool,
+    scoring: dict[str, Any],
     client: Any,
+    *,
+    chained: bool,
 ) -> list[_PartOutcome]:
-    """The sequential state pass: partition k continues partition k-1's state."""
+    """Score every partition: ``chained``, partition k continues partition
+    k-1's :class:`~faultwatch.scoring.ScoringState` (a chain of tasks); else
+    every partition starts afresh (independent tasks, in parallel)."""
     task = dask.delayed(_score_chained, nout=2, pure=False)
     model = dask.delayed(detector, pure=True)
     state: Any = None
     outcomes = []
     for part, target in zip(parts, targets, strict=True):
-        state, outcome = task(
-            part.path, model, metadata, state, target, options, ignore_extra
+        carried, outcome = task(
+            part.path, model, metadata, state, target, options, ignore_extra, scoring
         )
+        if chained:
+            state = carried
         outcomes.append(outcome)
     return list(_compute(*outcomes, client=client, collect=True))
-
-
-def _score_pca(
-    parts: list[Partition],
-    detector: Any,
-    metadata: dict,
-    temporary: Path,
-    targets: list[str],
-    options: Any,
-    ignore_extra: bool,
-    client: Any,
-) -> list[_PartOutcome]:
-    """PCA in two parallel phases: statistics, then thresholds with the window
-    states rebuilt on the client from each partition's last statistics."""
-    model = dask.delayed(detector, pure=True)
-    tail = 2 * int(detector.window)
-    scratch = [str(temporary / f".stats-{k:05d}.parquet") for k in range(len(parts))]
-    first = dask.delayed(_pca_statistics, nout=3, pure=False)
-    phase1 = [
-        first(p.path, model, metadata, s, options, ignore_extra, tail)
-        for p, s in zip(parts, scratch, strict=True)
-    ]
-    summaries = _compute(*phase1, client=client, collect=True)
-    counts = [int(s[0]) for s in summaries]
-    tails = [(s[1], s[2]) for s in summaries]
-    states = _pca_states(detector, counts, tails)
-    time_name = _time_name(parts[0], options)
-    second = dask.delayed(_pca_thresholds, pure=False)
-    phase2 = [
-        second(s, model, state, t, time_name)
-        for s, state, t in zip(scratch, states, targets, strict=True)
-    ]
-    return list(_compute(*phase2, client=client, collect=True))
-
-
-def _time_name(part: Partition, options: Any) -> str | None:
-    from .moments import table_columns
-
-    time_name, _ = table_columns(
-        part.path, time_column=options.time_column, exclude=(), sep=options.sep
-    )
-    return time_name
 
 
 def evaluate_dask(detector: Any, X: Any, *, client: Any = None) -> Any:

@@ -28,7 +28,8 @@ only when complete (written under a temporary name, then renamed).
   restart. Unknown and silent assets are reported, not fatal.
 
 May import: NumPy, pandas and the faultwatch library below the CLI (``io``,
-``alarms``, ``_base``, ``streaming``, ``watch``'s line input, ``wavelets``);
+``alarms``, ``_base``, ``scoring``, ``streaming``, ``watch``'s line input,
+``wavelets``);
 dask only inside the functions, for ``engine="dask"``.
 """
 
@@ -229,6 +230,7 @@ def _fit_asset(
     """Fit one asset's model and write it; an index row (failures recorded)."""
     from ._base import detector_for_method
     from .io import save_model
+    from .quality import QualityReference
 
     row: dict[str, Any] = {"asset": asset, "method": method, "model": Path(target).name}
     try:
@@ -237,6 +239,12 @@ def _fit_asset(
         detector = detector_for_method(method)(**params)
         detector.fit(runs if len(runs) > 1 else runs[0])
         n_rows = int(sum(len(r) for r in runs))
+        # the data-quality reference, as ``faultwatch fit`` stores it: fleet
+        # monitor then writes the dq_* and quality columns monitor writes
+        steps = [t.report.step for t in tables if t.report and t.report.step]
+        reference = QualityReference.from_training(
+            runs, step=float(np.median(steps)) if steps else None
+        )
         _write_json_atomic(
             Path(target),
             lambda p: save_model(
@@ -250,6 +258,7 @@ def _fit_asset(
                     "train_rows": n_rows,
                     "excluded_columns": list(options.exclude),
                 },
+                reading={"quality": reference.to_dict()},
             ),
         )
     except FaultwatchError as exc:
@@ -461,6 +470,27 @@ class FleetReport:
     failed: dict[str, str] = field(default_factory=dict)
 
 
+def _asset_rows(tables: list[Any], expected: list[str]) -> tuple[Any, ...]:
+    """An asset's tables as one series: the model's variables, the time (None
+    unless every table has one) and the status-word cells (or None)."""
+    data = pd.concat([t.data[expected] for t in tables], ignore_index=True)
+    time = None
+    if all(t.time is not None for t in tables):
+        time = pd.concat([t.time for t in tables], ignore_index=True)
+    status = None
+    if any(t.status is not None for t in tables):
+        parts = []
+        for table in tables:
+            columns = list(table.data.columns)
+            parts.append(
+                np.zeros((len(table.data), len(expected)), dtype=bool)
+                if table.status is None
+                else table.status[:, [columns.index(c) for c in expected]]
+            )
+        status = np.vstack(parts)
+    return data, time, status
+
+
 def _score_asset(
     asset: str,
     paths: list[str],
@@ -469,48 +499,64 @@ def _score_asset(
     options: Any,
     scoring: dict[str, Any],
 ) -> dict[str, Any]:
-    """Score one asset with its model; write its rows; summary and events."""
+    """Score one asset with its model (:func:`faultwatch.scoring.score_table`,
+    as ``faultwatch monitor`` on the asset's rows); write its rows; summary and
+    events."""
     from .alarms import alarm_events
-    from .io import load_model
+    from .io import load_model, time_stamps
+    from .scoring import default_max_gap, model_reference, score_table
 
+    params = dict(scoring)
+    ignore_extra = params.pop("ignore_extra", False)
+    max_gap = params.pop("max_gap", None)
     try:
         saved = load_model(model_path)
         tables = _read_asset(paths, options)
         excluded = set((saved.metadata or {}).get("excluded_columns", []))
         expected = list(saved.monitor.variables_)
-        frames = []
         for table in tables:
             missing = [c for c in expected if c not in table.data.columns]
             extra = [
                 c for c in table.data.columns if c not in expected and c not in excluded
             ]
-            if missing or (extra and not scoring.get("ignore_extra")):
+            if missing or (extra and not ignore_extra):
                 raise DataError(
                     f"{table.source}: the model's variables {expected}; the data "
                     f"lacks {missing} and has extra {extra}."
                 )
-            frames.append(table.data[expected])
-        data = pd.concat(frames, ignore_index=True)
+        data, time, status = _asset_rows(tables, expected)
         if saved.denoiser is not None:
+            if data.isna().to_numpy().any():
+                raise DataError(
+                    f"{tables[0].source}: the model de-noises its input, which "
+                    "needs every value; read with nan_policy ffill or drop."
+                )
             data = saved.denoiser.transform(data)
-        detector = saved.monitor.with_params(
-            **{k: v for k, v in scoring.items() if k != "ignore_extra"}
+        detector = saved.monitor.with_params(**params)
+        reference = model_reference(saved, max_gap=max_gap)
+        gap = max_gap if reference is None else reference.max_gap
+        if gap is None and time is not None:
+            gap = default_max_gap(time_stamps(time))
+        scored = score_table(
+            detector,
+            data,
+            time=time,
+            time_name=tables[0].time_name,
+            status=status,
+            reference=reference,
+            max_gap=gap,
         )
-        result = detector.evaluate(data)
     except FaultwatchError as exc:
         return {"asset": asset, "failed": str(exc).splitlines()[0]}
-    time = None
-    if tables[0].time is not None and all(t.time is not None for t in tables):
-        time = pd.concat([t.time for t in tables], ignore_index=True)
-    out = result.to_frame().reset_index(drop=True)
-    if time is not None:
-        out.insert(0, tables[0].time_name, time.to_numpy())
+    result = scored.result
+    out = scored.frame
     out.insert(0, "asset", asset)
     temporary = Path(target).with_name(f".{Path(target).name}.{uuid.uuid4().hex}")
     out.to_parquet(temporary, index=False)
     os.replace(temporary, target)
     times = None if time is None else time.to_numpy()
-    events = alarm_events(result.alarm, result.severity, name=result.rule)
+    severity = np.nan_to_num(result.severity, nan=0.0)
+    events = alarm_events(result.alarm, severity, name=result.rule)
     event_rows = [
         {
             "asset": asset,
@@ -532,7 +578,7 @@ def _score_asset(
         "events": len(events),
         "first_alarm_row": first,
         "first_alarm_time": None if first is None or times is None else times[first],
-        "peak": float(np.max(result.severity)) if result.alarm.size else None,
+        "peak": float(np.max(severity)) if result.alarm.size else None,
         "event_rows": event_rows,
     }
 
@@ -567,6 +613,7 @@ def monitor_fleet(
     adaptive_confidence: float | None = None,
     alarm_rule: str | None = None,
     ignore_extra: bool = False,
+    max_gap: float | None = None,
     time_column: str | None = "auto",
     exclude: Sequence[str] = (),
     nan_policy: str = "error",
@@ -591,8 +638,16 @@ def monitor_fleet(
         Scoring-time parameters, for every asset's detector that has them.
     ignore_extra : bool
         Leave out columns that are not in an asset's model.
+    max_gap : float, optional
+        A step in time longer than this restarts the detector and is a
+        data-quality gap (default: the model's, else 5 x the median step).
     time_column, exclude, nan_policy, non_numeric, sep
-        How the tables are read.
+        How the tables are read; ``nan_policy="score"`` and
+        ``non_numeric="status"`` score rows with missing values and status
+        words as ``faultwatch monitor`` does (each asset's rows are scored by
+        :func:`faultwatch.scoring.score_table`: ``n_missing``, ``status`` and,
+        for a model fitted by ``faultwatch fit``, the ``dq_*`` and ``quality``
+        columns).
 
     Returns
     -------
@@ -613,6 +668,7 @@ def monitor_fleet(
     }
     scoring = {k: v for k, v in scoring.items() if v is not None}
     scoring["ignore_extra"] = ignore_extra
+    scoring["max_gap"] = max_gap
     try:
         assets = find_assets(
             source,

@@ -7,8 +7,10 @@ Holds the table options every command that reads data takes (``--time-column``,
 applies them; the argument types ``_parse_components``, ``_parse_rows`` and
 :func:`parse_param` (``--param NAME=VALUE``); ``_split_names`` for comma-separated
 column lists; :func:`detector_params` (the constructor parameters the options give
-the chosen detector, for ``fit``, ``fit --engine dask`` and ``fleet fit``); and
-:func:`save_figure`.
+the chosen detector, for ``fit``, ``fit --engine dask`` and ``fleet fit``);
+:func:`add_scoring_options`, the one set of scoring options (``--threshold``,
+``--window``, ``--adaptive-confidence``, ``--statistic``, ``--ignore-extra``) of
+``monitor`` and ``fleet monitor``; and :func:`save_figure`.
 
 May import: the standard library and :mod:`faultwatch.exceptions` at module level;
 faultwatch library modules, numpy, pandas and matplotlib only inside functions (so
@@ -35,6 +37,7 @@ __all__ = [
     "_read",
     "_resolve_reading",
     "_split_names",
+    "add_scoring_options",
     "detector_params",
     "parse_param",
     "save_figure",
@@ -232,6 +235,46 @@ def _resolve_reading(args: argparse.Namespace, reading: dict | None) -> list[str
         if getattr(args, option, None) is None:
             setattr(args, option, value)
     return notes
+
+
+def add_scoring_options(
+    parser: argparse.ArgumentParser, *, whose: str = "the model's"
+) -> None:
+    """The scoring-time options of a saved model (``monitor``, ``fleet
+    monitor``): ``--threshold``, ``--window``, ``--adaptive-confidence``,
+    ``--statistic`` and ``--ignore-extra``; ``whose`` names the model(s) whose
+    parameters are the defaults. The reading options (``--nan-policy``,
+    ``--non-numeric``, ``--max-gap``, ...) are :func:`_add_table_options` with
+    ``scoring=True``."""
+    parser.add_argument(
+        "--threshold",
+        choices=("fixed", "adaptive", "combined", "vsa"),
+        default=None,
+        help=f"PCA: threshold (default: {whose}, fixed)",
+    )
+    parser.add_argument(
+        "--window",
+        type=int,
+        default=None,
+        help="PCA: moving-window length in samples (default 200)",
+    )
+    parser.add_argument(
+        "--adaptive-confidence",
+        type=float,
+        default=None,
+        help="PCA: confidence of the adaptive part; 0.97 gives z=2.17",
+    )
+    parser.add_argument(
+        "--statistic",
+        default=None,
+        help="which statistic raises 'alarm' (PCA: t2, q, either, both; "
+        f"default: {whose} rule)",
+    )
+    parser.add_argument(
+        "--ignore-extra",
+        action="store_true",
+        help="ignore columns that are not in the model",
+    )
 
 
 def _read(

@@ -25,6 +25,7 @@ from ._common import (
     _parse_rows,
     _read,
     _split_names,
+    add_scoring_options,
     detector_params,
     parse_param,
     save_figure,
@@ -771,36 +772,8 @@ def add_parser(commands: Any) -> None:
     monitor.add_argument(
         "-o", "--output", required=True, help="results file (.csv or .parquet)"
     )
-    monitor.add_argument(
-        "--threshold",
-        choices=("fixed", "adaptive", "combined", "vsa"),
-        default=None,
-        help="PCA: threshold (default: the model's, fixed)",
-    )
-    monitor.add_argument(
-        "--window",
-        type=int,
-        default=None,
-        help="PCA: moving-window length in samples (default 200)",
-    )
-    monitor.add_argument(
-        "--adaptive-confidence",
-        type=float,
-        default=None,
-        help="PCA: confidence of the adaptive part; 0.97 gives z=2.17",
-    )
-    monitor.add_argument(
-        "--statistic",
-        default=None,
-        help="which statistic raises 'alarm' (PCA: t2, q, either, both; "
-        "default: the model's rule)",
-    )
+    add_scoring_options(monitor)
     monitor.add_argument("--exclude", help="comma-separated columns to leave out")
-    monitor.add_argument(
-        "--ignore-extra",
-        action="store_true",
-        help="ignore columns that are not in the model",
-    )
     monitor.add_argument("--chart", help="also write a monitoring chart (.png)")
     monitor.add_argument(
         "--report",

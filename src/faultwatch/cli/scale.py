@@ -176,6 +176,7 @@ def monitor_with_dask(args: argparse.Namespace) -> int:
             non_numeric=args.non_numeric,
             sep=args.sep,
             ignore_extra=args.ignore_extra,
+            max_gap=args.max_gap,
         )
     shares = ", ".join(
         f"{name} {100 * count / max(report.rows, 1):.2f} %"
