@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import signal
 from collections.abc import Iterator
 from typing import Any
 
@@ -24,9 +23,7 @@ from ._common import (
     _add_table_options,
     _parse_components,
     _parse_gap,
-    _resolve_reading,
     _split_names,
-    add_scoring_options,
     detector_params,
     parse_param,
 )
@@ -87,7 +84,6 @@ def _cmd_fleet_fit(args: argparse.Namespace) -> int:
 def _cmd_fleet_monitor(args: argparse.Namespace) -> int:
     from ..fleet import monitor_fleet
 
-    _resolve_reading(args, None)  # monitor's defaults: missing values scored
     with _client(args) as client:
         report = monitor_fleet(
             args.models,
@@ -98,10 +94,8 @@ def _cmd_fleet_monitor(args: argparse.Namespace) -> int:
             client=client,
             threshold=args.threshold,
             window=args.window,
-            adaptive_confidence=args.adaptive_confidence,
             alarm_rule=args.statistic,
             ignore_extra=args.ignore_extra,
-            max_gap=args.max_gap,
             time_column=args.time_column,
             exclude=_split_names(args.exclude),
             nan_policy=args.nan_policy,
@@ -130,6 +124,7 @@ def _cmd_fleet_monitor(args: argparse.Namespace) -> int:
 
 def _cmd_fleet_watch(args: argparse.Namespace) -> int:
     from ..fleet import FleetWatcher
+    from .watch import run_stoppable
 
     watcher = FleetWatcher(
         args.models,
@@ -154,18 +149,7 @@ def _cmd_fleet_watch(args: argparse.Namespace) -> int:
         poll=args.poll,
         reset=args.reset,
     )
-
-    def _stop(signum: int, frame: Any) -> None:
-        watcher.stop_requested = True
-
-    previous = {
-        sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
-    try:
-        report = watcher.run()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    report = run_stoppable(watcher)
     summary = report.summary
     alarmed = summary[summary["alarm_rows"] > 0] if len(summary) else summary
     print(
@@ -210,7 +194,7 @@ def _print_ranked(alarmed: Any) -> None:
         )
 
 
-def _add_common(parser: argparse.ArgumentParser, *, scoring: bool = False) -> None:
+def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--by",
         default="asset",
@@ -234,7 +218,7 @@ def _add_common(parser: argparse.ArgumentParser, *, scoring: bool = False) -> No
     parser.add_argument(
         "--scheduler", default=None, help="address of a running Dask scheduler"
     )
-    _add_table_options(parser, scoring=scoring)
+    _add_table_options(parser)
 
 
 def add_parser(commands: Any) -> None:
@@ -291,8 +275,18 @@ def add_parser(commands: Any) -> None:
     monitor.add_argument("models", help="model directory from 'faultwatch fleet fit'")
     monitor.add_argument("data", nargs="+", help="directory, glob or files")
     monitor.add_argument("-o", "--output", required=True, help="directory to write")
-    add_scoring_options(monitor, whose="each model's")
-    _add_common(monitor, scoring=True)
+    monitor.add_argument(
+        "--threshold",
+        choices=("fixed", "adaptive", "combined", "vsa"),
+        default=None,
+        help="PCA: threshold (default: each model's)",
+    )
+    monitor.add_argument("--window", type=int, default=None, help="PCA: window")
+    monitor.add_argument("--statistic", default=None, help="alarm rule")
+    monitor.add_argument(
+        "--ignore-extra", action="store_true", help="ignore columns not in a model"
+    )
+    _add_common(monitor)
     monitor.set_defaults(handler=_cmd_fleet_monitor)
     _add_watch(sub)
 

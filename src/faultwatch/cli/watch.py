@@ -23,7 +23,7 @@ from typing import Any
 
 from ._common import _add_sep_option, _parse_gap
 
-__all__ = ["add_parser", "run_watch", "watcher_keywords"]
+__all__ = ["add_parser", "run_stoppable", "run_watch", "watcher_keywords"]
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -281,7 +281,25 @@ def run_watch(args: argparse.Namespace) -> int:
     """
     from ..watch import Watcher
 
-    watcher = Watcher(**watcher_keywords(args))
+    return run_stoppable(Watcher(**watcher_keywords(args)))
+
+
+def run_stoppable(watcher: Any) -> Any:
+    """``watcher.run()``, with SIGINT and SIGTERM asking it to stop.
+
+    A signal sets ``watcher.stop_requested``: the watcher stops after the
+    current batch, flushes and commits a final checkpoint. The previous
+    handlers are restored. Used by ``watch`` and ``fleet watch``.
+
+    Parameters
+    ----------
+    watcher : Watcher or FleetWatcher
+        Anything with ``run()`` and a ``stop_requested`` attribute.
+
+    Returns
+    -------
+    What ``watcher.run()`` returns.
+    """
 
     def _stop(signum: int, frame: Any) -> None:
         watcher.stop_requested = True
