@@ -23,7 +23,9 @@ from ._common import (
     _add_table_options,
     _parse_components,
     _parse_gap,
+    _resolve_reading,
     _split_names,
+    add_scoring_options,
     detector_params,
     parse_param,
 )
@@ -84,6 +86,7 @@ def _cmd_fleet_fit(args: argparse.Namespace) -> int:
 def _cmd_fleet_monitor(args: argparse.Namespace) -> int:
     from ..fleet import monitor_fleet
 
+    _resolve_reading(args, None)  # monitor's defaults: missing values scored
     with _client(args) as client:
         report = monitor_fleet(
             args.models,
@@ -94,8 +97,10 @@ def _cmd_fleet_monitor(args: argparse.Namespace) -> int:
             client=client,
             threshold=args.threshold,
             window=args.window,
+            adaptive_confidence=args.adaptive_confidence,
             alarm_rule=args.statistic,
             ignore_extra=args.ignore_extra,
+            max_gap=args.max_gap,
             time_column=args.time_column,
             exclude=_split_names(args.exclude),
             nan_policy=args.nan_policy,
@@ -194,7 +199,7 @@ def _print_ranked(alarmed: Any) -> None:
         )
 
 
-def _add_common(parser: argparse.ArgumentParser) -> None:
+def _add_common(parser: argparse.ArgumentParser, *, scoring: bool = False) -> None:
     parser.add_argument(
         "--by",
         default="asset",
@@ -218,7 +223,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scheduler", default=None, help="address of a running Dask scheduler"
     )
-    _add_table_options(parser)
+    _add_table_options(parser, scoring=scoring)
 
 
 def add_parser(commands: Any) -> None:
@@ -275,18 +280,8 @@ def add_parser(commands: Any) -> None:
     monitor.add_argument("models", help="model directory from 'faultwatch fleet fit'")
     monitor.add_argument("data", nargs="+", help="directory, glob or files")
     monitor.add_argument("-o", "--output", required=True, help="directory to write")
-    monitor.add_argument(
-        "--threshold",
-        choices=("fixed", "adaptive", "combined", "vsa"),
-        default=None,
-        help="PCA: threshold (default: each model's)",
-    )
-    monitor.add_argument("--window", type=int, default=None, help="PCA: window")
-    monitor.add_argument("--statistic", default=None, help="alarm rule")
-    monitor.add_argument(
-        "--ignore-extra", action="store_true", help="ignore columns not in a model"
-    )
-    _add_common(monitor)
+    add_scoring_options(monitor, whose="each model's")
+    _add_common(monitor, scoring=True)
     monitor.set_defaults(handler=_cmd_fleet_monitor)
     _add_watch(sub)
 
