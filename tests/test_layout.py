@@ -103,6 +103,7 @@ MODULES: dict[str, str] = {
     "lines": "pipelines",
     "watch": "pipelines",
     "fleet": "pipelines",
+    "testing": "pipelines",  # the conformance suite: fit, stream, save and load
     # the live dashboard
     "live": "live",
     "live.plant": "live",
