@@ -1,17 +1,20 @@
 """The detector conformance suite: every registered detector passes every check.
 
-Like scikit-learn's ``check_estimator``: a detector gets these checks by
-registering (``faultwatch._base.register_detector``). Detectors that need
-commanded inputs are fitted on a simulated first-order process driven by a
-random-step command; the others on a simulated autocorrelated process with
-correlated variables. ``FAST_PARAMS`` only shortens fitting; it never turns a
-check off.
+The checks are :mod:`faultwatch.testing` (as scikit-learn ships
+``check_estimator``), run here over every registered detector
+(``faultwatch._base.register_detector``), the partitioned fit included for each
+detector with a partitioned-fit hook; and on a detector written here, outside
+the package, which passes, and a broken one, which fails with a clear message.
+Detectors that need commanded inputs are fitted on a simulated first-order
+process driven by a random-step command; the others on a simulated
+autocorrelated process with correlated variables. ``FAST_PARAMS`` only shortens
+fitting; it never turns a check off.
 """
 
 from __future__ import annotations
 
-import json
-from itertools import pairwise
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -24,13 +27,21 @@ from sklearn.base import clone
 from faultwatch._base import (
     Detector,
     Result,
+    as_runs,
     detector_class,
     detector_for_method,
     detector_methods,
 )
-from faultwatch.exceptions import DataError, NotFittedError
-from faultwatch.io import load_model, save_model
-from faultwatch.streaming import OnlineMonitor
+from faultwatch._validation import as_named_array
+from faultwatch.exceptions import DataError
+from faultwatch.testing import (
+    CHECKS,
+    ConformanceError,
+    DetectorCase,
+    check_chunked,
+    check_detector,
+    run_check,
+)
 
 #: Parameters that make fitting quick on the small data here (by ``method``).
 FAST_PARAMS: dict[str, dict] = {
@@ -86,46 +97,18 @@ def _case(method: str) -> tuple[type[Detector], dict, pd.DataFrame, pd.DataFrame
     return cls, params, _process(1500, 1), _process(600, 2), "c"
 
 
-_FITTED: dict[str, Detector] = {}
+_CASES: dict[str, DetectorCase] = {}
 
 
-def _fitted(method: str) -> Detector:
-    if method not in _FITTED:
-        cls, params, train, _, _ = _case(method)
-        _FITTED[method] = cls(**params).fit(train)
-    return _FITTED[method]
+def _detector_case(method: str) -> DetectorCase:
+    """The conformance case of a registered detector (fitted once, shared)."""
+    if method not in _CASES:
+        cls, params, train, test, column = _case(method)
+        _CASES[method] = DetectorCase(lambda: cls(**params), train, test, column)
+    return _CASES[method]
 
 
-def _faulty(test: pd.DataFrame, column: str) -> pd.DataFrame:
-    bad = test.copy()
-    bad.loc[len(bad) // 2 :, column] += 6.0 * test[column].std()
-    return bad
-
-
-def _assert_same_result(a: Result, b: Result, *, rtol: float = 0.0) -> None:
-    assert list(a.statistics) == list(b.statistics)
-    for name in a.statistics:
-        np.testing.assert_allclose(
-            a.statistics[name], b.statistics[name], rtol=rtol, atol=0, err_msg=name
-        )
-        np.testing.assert_allclose(a.limits[name], b.limits[name], rtol=rtol, atol=0)
-        np.testing.assert_array_equal(a.exceed[name], b.exceed[name])
-    np.testing.assert_array_equal(a.alarm, b.alarm)
-    if a.blame is not None:
-        np.testing.assert_allclose(
-            a.blame.to_numpy(), b.blame.to_numpy(), rtol=max(rtol, 1e-12), atol=1e-12
-        )
-
-
-def _concat(results: list[Result]) -> dict[str, np.ndarray]:
-    out = {"alarm": np.concatenate([r.alarm for r in results])}
-    for name in results[0].statistics:
-        out[name] = np.concatenate([r.statistics[name] for r in results])
-        out[name + "_limit"] = np.concatenate([r.limits[name] for r in results])
-    return out
-
-
-# -- the checks -----------------------------------------------------------------------
+# -- the registry ---------------------------------------------------------------------
 
 
 def test_every_builtin_detector_is_registered():
@@ -138,267 +121,166 @@ def test_registry_maps_kind_and_method_to_the_class(method):
     assert detector_class(cls.__name__) is cls
     assert cls.method == method
     assert issubclass(cls, Detector)
+    assert cls.partitioned_fit in ("", "moments", "folds")
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_init_only_stores_parameters_and_clone_works(method):
+def test_scikit_learn_clone_works(method):
     cls, params, _, _, _ = _case(method)
     detector = cls(**params)
-    assert set(vars(detector)) == set(detector.get_params())
     cloned = clone(detector)
     assert cloned.get_params() == detector.get_params()
     assert cloned is not detector
-    rebuilt = cls(**detector.get_params())
-    assert rebuilt.get_params() == detector.get_params()
-    assert detector.set_params(**params) is detector
-    with pytest.raises(TypeError, match="not a parameter"):
-        detector.set_params(no_such_parameter=1)
 
 
+def test_the_detectors_with_a_partitioned_fit():
+    capable = {m: detector_for_method(m).partitioned_fit for m in METHODS}
+    assert {m: h for m, h in capable.items() if h} == {
+        "pca": "moments",
+        "dpca": "moments",
+        "cva": "moments",
+        "calibrated-cva": "folds",
+        "drift": "folds",
+    }
+
+
+# -- faultwatch.testing over every registered detector ------------------------------
+
+
+@pytest.mark.parametrize("check", list(CHECKS))
 @pytest.mark.parametrize("method", METHODS)
-def test_unfitted_detector_refuses_to_score(method):
-    cls, params, _, test, _ = _case(method)
-    detector = cls(**params)
-    assert not detector.is_fitted()
-    with pytest.raises(NotFittedError):
-        detector.evaluate(test)
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_fit_is_deterministic_and_returns_self(method):
-    cls, params, train, _, _ = _case(method)
-    first = cls(**params)
-    assert first.fit(train) is first
-    second = cls(**params).fit(train)
-    assert first.fingerprint() == second.fingerprint()
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_fit_accepts_a_list_of_runs(method):
-    cls, params, train, _, _ = _case(method)
-    half = len(train) // 2
-    runs = [
-        train.iloc[:half].reset_index(drop=True),
-        train.iloc[half:].reset_index(drop=True),
-    ]
-    detector = cls(**params).fit(runs)
-    assert detector.is_fitted()
-    assert detector.variables_ == [
-        str(c) for c in train.columns if c in detector.variables_
-    ]
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_evaluate_is_pure(method):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    before_keys = set(vars(detector))
-    before = detector.fingerprint()
-    first = detector.evaluate(_faulty(test, column))
-    second = detector.evaluate(_faulty(test, column))
-    assert set(vars(detector)) == before_keys
-    assert detector.fingerprint() == before
-    _assert_same_result(first, second)
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_result_has_one_row_per_sample_and_the_common_fields(method):
-    detector = _fitted(method)
-    _, _, _, test, _ = _case(method)
-    result = detector.evaluate(test)
-    n = len(test)
-    assert isinstance(result, Result) and len(result) == n
-    assert result.alarm.dtype == bool and result.alarm.shape == (n,)
-    for name, values in result.statistics.items():
-        assert values.shape == (n,) and np.isfinite(values).all()
-        assert result.limits[name].shape == (n,)
-        assert getattr(result, name) is values
-    frame = result.to_frame()
-    assert len(frame) == n and "alarm" in frame
-    for name in result.statistics:
-        assert {name, f"{name}_limit", f"alarm_{name}"} <= set(frame.columns)
-    assert isinstance(result.state, type(detector).state_type)
-    assert result.severity.shape == (n,)
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_state_round_trips_through_json(method):
-    detector = _fitted(method)
-    _, _, _, test, _ = _case(method)
-    head = detector.evaluate(test.iloc[:100])
-    text = json.dumps(head.state.to_dict(), allow_nan=False)
-    state = type(detector).state_type.from_dict(json.loads(text))
-    direct = detector.evaluate(test.iloc[100:], state=head.state)
-    restored = detector.evaluate(test.iloc[100:], state=state)
-    _assert_same_result(direct, restored)
+def test_conformance(method, check):
+    run_check(check, _detector_case(method))
 
 
 @pytest.mark.parametrize("method", METHODS)
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cuts=st.lists(st.integers(1, 599), min_size=1, max_size=5, unique=True))
-def test_chunked_evaluation_equals_batch(method, cuts):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    data = _faulty(test, column).iloc[:600].reset_index(drop=True)
-    batch = detector.evaluate(data)
-    bounds = [0, *sorted(cuts), len(data)]
-    parts, state = [], None
-    for lo, hi in pairwise(bounds):
-        part = detector.evaluate(data.iloc[lo:hi], state=state)
-        parts.append(part)
-        state = part.state
-    joined = _concat(parts)
-    np.testing.assert_array_equal(joined["alarm"], batch.alarm)
-    for name in batch.statistics:
-        np.testing.assert_allclose(
-            joined[name], batch.statistics[name], rtol=1e-10, atol=1e-12
+def test_chunked_evaluation_equals_batch_for_any_cuts(method, cuts):
+    case = _detector_case(method)
+    check_chunked(case, [cuts])
+
+
+# -- a detector written outside the package ---------------------------------------
+
+
+@dataclass
+class CountState:
+    """Rows seen so far (the state of :class:`ZScoreDetector`)."""
+
+    n: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"n": self.n}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CountState:
+        return cls(int(data["n"]))
+
+
+class ZScoreDetector(Detector):
+    """The sum of squared z-scores against its training quantile; blame z²."""
+
+    method = "zscore-example"
+    state_type = CountState
+    fitted_attribute = "limit_"
+
+    def __init__(self, *, quantile: float = 0.99) -> None:
+        self.quantile = quantile
+
+    def fit(self, X: object, y: object = None) -> ZScoreDetector:
+        arrays, names = [], None
+        for run in as_runs(X):
+            array, _, names = as_named_array(run, names)
+            arrays.append(array)
+        data = np.vstack(arrays)
+        if data.shape[0] < 3:
+            raise DataError(f"{data.shape[0]} training rows; at least 3 are needed.")
+        scale = data.std(axis=0, ddof=1)
+        if (scale <= 1e-12).any():
+            raise DataError(
+                f"constant: {[names[i] for i in np.flatnonzero(scale <= 1e-12)]}"
+            )
+        self.feature_names_in_ = list(names)
+        self.mean_, self.scale_ = data.mean(axis=0), scale
+        self.limit_ = float(np.quantile(self._squares(data).sum(axis=1), self.quantile))
+        return self
+
+    def _squares(self, array: np.ndarray) -> np.ndarray:
+        return ((array - self.mean_) / self.scale_) ** 2
+
+    def _statistic(self, squares: np.ndarray, state: CountState | None) -> np.ndarray:
+        return squares.sum(axis=1)
+
+    def evaluate(self, X: object, *, state: CountState | None = None) -> Result:
+        self.check_fitted()
+        array, index, _ = as_named_array(X, self.feature_names_in_)
+        squares = self._squares(array)
+        d = self._statistic(squares, state)
+        exceed = d > self.limit_
+        seen = 0 if state is None else state.n
+        return Result(
+            statistics={"d": d},
+            limits={"d": self.limit_},
+            exceed={"d": exceed},
+            alarm=exceed,
+            rule="d",
+            state=CountState(seen + len(d)),
+            blame=pd.DataFrame(squares, columns=self.feature_names_in_),
+            index=index,
         )
-        np.testing.assert_allclose(
-            joined[name + "_limit"], batch.limits[name], rtol=1e-10
-        )
+
+    def to_dict(self) -> dict[str, Any]:
+        self.check_fitted()
+        return {
+            "params": self.get_params(),
+            "variables": self.feature_names_in_,
+            "mean": self.mean_.tolist(),
+            "scale": self.scale_.tolist(),
+            "limit": self.limit_,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ZScoreDetector:
+        detector = cls(**data["params"])
+        detector.feature_names_in_ = list(data["variables"])
+        detector.mean_ = np.asarray(data["mean"], dtype=np.float64)
+        detector.scale_ = np.asarray(data["scale"], dtype=np.float64)
+        detector.limit_ = float(data["limit"])
+        return detector
 
 
-@pytest.mark.parametrize("method", METHODS)
-def test_json_model_file_gives_identical_results(method, tmp_path):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    path = tmp_path / "model.json"
-    save_model(path, detector)
-    loaded = load_model(path).monitor
-    assert type(loaded) is type(detector)
-    assert loaded.fingerprint() == detector.fingerprint()
-    _assert_same_result(
-        loaded.evaluate(_faulty(test, column)), detector.evaluate(_faulty(test, column))
+class ForgetfulDetector(ZScoreDetector):
+    """Broken: a moving average of the statistic that ignores the state, so
+    a stream scored in chunks differs from one call."""
+
+    method = "forgetful-example"
+
+    def _statistic(self, squares: np.ndarray, state: CountState | None) -> np.ndarray:
+        total = np.cumsum(squares.sum(axis=1))
+        return total / np.arange(1, total.size + 1)
+
+
+def test_a_detector_written_outside_the_package_passes():
+    check_detector(
+        ZScoreDetector(quantile=0.995),
+        _process(1500, 1),
+        _process(600, 2),
+        fault_column="c",
     )
+    assert detector_methods().get("zscore-example") is None  # never registered
 
 
-@pytest.mark.parametrize("method", METHODS)
-def test_online_monitor_streams_it_with_checkpoint_and_resume(method):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    data = _faulty(test, column)
-    X = data[detector.variables_].to_numpy()
-    whole = OnlineMonitor(detector, contributions=True)
-    full = whole.update(X)
-    first = OnlineMonitor(detector, contributions=True)
-    a = first.update(X[:300])
-    b = first.update(X[300:301])
-    checkpoint = json.loads(json.dumps(first.state_dict()))
-    second = OnlineMonitor.restore(detector, checkpoint)
-    c = second.update(X[301:])
-    np.testing.assert_array_equal(
-        np.concatenate([a.alarm, b.alarm, c.alarm]), full.alarm
-    )
-    events = [*a.closed_events, *b.closed_events, *c.closed_events]
-    assert [e["start"] for e in events] == [e["start"] for e in full.closed_events]
-    for event in full.closed_events:
-        assert len(event["top"]) >= 1
+def test_a_broken_detector_fails_with_a_clear_message():
+    with pytest.raises(ConformanceError, match=r"ForgetfulDetector fails 'chunked'"):
+        check_detector(ForgetfulDetector(), _process(1500, 1), _process(600, 2))
 
 
-@pytest.mark.parametrize("method", METHODS)
-def test_checkpoint_of_another_detector_is_refused(method):
-    detector = _fitted(method)
-    other = next(m for m in METHODS if m != method)
-    state = OnlineMonitor(_fitted(other)).state_dict()
-    with pytest.raises(DataError, match="checkpoint"):
-        OnlineMonitor(detector).load_state_dict(state)
+def test_a_detector_that_keeps_state_in_init_fails():
+    class Eager(ZScoreDetector):
+        def __init__(self, *, quantile: float = 0.99) -> None:
+            super().__init__(quantile=quantile)
+            self.history_ = []
 
-
-@pytest.mark.parametrize("method", METHODS)
-def test_a_gross_fault_raises_more_alarms_than_normal_data(method):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    normal = detector.evaluate(test).alarm[len(test) // 2 :].mean()
-    faulty = detector.evaluate(_faulty(test, column)).alarm[len(test) // 2 :].mean()
-    assert faulty > max(0.5, normal)
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_blame_points_at_the_faulty_variable(method):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    data = _faulty(test, column)
-    half = len(test) // 2
-    blame = detector.blame(data.iloc[half + 50 :].reset_index(drop=True))
-    assert list(blame.columns) == detector.blame_names()
-    assert blame.abs().mean().idxmax() == column
-
-
-# -- bad input: the documented errors ------------------------------------------------
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_nan_in_the_data_names_row_and_column(method):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    bad = test.copy()
-    bad.loc[7, column] = np.nan
-    with pytest.raises(DataError, match=rf"NaN.*row 7.*'{column}'"):
-        detector.evaluate(bad)
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_inf_in_the_data_is_refused(method):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    bad = test.copy()
-    bad.loc[3, column] = np.inf
-    with pytest.raises(DataError, match="inf"):
-        detector.evaluate(bad)
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_text_in_a_numeric_column_is_named(method):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    bad = test.astype(object)
-    bad.loc[5, column] = "I/O Timeout"
-    with pytest.raises(DataError, match=rf"'{column}'.*non-numeric"):
-        detector.evaluate(bad)
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_missing_variable_is_named(method):
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    with pytest.raises(DataError, match=rf"{column}"):
-        detector.evaluate(test.drop(columns=[column]))
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_too_little_training_data_is_refused(method):
-    cls, params, train, _, _ = _case(method)
-    with pytest.raises(DataError):
-        cls(**params).fit(train.iloc[:2])
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_constant_training_variable_is_refused(method):
-    cls, params, train, _, column = _case(method)
-    bad = train.copy()
-    bad[column] = 1.0
-    with pytest.raises(DataError, match=rf"{column}"):
-        cls(**params).fit(bad)
-
-
-# -- rows with missing values: every row gets an output row (issue 12) ---------------
-
-
-@pytest.mark.parametrize("method", METHODS)
-def test_every_row_is_scored_or_marked(method):
-    from faultwatch.quality import score_rows
-
-    detector = _fitted(method)
-    _, _, _, test, column = _case(method)
-    holes = test.copy()
-    holes.loc[[40, 41], column] = np.nan
-    result = score_rows(detector, holes)
-    frame = result.to_frame()
-    assert len(frame) == len(test)
-    assert frame["n_missing"].tolist() == [int(i in (40, 41)) for i in range(len(test))]
-    assert frame.loc[40, "status"] != "ok" and frame.loc[39, "status"] == "ok"
-    if detector.supports_missing:
-        assert frame.loc[40, "status"] == f"missing: {column}"
-    else:  # not scored: an empty alarm, never a silent drop
-        assert frame.loc[[40, 41], "alarm"].isna().all()
-        assert frame["alarm"].notna().sum() == len(test) - 2
+    with pytest.raises(ConformanceError, match=r"fails 'parameters'.*__init__ sets"):
+        check_detector(Eager, _process(600, 1), _process(300, 2))
