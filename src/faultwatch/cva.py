@@ -94,7 +94,9 @@ CVA_ALARM_RULES = tuple(_CVA_RULES)
 _EIGEN_FLOOR = 1e-12
 
 
-def _inverse_sqrt(covariance: np.ndarray) -> np.ndarray:
+def inverse_sqrt(covariance: np.ndarray) -> np.ndarray:
+    """``Σ^{-1/2}`` of a symmetric covariance, its eigenvalues floored at
+    ``1e-12`` of the largest (collinear variables stay finite)."""
     eigenvalues, vectors = np.linalg.eigh(covariance)
     floor = _EIGEN_FLOOR * max(float(eigenvalues.max()), 1e-300)
     eigenvalues = np.maximum(eigenvalues, floor)
@@ -155,7 +157,7 @@ def _held_out_smoothed(
     return smooth[inside, 0], smooth[inside, 1]
 
 
-def _block_folds(
+def block_folds(
     arrays: list[np.ndarray],
     names: list[str],
     folds: int,
@@ -185,7 +187,7 @@ def _block_folds(
             segments += [array[: max(0, start - gap)], array[min(n, stop + gap) :]]
             held_out.append((array, start, stop))
         segments = [s for s in segments if s.shape[0] > 0]
-        model = CVAMonitor(lags=lags, n_states=n_states)._fit_segments(segments, names)
+        model = CVAMonitor(lags=lags, n_states=n_states).fit_segments(segments, names)
         yield model, segments, held_out
 
 
@@ -201,7 +203,7 @@ class _CVAScores:
     index: pd.Index | None
 
 
-def _runs_as_arrays(X: object) -> tuple[list[np.ndarray], list[str]]:
+def runs_as_arrays(X: object) -> tuple[list[np.ndarray], list[str]]:
     """Training runs as arrays with one set of variable names."""
     runs = as_runs(X)
     array, _, names = _as_array(runs[0], None)
@@ -335,10 +337,10 @@ class CVAMonitor(Detector):
             NaN/inf, a constant variable, bad parameters, or too few samples
             for the horizons and the number of states.
         """
-        arrays, names = _runs_as_arrays(X)
-        return self._fit_segments(arrays, names)
+        arrays, names = runs_as_arrays(X)
+        return self.fit_segments(arrays, names)
 
-    def _fit_segments(self, segments: list[np.ndarray], names: list[str]) -> CVAMonitor:
+    def fit_segments(self, segments: list[np.ndarray], names: list[str]) -> CVAMonitor:
         """Fit on one or more contiguous segments (no past/future pair spans two)."""
         if self.alarm_rule not in _CVA_RULES:
             raise DataError(
@@ -392,8 +394,8 @@ class CVAMonitor(Detector):
         s_pp = P.T @ P / (n_pairs - 1)
         s_ff = F.T @ F / (n_pairs - 1)
         s_fp = F.T @ P / (n_pairs - 1)
-        w_p = _inverse_sqrt(s_pp)
-        w_f = _inverse_sqrt(s_ff)
+        w_p = inverse_sqrt(s_pp)
+        w_f = inverse_sqrt(s_ff)
         _, correlations, vt = np.linalg.svd(w_f @ s_fp @ w_p)
         v = vt.T
         k = self._choose_states(correlations, dim)
@@ -493,8 +495,8 @@ class CVAMonitor(Detector):
         s_pp = covariance[:dim, :dim]
         s_ff = covariance[dim:, dim:]
         s_fp = covariance[dim:, :dim]
-        w_p = _inverse_sqrt(s_pp)
-        w_f = _inverse_sqrt(s_ff)
+        w_p = inverse_sqrt(s_pp)
+        w_f = inverse_sqrt(s_ff)
         _, correlations, vt = np.linalg.svd(w_f @ s_fp @ w_p)
         v = vt.T
         k = self._choose_states(correlations, dim)
@@ -557,7 +559,7 @@ class CVAMonitor(Detector):
         residual = past @ self.residual_matrix_.T
         errors = current - states @ self.output_matrix_
         return _CVAScores(
-            blame=self._bias_blame(residual, errors),
+            blame=self.bias_blame(residual, errors),
             t2_states=np.einsum("ij,ij->i", states, states),
             t2_residual=np.einsum("ij,ij->i", residual, residual),
             q=np.einsum("ij,ij->i", errors, errors),
@@ -567,7 +569,7 @@ class CVAMonitor(Detector):
             index=index,
         )
 
-    def _bias_blame(self, residual: np.ndarray, errors: np.ndarray) -> np.ndarray:
+    def bias_blame(self, residual: np.ndarray, errors: np.ndarray) -> np.ndarray:
         """Reconstruction-based contribution of a persistent bias on each variable.
 
         A bias ``β`` on variable ``j`` moves the current sample by ``β ξ_j`` and
@@ -1008,14 +1010,14 @@ class CalibratedCVAMonitor(Detector):
             Bad parameters or data, or blocks too short for the model.
         """
         window, folds, _ = self._check_params()
-        arrays, names = _runs_as_arrays(X)
+        arrays, names = runs_as_arrays(X)
         cva = CVAMonitor(lags=self.lags, n_states=self.n_states, alarm_rule="t2r-or-q")
-        cva._fit_segments(arrays, names)
+        cva.fit_segments(arrays, names)
         past, k = cva.lags_, cva.n_states_
         gap = 2 * past + window
         held_r: list[np.ndarray] = []
         held_q: list[np.ndarray] = []
-        for model, _, held_out in _block_folds(arrays, names, folds, gap, past, k):
+        for model, _, held_out in block_folds(arrays, names, folds, gap, past, k):
             for array, start, stop in held_out:
                 history = _held_out_history(start, past, window)
                 r, qs = _held_out_smoothed(

@@ -18,10 +18,9 @@ The MEWMA recursion is the one of :func:`faultwatch.sequential.mewma`, run with
 its statistic in one compiled pass (:func:`faultwatch._kernels.mewma_norm_kernel`:
 carried state, the same floating-point operations whatever the chunking).
 
-It may import NumPy, pandas and the library modules :mod:`faultwatch._base`,
+May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch._kernels`,
 :mod:`faultwatch._validation`, :mod:`faultwatch.cva`, :mod:`faultwatch.dynamic`,
-:mod:`faultwatch._kernels` and :mod:`faultwatch.exceptions`; never
-:mod:`faultwatch.cli` or :mod:`faultwatch.studies`.
+:mod:`faultwatch.exceptions`, :mod:`faultwatch.moments`.
 """
 
 from __future__ import annotations
@@ -38,9 +37,9 @@ from ._validation import as_named_array, check_int, check_is_fitted
 from .cva import (
     CVAMonitor,
     CVAState,
-    _block_folds,
-    _inverse_sqrt,
-    _runs_as_arrays,
+    block_folds,
+    inverse_sqrt,
+    runs_as_arrays,
 )
 from .dynamic import LagExpander, LagState
 from .exceptions import DataError
@@ -166,7 +165,7 @@ def _error_whitener(cva: CVAMonitor, segments: list[np.ndarray]) -> np.ndarray:
         P, F = hankel_stacks(z, past, future)
         errors.append(F[:, :m] - (P @ cva.state_matrix_.T) @ cva.output_matrix_)
     E = np.vstack(errors)
-    return _inverse_sqrt(E.T @ E / (E.shape[0] - 1))
+    return inverse_sqrt(E.T @ E / (E.shape[0] - 1))
 
 
 # ----------------------------------------------------------------------------
@@ -445,7 +444,7 @@ class CVAMEWMAMonitor(Detector):
             values=charts,
             t2_residual=t2r,
             q=q,
-            blame=cva._bias_blame(residual, errors) if blame else np.empty((n, 0)),
+            blame=cva.bias_blame(residual, errors) if blame else np.empty((n, 0)),
             live=live,
             state=CVAMEWMAState(
                 CVAState(lagged.state), state.n_seen + n, z_new, recent
@@ -475,15 +474,15 @@ class CVAMEWMAMonitor(Detector):
             degenerate calibration (a chart limit of 0).
         """
         self._check_params()
-        arrays, names = _runs_as_arrays(X)
+        arrays, names = runs_as_arrays(X)
         cva = CVAMonitor(lags=self.lags, n_states=self.n_states, alarm_rule="t2r-or-q")
-        cva._fit_segments(arrays, names)
+        cva.fit_segments(arrays, names)
         past, k = cva.lags_, cva.n_states_
         n_warmup = past + int(self.warmup)
         gap = 2 * past + int(self.warmup)
         folds = int(self.n_folds)
         held: list[np.ndarray] = []
-        for model, segments, held_out in _block_folds(
+        for model, segments, held_out in block_folds(
             arrays, names, folds, gap, past, k
         ):
             whitener = _error_whitener(model, segments)
@@ -542,7 +541,7 @@ class CVAMEWMAMonitor(Detector):
             statistics) and ``warming_up`` (the first ``h + warmup`` rows of a
             stream: no alarms; charts are 0 on the first ``h`` rows, which
             have no full past); blame: the CVA bias blame
-            (:meth:`faultwatch.cva.CVAMonitor._bias_blame`) of each variable.
+            (:meth:`faultwatch.cva.CVAMonitor.bias_blame`) of each variable.
         """
         check_is_fitted(self, "limit_")
         cva = self.cva_
