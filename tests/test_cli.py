@@ -194,13 +194,14 @@ def test_bad_inputs_through_the_cli(files, capsys, tmp_path):
     )
     constant = tmp_path / "constant.csv"
     write_table(frame.assign(valve=5.0), constant)
-    assert "constant" in _run_error(
-        ["fit", str(constant), "-o", str(tmp_path / "m.json")], capsys
-    )
+    # a frozen tag is left out by default, with a note (tests/test_raw_exports.py)
+    assert main(["fit", str(constant), "-o", str(tmp_path / "m.json")]) == 0
+    assert "frozen at one value: 'valve' (at 5)" in capsys.readouterr().err
     assert (
         main(["fit", str(constant), "-o", str(tmp_path / "m.json"), "--drop-constant"])
         == 0
     )
+    capsys.readouterr()
     few = tmp_path / "few.csv"
     write_table(frame.head(2), few)
     assert "needs at least" in _run_error(

@@ -45,6 +45,8 @@ DEFAULT_METHOD_WITHOUT_COMMANDS = "drift"
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
+    import sys
+
     from .._base import detector_for_method
     from ..io import save_model
 
@@ -71,7 +73,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         if method != "pca":
             raise DataError("--out-of-core fits PCA only (from merged moments).")
         return _fit_out_of_core(args, excluded, params)
-    tables = _read_runs(args, excluded)
+    tables, silent = _read_runs(args, excluded, commands)
     runs = [t.data for t in tables]
     dropped: list[str] = []
     if args.drop_constant:
@@ -87,8 +89,14 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         denoiser.fit(runs[0] if len(runs) == 1 else _pooled(runs))
         runs = [denoiser.transform(run) for run in runs]
     detector = cls(**params).fit(runs if len(runs) > 1 else runs[0])
+    if silent:
+        print(f"faultwatch fit: {silent.note()}", file=sys.stderr)
     n_rows = int(sum(len(run) for run in runs))
-    reading = _training_reading(args, tables, quality_runs, excluded, dropped)
+    reading = _training_reading(
+        args, tables, quality_runs, excluded, [*silent.names, *dropped]
+    )
+    if silent:
+        reading.update(silent.to_reading())
     save_model(
         args.output,
         detector,
@@ -98,7 +106,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             "method": method,
             "train_files": [str(p) for p in args.train],
             "train_rows": n_rows,
-            "dropped_constant": dropped,
+            "dropped_constant": [*silent.names, *dropped],
             "excluded_columns": excluded,
             "dropped_nan_rows": sum(t.dropped_rows for t in tables),
         },
@@ -108,11 +116,12 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     print(
         f"fitted {method} on {len(runs)} run(s), {n_rows} samples: {detector.summary()}"
     )
-    if not commands and args.method is None:
+    suggestion = _commands_suggestion(tables) if not commands else ""
+    if suggestion and args.method is None:
         print(
             f"note: no --commands given, so the detector for data without commanded "
-            f"inputs ({method}); name the commanded inputs (e.g. --commands u_cmd "
-            f"--exclude setpoint) to get the {DEFAULT_METHOD_WITH_COMMANDS} detector"
+            f"inputs ({method}); {suggestion} to get the "
+            f"{DEFAULT_METHOD_WITH_COMMANDS} detector"
         )
     if labels:
         print(
@@ -122,7 +131,21 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     if dropped:
         print(f"dropped constant column(s): {', '.join(dropped)}")
     dropped_rows = sum(t.dropped_rows for t in tables)
-    if dropped_rows:
+    unfilled = [t for t in tables if t.unfilled]
+    if unfilled:
+        for table in unfilled:
+            print(
+                f"{table.source}: dropped the first {table.dropped_rows} row(s): "
+                "leading empty cells cannot be carried forward (--nan-policy ffill) "
+                "in "
+                + ", ".join(
+                    f"'{name}' (row 0)"
+                    if count == 1
+                    else f"'{name}' (rows 0-{count - 1})"
+                    for name, count in table.unfilled.items()
+                )
+            )
+    elif dropped_rows:
         print(f"dropped {dropped_rows} row(s) with missing values")
     print(f"model written to {args.output}")
     if getattr(args, "report", None) and summary is not None:
@@ -230,34 +253,132 @@ def _label_columns(args: argparse.Namespace, taken: list[str]) -> list[str]:
     return found
 
 
-def _read_runs(args: argparse.Namespace, excluded: list[str]) -> list:
-    """Read every training file; ``--exclude`` names may be absent from some runs."""
-    from ..io import read_table
+def _read_runs(
+    args: argparse.Namespace, excluded: list[str], commands: list[str]
+) -> tuple[list, Any]:
+    """Read every training file, leaving out the tags that carry no information.
 
-    if not excluded:
-        return [_read(path, args) for path in args.train]
-    tables = []
-    seen: set[str] = set()
+    Each file is first read as it is (text and missing cells as NaN) to find the
+    ``--exclude`` names present (they may be absent from some runs) and the dead
+    and frozen tags of all runs together (:func:`faultwatch.io.find_silent_tags`;
+    commanded inputs are never left out); then it is read with the options
+    given, without them. Returns the tables and the :class:`SilentTags`.
+    """
+    from ..io import SilentTags, find_silent_tags, read_table
+
+    probes = []
     for path in args.train:
-        probe = read_table(
-            path,
-            time_column=args.time_column,
-            sep=args.sep,
-            decimal=getattr(args, "decimal", None),
-            time_format=getattr(args, "time_format", None),
-            layout=getattr(args, "layout", None) or "auto",
-            non_numeric="missing",
-            nan_policy="score",
+        try:
+            probes.append(
+                read_table(
+                    path,
+                    time_column=args.time_column,
+                    sep=args.sep,
+                    decimal=getattr(args, "decimal", None),
+                    time_format=getattr(args, "time_format", None),
+                    layout=getattr(args, "layout", None) or "auto",
+                    sheet=_sheet(args),
+                    non_numeric="missing",
+                    nan_policy="score",
+                )
+            )
+        except DataError:
+            if excluded:
+                raise
+            # not readable as it is: read as given (its own error, or nothing left out)
+            return [_read(path, args) for path in args.train], SilentTags()
+    present = [[c for c in excluded if c in p.data.columns] for p in probes]
+    silent = find_silent_tags(
+        [p.data.drop(columns=left) for p, left in zip(probes, present, strict=True)],
+        skip=commands,
+    )
+    usable = {c for p in probes for c in p.data.columns if c not in excluded} - set(
+        silent.names
+    )
+    if silent and not usable:
+        raise DataError(
+            f"{', '.join(map(str, args.train))}: no tag carries information "
+            f"({silent.details()}); nothing is left to fit. Check the export (tag "
+            "names, time range) or the --exclude list."
         )
-        present = [c for c in excluded if c in probe.data.columns]
-        seen.update(present)
-        tables.append(_read(path, args, exclude=present))
-    unknown = [c for c in excluded if c not in seen]
+    tables = [
+        _read(
+            path,
+            args,
+            exclude=[*left, *(c for c in silent.names if c in probe.data.columns)],
+        )
+        for path, probe, left in zip(args.train, probes, present, strict=True)
+    ]
+    unknown = [c for c in excluded if not any(c in left for left in present)]
     if unknown:
         raise DataError(
             f"cannot exclude {unknown}: no such column in any training file."
         )
-    return tables
+    return tables, silent
+
+
+#: Name words of a commanded input (an actuator command, a controller output):
+#: ``u_cmd``, ``pump_command``, ``FIC101.OP``, ``TIC2.MV``; ``out``/``output``
+#: only beside a controller word (``pid_out``, ``FIC101.OUT``), as ``power_output``
+#: is a measurement. A name starting with a lower-case ``u_`` or ``u`` and a digit
+#: (``u_valve``, ``u1``) or just ``u`` too (``U_L1``, a voltage, is not).
+COMMAND_WORDS = frozenset({"cmd", "command", "commanded", "op", "mv"})
+#: Name words of a set-point (``setpoint``, ``FIC101.SP``, ``speed_sv``): a
+#: reference, not a plant input (docs/detector.md), so suggested for --exclude.
+SETPOINT_WORDS = frozenset({"setpoint", "sp", "sv"})
+_CONTROLLER_WORDS = frozenset({"pid", "ctrl", "ctl", "controller"})
+_OUTPUT_WORDS = frozenset({"out", "output"})
+
+
+def _name_words(name: str) -> list[str]:
+    """The lower-case words of a tag name: split at non-letters/digits, at
+    camelCase and between letters and digits (``FIC101.OP`` -> fic, 101, op)."""
+    import re
+
+    spaced = re.sub(
+        r"(?<=[a-z])(?=[A-Z])|(?<=[A-Za-z])(?=\d)|(?<=\d)(?=[A-Za-z])", " ", name
+    )
+    return [w.lower() for w in re.split(r"[^A-Za-z0-9]+", spaced) if w]
+
+
+def _looks_commanded(name: str) -> bool:
+    """A tag name that reads as a commanded input (:data:`COMMAND_WORDS`)."""
+    import re
+
+    words = _name_words(name)
+    if not words:
+        return False
+    if COMMAND_WORDS & set(words) or re.match(r"u(?:_|\d|$)", name):
+        return True
+    controller = _CONTROLLER_WORDS & set(words) or any(
+        len(w) in (3, 4) and w.endswith("ic") for w in words
+    )  # ISA controller tags: FIC, TIC, LIC, PDIC
+    return bool(_OUTPUT_WORDS & set(words) and controller)
+
+
+def _commands_suggestion(tables: list) -> str:
+    """``--commands`` (and ``--exclude`` set-points) for the columns of the
+    training data that look like commanded inputs, or '' when none does."""
+    names = list(dict.fromkeys(c for t in tables for c in t.data.columns))
+    commands = [c for c in names if _looks_commanded(str(c))]
+    if not commands:
+        return ""
+    setpoints = [
+        c
+        for c in names
+        if c not in commands and SETPOINT_WORDS & set(_name_words(str(c)))
+    ]
+    text = f"the column(s) {', '.join(commands)} look like commanded inputs: "
+    text += f"--commands {','.join(commands)}"
+    if setpoints:
+        text += f" --exclude {','.join(setpoints)}"
+    return text
+
+
+def _sheet(args: argparse.Namespace) -> str | int | None:
+    """The ``--sheet`` option: a number is the sheet's position."""
+    sheet = getattr(args, "sheet", None)
+    return int(sheet) if isinstance(sheet, str) and sheet.isdigit() else sheet
 
 
 def _fit_out_of_core(
@@ -343,7 +464,9 @@ def _prepare_monitor_data(
                 c for c in table.report.ignored if c not in excluded | constant
             ]
         left = [c for c in present if c in excluded]
-        flat = [c for c in present if c in constant]
+        dead = set(reading.get("dead_columns") or [])
+        flat = [c for c in present if c in constant and c not in dead]
+        empty = [c for c in present if c in constant and c in dead]
         labels = (
             [
                 c
@@ -360,6 +483,8 @@ def _prepare_monitor_data(
             notes.append(f"excluded at fit: {', '.join(left)}")
         if flat:
             notes.append(f"constant at fit: {', '.join(flat)}")
+        if empty:
+            notes.append(f"empty at fit: {', '.join(empty)}")
         if extra:
             notes.append(f"not in the model (--ignore-extra): {', '.join(extra)}")
     data = table.data[present_vars]
@@ -409,13 +534,55 @@ def _read_for_model(args: argparse.Namespace, saved: Any):
         for variant in (name, name.title(), name.upper())
     }
     ignore = (_left_out_at_fit(saved) | labels) - set(wanted)
-    return _read(
+    table = _read(
         args.data,
         args,
         exclude=_split_names(args.exclude),
         ignore=sorted(ignore),
         keep=keep,
     )
+    _say_if_silent_tags_revive(args, saved, sorted(ignore))
+    return table
+
+
+def _say_if_silent_tags_revive(
+    args: argparse.Namespace, saved: Any, ignore: list[str]
+) -> None:
+    """One note on stderr naming the tags dead or frozen at ``fit`` that have
+    values, or vary, in the data scored (they are not scored)."""
+    import sys
+
+    from ..io import SilentTags, read_table
+
+    silent = SilentTags.from_reading(saved.reading)
+    if not silent:
+        return
+    wanted = [*saved.monitor.feature_names_in_, *saved.monitor.optional_variables_]
+    try:
+        observed = read_table(
+            args.data,
+            time_column=args.time_column,
+            exclude=_split_names(args.exclude),
+            non_numeric="missing",
+            nan_policy="score",
+            sep=getattr(args, "sep", None),
+            decimal=getattr(args, "decimal", None),
+            time_format=getattr(args, "time_format", None),
+            layout=getattr(args, "layout", None) or "auto",
+            sheet=_sheet(args),
+            ignore=ignore,
+            keep=wanted,
+            observe=silent.names,
+        ).report.observed
+    except DataError:
+        return
+    revived = silent.revived(observed)
+    if revived:
+        print(
+            f"faultwatch monitor: {len(revived)} tag(s) left out at fit have come "
+            f"alive (not scored; fit again to use them): {', '.join(revived)}",
+            file=sys.stderr,
+        )
 
 
 def _scoring_defaults(args: argparse.Namespace, saved: Any) -> list[str]:
@@ -425,7 +592,33 @@ def _scoring_defaults(args: argparse.Namespace, saved: Any) -> list[str]:
     reading = dict(saved.reading or {})
     if saved.time_column and "time_column" not in reading:
         reading["time_column"] = saved.time_column
+    if getattr(args, "sep", None) is None and getattr(args, "decimal", None) is None:
+        reading = _sniffed_dialect(args.data, reading)
     return _resolve_reading(args, reading)
+
+
+def _sniffed_dialect(path: str, reading: dict[str, Any]) -> dict[str, Any]:
+    """``reading`` with the CSV dialect of ``path`` where the sniffer is sure it
+    differs from the training data's (one note on stderr); else as it is, and
+    an ambiguous file is read as the training data was."""
+    import sys
+
+    from ..io import sure_csv_dialect
+
+    remembered = (reading.get("sep"), reading.get("decimal"))
+    if remembered[0] is None or Path(path).suffix.lower() not in (".csv", ".txt"):
+        return reading
+    sniffed = sure_csv_dialect(path)
+    if sniffed is None or sniffed == (remembered[0], remembered[1] or "."):
+        return reading
+    print(
+        f"faultwatch monitor: {path} is separated by {sniffed[0]!r} with decimal "
+        f"mark {sniffed[1]!r} (the training data: {remembered[0]!r} and "
+        f"{remembered[1] or '.'!r}); read as sniffed (--sep and --decimal choose "
+        "otherwise)",
+        file=sys.stderr,
+    )
+    return {**reading, "sep": None, "decimal": None}
 
 
 def _cmd_monitor(args: argparse.Namespace) -> int:
@@ -751,7 +944,8 @@ def add_parser(commands: Any) -> None:
     fit.add_argument(
         "--drop-constant",
         action="store_true",
-        help="drop constant columns instead of stopping",
+        help="also drop columns constant once the NaN policy is applied (tags "
+        "empty in every row or frozen at one value are left out by default)",
     )
     fit.add_argument(
         "--report",

@@ -23,6 +23,7 @@ The modules, lowest first: :mod:`~faultwatch.io.times` (the time column),
 :mod:`~faultwatch.io.layout` (the long layout), :mod:`~faultwatch.io.checks`
 (the cell checks), :mod:`~faultwatch.io.columns` (time, variables, a model's
 columns), :mod:`~faultwatch.io.tables` (reading and writing tables),
+:mod:`~faultwatch.io.silent` (dead and frozen tags),
 :mod:`~faultwatch.io.models` (model files) and :mod:`~faultwatch.io.outputs`
 (atomic files and directories). Import the names from here.
 
@@ -56,6 +57,7 @@ from .dialect import (
     csv_separator,
     sniff_decimal,
     sniff_separator,
+    sure_csv_dialect,
 )
 from .layout import is_long_layout
 from .models import (
@@ -69,6 +71,7 @@ from .models import (
     save_model_file,
 )
 from .outputs import publish_dir, staging_dir, write_atomic
+from .silent import SilentTags, find_silent_tags
 from .tables import (
     LAYOUTS,
     ReadOptions,
@@ -98,6 +101,7 @@ __all__ = [
     "ReadOptions",
     "ReadReport",
     "SavedModel",
+    "SilentTags",
     "Table",
     "TableColumns",
     "TimeMark",
@@ -105,6 +109,7 @@ __all__ = [
     "comma_decimals",
     "csv_dialect",
     "csv_separator",
+    "find_silent_tags",
     "is_long_layout",
     "is_status_word",
     "load_model",
@@ -120,6 +125,7 @@ __all__ = [
     "sniff_separator",
     "sniff_time_format",
     "staging_dir",
+    "sure_csv_dialect",
     "table_header",
     "time_stamps",
     "write_atomic",

@@ -211,16 +211,16 @@ class BlockCheck:
         )
 
     def message(self, problem: Problem, hints: dict[str, str] | None = None) -> str:
-        """A one-line error message naming the file, the column and the row."""
+        """A one-line error message naming the file, the column and the row.
+
+        For a cell problem (non-numeric text, inf, a missing value) every column of
+        the block with that problem is named, each with its count and first row.
+        """
         hints = READ_TABLE_HINTS if hints is None else hints
         rows = f"rows {self.first_row}-{self.first_row + self.values.shape[0] - 1}"
         row, column, reason = problem.row, problem.column, problem.reason
         if reason == "non-numeric":
-            text = (
-                f"column '{column}' holds non-numeric text "
-                f"({self.count(reason, column)} cell(s) in {rows}; first at row {row}: "
-                f"{_show(problem.value)})."
-            )
+            text = self._cell_text(problem, "holds non-numeric text", rows)
             if is_status_word(problem.value):
                 return (
                     f"{self.source}: {text} {_show(problem.value)} is a historian "
@@ -228,12 +228,9 @@ class BlockCheck:
                     "missing values."
                 )
         elif reason == "inf":
-            text = f"column '{column}' holds inf at row {row}."
+            text = self._cell_text(problem, "holds inf", rows)
         elif reason == "missing":
-            text = (
-                f"{self.count(reason)} missing value(s) in {rows}; first in column "
-                f"'{column}' at row {row}."
-            )
+            text = self._cell_text(problem, "", rows)
         elif reason == "time missing":
             text = f"time column '{column}' is missing at row {row}."
         elif reason == "not a time":
@@ -248,6 +245,69 @@ class BlockCheck:
             )
         hint = hints.get(reason, "")
         return f"{self.source}: {text}" + (f" {hint}" if hint else "")
+
+    def _cell_text(self, problem: Problem, holds: str, rows: str) -> str:
+        """Every column with ``problem``'s reason, with counts and first rows."""
+        reason = problem.reason
+        first: dict[str, Problem] = {}
+        counts: dict[str, int] = {}
+        for p in self.problems:
+            if p.reason == reason:
+                first.setdefault(p.column, p)
+                counts[p.column] = counts.get(p.column, 0) + 1
+        n_rows = self.values.shape[0]
+
+        def where(name: str) -> str:
+            count, at = counts[name], first[name]
+            value = f": {_show(at.value)}" if reason == "non-numeric" else ""
+            if reason == "missing" and count == n_rows:
+                return f"'{name}' (empty in every row)"
+            if count == 1:
+                return f"'{name}' (row {at.row}{value})"
+            return f"'{name}' ({count} cells, first at row {at.row}{value})"
+
+        names = list(first)
+        if reason == "missing":
+            total = sum(counts.values())
+            if len(names) == 1:
+                name = names[0]
+                if counts[name] == n_rows:
+                    return (
+                        f"{total} missing value(s) in {rows}: column '{name}' is "
+                        "empty in every row."
+                    )
+                if total == 1:
+                    return (
+                        f"1 missing value(s) in {rows}: column '{name}' at row "
+                        f"{first[name].row}."
+                    )
+                return (
+                    f"{total} missing value(s) in {rows}, all in column '{name}' "
+                    f"(first at row {first[name].row})."
+                )
+            return (
+                f"{total} missing value(s) in {rows}, in {len(names)} columns: "
+                + ", ".join(where(name) for name in names)
+                + "."
+            )
+        if len(names) == 1:
+            column = problem.column
+            if reason == "inf":
+                more = (
+                    f" ({counts[column]} cells in {rows}; first shown)"
+                    if counts[column] > 1
+                    else ""
+                )
+                return f"column '{column}' {holds} at row {problem.row}{more}."
+            return (
+                f"column '{column}' {holds} ({counts[column]} cell(s) in {rows}; "
+                f"first at row {problem.row}: {_show(problem.value)})."
+            )
+        return (
+            f"{len(names)} columns {holds.replace('holds', 'hold')} in {rows}: "
+            + ", ".join(where(name) for name in names)
+            + "."
+        )
 
     def reason(self, problem: Problem) -> str:
         """The short reason a bad row is recorded with (``faultwatch watch``)."""
@@ -266,7 +326,7 @@ class BlockCheck:
             raise DataError(self.message(self.problems[0], hints))
 
 
-def _numbers(series: pd.Series) -> tuple[np.ndarray, np.ndarray]:
+def cell_numbers(series: pd.Series) -> tuple[np.ndarray, np.ndarray]:
     """A column as float64 (NaN where missing or text) and where it holds text."""
     if pd.api.types.is_bool_dtype(series):
         return series.to_numpy(dtype=np.float64), np.zeros(len(series), dtype=bool)
@@ -394,7 +454,7 @@ def check_block(
     codes = np.zeros((n, len(variables)), dtype=np.int8)  # index into REASONS + 1
     status = np.zeros((n, len(variables)), dtype=bool)
     for j, name in enumerate(variables):
-        values[:, j], text = _numbers(frame[name])
+        values[:, j], text = cell_numbers(frame[name])
         status[:, j] = _status_cells(frame[name], text)
         if non_numeric == "error":
             codes[text, j] = 1

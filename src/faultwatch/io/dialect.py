@@ -28,6 +28,7 @@ __all__ = [
     "csv_separator",
     "sniff_decimal",
     "sniff_separator",
+    "sure_csv_dialect",
 ]
 
 
@@ -126,6 +127,53 @@ def csv_separator(path: str | Path, sep: str | None = None) -> str:
             raise DataError(f"The CSV separator must be one character; got {sep!r}.")
         return sep
     return sniff_separator(_first_lines(path, 2))
+
+
+def sure_csv_dialect(path: str | Path) -> tuple[str, str] | None:
+    """The separator and decimal mark of a CSV file when its first lines leave no
+    doubt, else None.
+
+    Sure means: exactly one of :data:`SEPARATORS` splits the header into two or
+    more fields and each of the first 50 lines into as many; and the cells that
+    look like decimal numbers all use one mark (a comma only with another
+    separator). Cells without a decimal mark read the same either way (``"."``).
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    (sep, decimal) or None
+        None when the file cannot be read or the lines fit more than one reading.
+    """
+    try:
+        lines = [line.rstrip("\r\n") for line in _first_lines(path, 50)]
+    except OSError:
+        return None
+    if len(lines) < 2:
+        return None
+    fitting = []
+    for sep in SEPARATORS:
+        counts = [len(next(csv.reader([line], delimiter=sep))) for line in lines]
+        if counts[0] >= 2 and all(count == counts[0] for count in counts):
+            fitting.append(sep)
+    if len(fitting) != 1:
+        return None
+    sep = fitting[0]
+    if sep == ",":
+        return sep, "."
+    comma = dot = 0
+    for line in lines[1:]:
+        for cell in next(csv.reader([line], delimiter=sep), []):
+            cell = cell.strip()
+            if _COMMA_NUMBER.match(cell):
+                comma += 1
+            elif _DOT_NUMBER.match(cell):
+                dot += 1
+    if comma and dot:
+        return None
+    return sep, "," if comma else "."
 
 
 def csv_dialect(

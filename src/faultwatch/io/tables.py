@@ -33,6 +33,7 @@ from .checks import (
     NON_NUMERIC_POLICIES,
     READ_TABLE_HINTS,
     BlockCheck,
+    cell_numbers,
     check_block,
 )
 from .columns import resolve_columns
@@ -77,6 +78,9 @@ class Table:
     status : ndarray of bool, shape (n, m), or None
         Cells that held a status word (:data:`STATUS_WORDS`), aligned with
         ``data`` (read as missing with ``non_numeric="status"``/``"missing"``).
+    unfilled : dict of str to int
+        ``nan_policy="ffill"``: per column, the empty cells before its first
+        value, which cannot be carried forward (their rows are dropped).
     """
 
     data: pd.DataFrame
@@ -86,6 +90,7 @@ class Table:
     dropped_rows: int = 0
     report: ReadReport | None = None
     status: np.ndarray | None = None
+    unfilled: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -124,6 +129,11 @@ class ReadReport:
         Units per tag, where the file gives them (long layout ``unit`` column).
     ignored : list of str
         Columns left out unread (``ignore``/``keep`` of :func:`read_table`).
+    observed : dict of str to tuple of (int, float, float)
+        For the left-out columns named in ``observe`` of :func:`read_table`: how
+        many numeric cells each holds and their least and greatest value (NaN
+        for none), so that a tag dead or frozen at ``fit`` can be seen to come
+        alive.
     """
 
     source: str
@@ -143,6 +153,7 @@ class ReadReport:
     gaps: list[tuple[int, float]] = field(default_factory=list)
     units: dict[str, str] = field(default_factory=dict)
     ignored: list[str] = field(default_factory=list)
+    observed: dict[str, tuple[int, float, float]] = field(default_factory=dict)
 
     @property
     def gap_rows(self) -> list[int]:
@@ -345,6 +356,7 @@ def read_table(
     max_gap: float | None = None,
     ignore: Sequence[str] = (),
     keep: Sequence[str] | None = None,
+    observe: Sequence[str] = (),
 ) -> Table:
     """Read and validate a CSV, Parquet or Excel file of plant data.
 
@@ -392,6 +404,10 @@ def read_table(
     keep : sequence of str, optional
         Keep these variables only (where present); every other column but the
         time is left out unread and named in ``report.ignored``.
+    observe : sequence of str
+        Left-out columns whose numeric cells are counted and bounded anyway
+        (``report.observed``; no cell is checked): a model's dead and frozen
+        tags, to tell when one comes alive.
 
     Returns
     -------
@@ -464,10 +480,13 @@ def read_table(
         max_gap=max_gap,
         units=units,
         ignored=ignored,
+        observed=_observe(frame, [c for c in observe if c in ignored]),
     )
     dropped = 0
+    unfilled: dict[str, int] = {}
     if not check.complete.all() and nan_policy != "score":
         if nan_policy == "ffill":
+            unfilled = _leading_empty(check.values, columns.variables)
             data = data.ffill()
         keep = ~data.isna().any(axis=1).to_numpy()
         dropped = int((~keep).sum())
@@ -477,18 +496,7 @@ def read_table(
         if time is not None:
             time = time[keep]
         if data.shape[0] == 0:
-            raise DataError(
-                f"{source}: no complete rows left after dropping NaN (every row "
-                "misses a value; the most in "
-                + ", ".join(
-                    f"'{t}' ({c})"
-                    for t, c in sorted(report.missing.items(), key=lambda kv: -kv[1])[
-                        :3
-                    ]
-                )
-                + "). Leave such columns out with --exclude, or monitor with "
-                "--nan-policy score."
-            )
+            raise DataError(_no_rows_left(source, nan_policy, check.values, columns))
     return Table(
         data=data.reset_index(drop=True),
         time=None if time is None else time.reset_index(drop=True),
@@ -497,6 +505,54 @@ def read_table(
         dropped_rows=dropped,
         report=report,
         status=status,
+        unfilled=unfilled,
+    )
+
+
+def _leading_empty(values: np.ndarray, names: list[str]) -> dict[str, int]:
+    """Per column, the empty cells before its first value (``ffill`` cannot fill
+    them); columns that start with a value are left out."""
+    present = ~np.isnan(values)
+    first = np.where(present.any(axis=0), present.argmax(axis=0), len(values))
+    return {
+        name: int(count)
+        for name, count in zip(names, first.tolist(), strict=True)
+        if count
+    }
+
+
+def _no_rows_left(
+    source: str, nan_policy: str, values: np.ndarray, columns: Any
+) -> str:
+    """Why ``drop`` or ``ffill`` left no row, naming every column to blame."""
+    names = columns.variables
+    missing = np.isnan(values)
+    n = len(values)
+    advice = (
+        "Leave such columns out with --exclude (fit leaves empty tags out by "
+        "default), or monitor with --nan-policy score."
+    )
+    if nan_policy == "ffill":
+        empty = [name for j, name in enumerate(names) if missing[:, j].all()]
+        return (
+            f"{source}: --nan-policy ffill leaves no rows: {len(empty)} column(s) "
+            "have no value in any row, so there is nothing to carry forward: "
+            + ", ".join(f"'{name}'" for name in empty)
+            + f". {advice}"
+        )
+    parts = []
+    for j, name in enumerate(names):
+        count = int(missing[:, j].sum())
+        if count == n:
+            parts.append(f"'{name}' (empty in every row)")
+        elif count:
+            first = int(np.flatnonzero(missing[:, j])[0])
+            parts.append(f"'{name}' ({count} rows, first at row {first})")
+    return (
+        f"{source}: --nan-policy drop leaves no rows: each of the {n} rows misses a "
+        f"value in at least one of {len(parts)} column(s): "
+        + ", ".join(parts)
+        + f". {advice}"
     )
 
 
@@ -523,6 +579,7 @@ def _report(
     max_gap: float | None,
     units: dict[str, str],
     ignored: list[str],
+    observed: dict[str, tuple[int, float, float]] | None = None,
 ) -> ReadReport:
     """What a table holds: missing values, status words, duplicates and gaps."""
     n = check.values.shape[0]
@@ -579,7 +636,23 @@ def _report(
         gaps=gaps,
         units=units,
         ignored=list(ignored),
+        observed=dict(observed or {}),
     )
+
+
+def _observe(
+    frame: pd.DataFrame, names: list[str]
+) -> dict[str, tuple[int, float, float]]:
+    """Per column, its count of numeric cells and their least and greatest value."""
+    out: dict[str, tuple[int, float, float]] = {}
+    for name in names:
+        values, _ = cell_numbers(frame[name])
+        finite = values[np.isfinite(values)]
+        if finite.size:
+            out[name] = (int(finite.size), float(finite.min()), float(finite.max()))
+        else:
+            out[name] = (0, math.nan, math.nan)
+    return out
 
 
 def write_table(frame: pd.DataFrame, path: str | Path) -> None:
