@@ -1091,7 +1091,7 @@ class FleetWatcher:
         """The earliest-starting open event of any asset (for the dashboard)."""
         found = None
         for asset, stream in self.streams.items():
-            event = stream.monitor._open
+            event = stream.monitor.open_event
             if event is not None and (found is None or event["start"] < found["start"]):
                 found = {**event, "asset": asset}
         return found
@@ -1615,7 +1615,7 @@ class FleetWatcher:
                     "rows": n,
                     "alarm_rows": s.alarm_rows,
                     "alarm_share": s.alarm_rows / n if n else 0.0,
-                    "events": s.events + (s.monitor._open is not None),
+                    "events": s.events + (s.monitor.open_event is not None),
                     "first_alarm_row": s.first_alarm_row,
                     "first_alarm_time": s.first_alarm_stamp,
                     "peak": s.peak,

@@ -247,7 +247,7 @@ class _ChunkScoring:
                 scored = online.result.scored
                 scored = np.ones(X.shape[0], bool) if scored is None else scored
                 status = _status_texts(
-                    scored, absent, self.monitor._names, "too few variables present"
+                    scored, absent, self.model.variables_, "too few variables present"
                 )
                 extra = {
                     "n_missing": absent.sum(axis=1).tolist(),
