@@ -463,3 +463,32 @@ def test_the_watcher_is_built_from_keywords(tmp_path, model_file):
     assert _events(tmp_path / "b.sqlite") == _events(tmp_path / "a.sqlite")
     assert _events(tmp_path / "b.sqlite")
     assert any("end of input after 500 scored row(s)" in line for line in logs)
+
+
+def test_a_checkpoint_is_written_whole_or_not_at_all(tmp_path):
+    from faultwatch import alarmfile
+
+    db = alarmfile.connect(tmp_path / "a.sqlite")
+    good = {"start": 1, "end": 4, "start_time": None, "end_time": None}
+    good |= {"statistic": "q", "peak": 2.0, "n_rows": 3, "top": [["v1", 0.5]]}
+    checkpoint = alarmfile.Checkpoint(
+        rows_scored=10,
+        lines_consumed=11,
+        input_offset=120,
+        out_offset=0,
+        last_time=4.5,
+        monitor_state="{}",
+        events=[alarmfile.event_row(good)],
+        bad_rows=[(7, "2 fields, expected 6", "1,2")],
+    )
+    alarmfile.write_checkpoint(db, checkpoint)
+    broken = alarmfile.event_row({**good, "statistic": None})  # NOT NULL
+    checkpoint.events, checkpoint.rows_scored = [broken], 20
+    with pytest.raises(sqlite3.IntegrityError):
+        alarmfile.write_checkpoint(db, checkpoint)
+    assert alarmfile.load_checkpoint(db)["rows_scored"] == 10
+    assert db.execute("SELECT COUNT(*) FROM bad_rows").fetchone()[0] == 1
+    assert [tuple(r) for r in db.execute("SELECT kind, top_variables FROM events")] == [
+        ("fault", '[["v1", 0.5]]')
+    ]
+    db.close()

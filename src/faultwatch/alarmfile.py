@@ -33,7 +33,7 @@ import json
 import os
 import sqlite3
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -358,8 +358,8 @@ class Checkpoint:
     keep_samples: int | None = None
     card: dict[str, Any] | None = None
     quality_state: dict[str, Any] | None = None
-    assets: Sequence[tuple] = field(default_factory=tuple)
-    unknown: Sequence[tuple] = field(default_factory=tuple)
+    assets: Sequence[tuple] = ()
+    unknown: Sequence[tuple] = ()
 
 
 def write_checkpoint(db: sqlite3.Connection, checkpoint: Checkpoint) -> None:
