@@ -152,3 +152,19 @@ def test_fault_cases_cover_every_kind_tag_size_and_are_deterministic():
 def test_tep_recording_is_d00_then_d00_te():
     frame = inject.tep_normal_recording()
     assert frame.shape == (1460, 52)
+
+
+def test_bias_on_the_real_tep_recording_shifts_only_its_labelled_rows():
+    base = inject.tep_normal_recording()
+    cases = inject.fault_cases(
+        base, inject.TEP_LAYOUT, tags=["xmeas_09"], kinds=("bias",), sizes=(2.0,)
+    )
+    assert [c.description["ending"] for c in cases] == ["return", "settle"]
+    frame, labels, description = cases[0]
+    sd = base["xmeas_09"].iloc[: inject.TEP_LAYOUT.train_rows].std(ddof=1)
+    delta = (frame - base.iloc[: len(frame)]).to_numpy().copy()
+    rows = labels.to_numpy() == 1
+    np.testing.assert_allclose(delta[rows, base.columns.get_loc("xmeas_09")], 2 * sd)
+    delta[rows, base.columns.get_loc("xmeas_09")] = 0
+    assert not delta.any()
+    assert description["onset"] >= inject.TEP_LAYOUT.train_rows + 100
