@@ -457,7 +457,8 @@ def test_cross_validated_fit_by_partition_folds_equals_the_in_memory_fit(
     )
     _assert_models_close(got.to_dict(), expected.to_dict(), 1e-10)
     # the held-out values came back in the in-memory fold order
-    name = "calibration_index_" if hasattr(expected, "cva_") else "calibration_level_"
+    calibrated = expected.method == "calibrated-cva"
+    name = "calibration_index_" if calibrated else "calibration_level_"
     assert getattr(got, name).shape == getattr(expected, name).shape
     test = wandering[NAMES].iloc[::-1].reset_index(drop=True)
     np.testing.assert_array_equal(

@@ -367,7 +367,7 @@ class OnlineMonitor:
         and no de-noiser runs before it."""
         return (
             self.missing == "score"
-            and bool(getattr(self.model, "supports_missing", False))
+            and self.model.supports_missing
             and self.denoiser is None
         )
 
