@@ -328,7 +328,7 @@ class Detector(ParamsMixin, ABC):
 
     Subclasses set the class attributes below and register with
     :func:`register_detector`; the conformance suite
-    (``tests/test_conformance.py``) then checks them.
+    (:func:`faultwatch.testing.check_detector`) checks them, registered or not.
 
     Attributes
     ----------
