@@ -3,7 +3,8 @@
 Checked against the in-memory code paths, which are independent of Dask: the fit
 from merged per-partition moments equals the detector's ``fit`` on the list of
 partitions (1e-10 relative; loadings up to sign); scoring partitions in
-parallel equals one ``evaluate`` on the concatenated series for random
+parallel equals ``faultwatch.scoring.score_table`` (what ``monitor`` writes) on
+the concatenated series for random
 partitionings, also for statistics with memory; a worker killed mid-job does not
 change the result; a failed job leaves no output directory.
 """
@@ -163,9 +164,12 @@ def _scored(output: Path) -> pd.DataFrame:
 
 
 def _expected(detector, whole: pd.DataFrame) -> pd.DataFrame:
-    out = detector.evaluate(whole[NAMES]).to_frame().reset_index(drop=True)
-    out.insert(0, "time", whole["time"].to_numpy())
-    return out
+    """What ``faultwatch monitor`` writes for the whole series (one process)."""
+    from faultwatch.scoring import score_table
+
+    return score_table(
+        detector, whole[NAMES], time=whole["time"], time_name="time"
+    ).frame
 
 
 def _assert_same(got: pd.DataFrame, expected: pd.DataFrame) -> None:
@@ -178,6 +182,8 @@ def _assert_same(got: pd.DataFrame, expected: pd.DataFrame) -> None:
     np.testing.assert_allclose(
         got[values].to_numpy(), expected[values].to_numpy(), rtol=1e-12, atol=1e-12
     )
+    texts = [c for c in expected.columns if c not in numeric]
+    assert (got[texts].to_numpy() == expected[texts].to_numpy()).all()
 
 
 @pytest.fixture(scope="module")
@@ -268,16 +274,16 @@ def test_the_cli_fits_and_monitors_on_a_scheduler(
 
 
 class _DiesOnce(PCAMonitor):
-    """PCA whose first statistics call kills its worker process (test only)."""
+    """PCA whose first scoring call kills its worker process (test only)."""
 
-    def statistics(self, X):
+    def evaluate(self, X, **kwargs):
         path = Path(self.marker_)
         if not path.exists():
             path.write_text("killed")
             import os
 
             os._exit(1)
-        return super().statistics(X)
+        return super().evaluate(X, **kwargs)
 
 
 def test_a_worker_killed_mid_job_does_not_change_the_result(client, scoring, tmp_path):
@@ -357,7 +363,7 @@ def test_a_job_whose_tasks_always_kill_their_worker_fails_clearly(
     client, scoring, tmp_path
 ):
     class _AlwaysDies(PCAMonitor):
-        def statistics(self, X):
+        def evaluate(self, X, **kwargs):
             import os
 
             os._exit(1)
