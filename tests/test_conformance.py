@@ -284,3 +284,12 @@ def test_a_detector_that_keeps_state_in_init_fails():
 
     with pytest.raises(ConformanceError, match=r"fails 'parameters'.*__init__ sets"):
         check_detector(Eager, _process(600, 1), _process(300, 2))
+
+
+def test_a_detector_without_the_hook_refuses_a_partitioned_fit():
+    detector = ZScoreDetector()
+    assert detector.partitioned_fit == ""
+    with pytest.raises(DataError, match=r"merged moments.*choose cva, dpca or pca"):
+        detector.moments_plan()
+    with pytest.raises(DataError, match="cannot be fitted from partitioned data"):
+        detector.fold_plan()

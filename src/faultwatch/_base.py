@@ -488,14 +488,19 @@ class Detector(ParamsMixin, ABC):
         return None if rows is None else int(rows)
 
     # -- the partitioned-fit hook (see the module docstring) ------------------------
-    def _not_partitioned(self, how: str) -> DataError:
+    def _not_partitioned(self, how: str, *kinds: str) -> DataError:
+        """The refusal of a fit from ``how``, naming the detectors fitted so
+        (``partitioned_fit`` in ``kinds``)."""
         capable = sorted(
-            cls.method for cls in detector_methods().values() if cls.partitioned_fit
+            cls.method
+            for cls in detector_methods().values()
+            if cls.partitioned_fit in kinds
         )
+        choices = ", ".join(capable[:-1]) + f" or {capable[-1]}"
         return DataError(
             f"--method {self.method} cannot be fitted from {how} (its fit needs the "
-            f"data in one place); choose one of {capable}, or fit one model per "
-            "asset with 'faultwatch fleet fit'."
+            f"data in one place); choose {choices}, or fit one model per asset with "
+            "'faultwatch fleet fit'."
         )
 
     def moments_plan(self) -> tuple[str, int, int]:
@@ -509,13 +514,13 @@ class Detector(ParamsMixin, ABC):
             If the detector is not fitted from moments, or its parameters need
             the data (e.g. lags chosen from the data).
         """
-        raise self._not_partitioned("merged moments")
+        raise self._not_partitioned("merged moments", "moments")
 
     def fit_run_moments(self, moments: Any) -> Detector:
         """Fit from the merged :class:`~faultwatch.moments.RunMoments` of the
         training runs (of the kind :meth:`moments_plan` names); equals
         :meth:`fit` on the runs, to rounding. Returns self."""
-        raise self._not_partitioned("merged moments")
+        raise self._not_partitioned("merged moments", "moments")
 
     def fold_plan(self) -> dict[str, Any]:
         """Check the parameters of a fit by folds (``partitioned_fit ==
@@ -526,13 +531,13 @@ class Detector(ParamsMixin, ABC):
         DataError
             If the detector is not fitted by folds, or a parameter is bad.
         """
-        raise self._not_partitioned("partitioned data")
+        raise self._not_partitioned("partitioned data", "moments", "folds")
 
     def fit_folds(self, runs: Any) -> Detector:
         """Fit by cross-validation folds over runs that live apart
         (a :class:`~faultwatch.moments.RunSource`); equals :meth:`fit` on the
         runs, to rounding. Returns self."""
-        raise self._not_partitioned("partitioned data")
+        raise self._not_partitioned("partitioned data", "moments", "folds")
 
     def row_scorer(self) -> Callable[[np.ndarray, Any], tuple[Result, Any]] | None:
         """An optional fast path for one row at a time (see OnlineMonitor).
