@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -72,9 +71,8 @@ def files(tmp_path_factory):
 def _frame(frame: pd.DataFrame) -> pd.DataFrame:
     """The compared columns, in comparable types (CSV and Parquet differ)."""
     out = frame.reset_index(drop=True).copy()
-    for name in COMPARED[3:] + ["n_missing"]:
-        if name != "quality":
-            out[name] = out[name].astype(np.int64)
+    for name in ("n_missing", "dq_frozen", "dq_range", "dq_status", "dq_gap"):
+        out[name] = out[name].astype(np.int64)
     out["alarm"] = out["alarm"].astype("Float64").fillna(-1).astype(np.int64)
     out["quality"] = out["quality"].fillna("").astype(str)
     out["status"] = out["status"].astype(str)
@@ -188,3 +186,27 @@ def test_chunks_with_the_state_carried_equal_one_call(files, tmp_path):
         pd.concat(frames, ignore_index=True), whole.frame, check_dtype=False
     )
     assert events == whole.quality_events()
+
+
+def test_fleet_fit_stores_the_reference_fleet_monitor_flags_with(files, tmp_path):
+    from faultwatch.fleet import fit_fleet, monitor_fleet
+
+    for name, source in (("train", "train.csv"), ("new", "asset.csv")):
+        folder = tmp_path / name / "asset=A"
+        folder.mkdir(parents=True)
+        shutil.copy(files / source, folder / "part-0.csv")
+    fit_fleet(tmp_path / "train", tmp_path / "models", method="drift", engine="local")
+    assert model_reference(load_model(tmp_path / "models" / "A.json")) is not None
+    monitor_fleet(
+        tmp_path / "models",
+        tmp_path / "new",
+        tmp_path / "out",
+        engine="local",
+        nan_policy="score",
+        non_numeric="status",
+    )
+    rows = _frame(pd.read_parquet(tmp_path / "out" / "A.parquet"))
+    assert rows["dq_status"][STATUS[0]] == 1
+    assert rows["dq_gap"][GAP_ROW] == 1
+    assert rows["n_missing"][MISSING[0]] == 1
+    assert rows["status"][MISSING[0]].startswith("not scored")
