@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from faultwatch import DriftAwareMonitor
-from faultwatch.studies import candidates, select
+from faultwatch.studies import candidates, inject, select
 
 TARGETS = {
     "a": {"f1": (">", 0.80), "far": ("<", 10.0)},
@@ -133,3 +133,33 @@ def test_merged_alarm_events_joins_alarms_closer_than_the_gap():
     alarm = np.array([0, 1, 1, 0, 0, 1, 0] + [0] * 100 + [1, 1])
     assert select.merged_alarm_events(alarm, gap=60) == 2
     assert select.merged_alarm_events(np.zeros(3)) == 0
+
+
+def test_remembering_the_training_reference_clears_on_return():
+    frame = _stream()
+    frame.iloc[1100:, 0] -= 6.0  # the step ends: back at the training level
+    alarms = {}
+    for remember in (False, True):
+        rule = candidates.NewSteadyState(
+            DriftAwareMonitor(), window=60, recede=1.0, remember=remember
+        ).fit(frame.iloc[:400])
+        alarms[remember] = rule.evaluate(frame).alarm
+    assert alarms[False][1100:1160].mean() > 0.5  # left the new reference
+    assert alarms[True][1110:1160].mean() < 0.1  # but it is the old one
+
+
+def test_injected_and_long_normal_evaluation_on_a_small_recording():
+    rng = np.random.default_rng(3)
+    index = pd.date_range("2020-01-01", periods=1600, freq="s")
+    frame = pd.DataFrame(
+        rng.standard_normal((1600, 2)), columns=["a", "b"], index=index
+    )
+    layout = inject.InjectionLayout(400, (100, 200), (100, 150), 100, 20)
+    cases = inject.fault_cases(frame, layout, kinds=("bias",), sizes=(8.0,), seed=1)
+    drift = candidates.Candidate("drift", "drift")
+    out = select.evaluate_injected(drift, cases)
+    assert out["cases"] == 4 and out["missed"] == 0
+    assert 0 <= out["far"] < 100 and out["missed_by_kind"] == {"bias": 0}
+    normal = select.evaluate_long_normal(drift, frame)
+    assert normal["test_rows"] == 1200
+    assert normal["alarm_events"] >= normal["alarm_events_merged"]
