@@ -1088,7 +1088,7 @@ def score_partitions(
         ``output``.
     """
     from .io import SavedModel, load_model
-    from .scoring import model_reference
+    from .scoring import gap_limit, model_reference
 
     if isinstance(model, str | Path):
         model = load_model(model)
@@ -1114,7 +1114,7 @@ def score_partitions(
     reference = model_reference(saved, max_gap=max_gap)
     scoring = {
         "reference": reference,
-        "max_gap": max_gap if reference is None else reference.max_gap,
+        "max_gap": gap_limit(reference, max_gap),
     }
     parts = _as_partitions(source)
     options = _read_options(

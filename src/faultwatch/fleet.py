@@ -504,7 +504,7 @@ def _score_asset(
     events."""
     from .alarms import alarm_events
     from .io import load_model, time_stamps
-    from .scoring import default_max_gap, model_reference, score_table
+    from .scoring import default_max_gap, gap_limit, model_reference, score_table
 
     params = dict(scoring)
     ignore_extra = params.pop("ignore_extra", False)
@@ -534,9 +534,8 @@ def _score_asset(
             data = saved.denoiser.transform(data)
         detector = saved.monitor.with_params(**params)
         reference = model_reference(saved, max_gap=max_gap)
-        gap = max_gap if reference is None else reference.max_gap
-        if gap is None and time is not None:
-            gap = default_max_gap(time_stamps(time))
+        fallback = None if time is None else default_max_gap(time_stamps(time))
+        gap = gap_limit(reference, max_gap, fallback)
         scored = score_table(
             detector,
             data,

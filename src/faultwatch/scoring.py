@@ -15,8 +15,9 @@ This module holds
   the detector's :class:`~faultwatch._base.Result`, the data-quality check,
   the gap restarts, the state for the next chunk).
 - :func:`model_reference`: the data-quality reference a saved model stores.
-- :func:`default_max_gap`: the gap limit ``monitor`` takes when neither the
-  command line nor the model gives one (5 x the median sampling step).
+- :func:`gap_limit`: the gap limit of a scoring run (the command line's, else
+  the model's, else a fallback) and :func:`default_max_gap`, the fallback
+  ``monitor`` takes (5 x the median sampling step).
 
 ``faultwatch monitor``, ``faultwatch fleet monitor`` and ``faultwatch monitor
 --engine dask`` (each partition) score through :func:`score_table`.
@@ -49,6 +50,7 @@ __all__ = [
     "ScoredTable",
     "ScoringState",
     "default_max_gap",
+    "gap_limit",
     "model_reference",
     "score_table",
 ]
@@ -135,6 +137,18 @@ def model_reference(
     if max_gap is not None:
         reference.max_gap = max_gap
     return reference
+
+
+def gap_limit(
+    reference: QualityReference | None,
+    max_gap: float | None,
+    fallback: float | None = None,
+) -> float | None:
+    """The gap limit of a scoring run: ``max_gap`` without a reference, else
+    the reference's (which :func:`model_reference` set to ``max_gap`` when
+    given); ``fallback`` when neither says."""
+    limit = max_gap if reference is None else reference.max_gap
+    return fallback if limit is None else limit
 
 
 def default_max_gap(stamps: np.ndarray | None) -> float | None:

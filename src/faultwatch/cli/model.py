@@ -628,7 +628,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
 
     from ..alarms import alarm_events
     from ..io import load_model, write_table
-    from ..scoring import model_reference, score_table
+    from ..scoring import gap_limit, model_reference, score_table
     from ._quality import print_summary, table_summary, write_monitor_report
 
     check_engine_options(args)
@@ -659,9 +659,8 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     )
     used = [u for u in used if u not in _PLAIN_READING]
     reference = model_reference(saved, max_gap=args.max_gap)
-    max_gap = args.max_gap if reference is None else reference.max_gap
-    if max_gap is None and table.report is not None:
-        max_gap = table.report.max_gap
+    fallback = None if table.report is None else table.report.max_gap
+    max_gap = gap_limit(reference, args.max_gap, fallback)
     status = None
     if table.status is not None:
         columns = list(table.data.columns)
