@@ -163,3 +163,25 @@ def test_injected_and_long_normal_evaluation_on_a_small_recording():
     normal = select.evaluate_long_normal(drift, frame)
     assert normal["test_rows"] == 1200
     assert normal["alarm_events"] >= normal["alarm_events_merged"]
+
+
+@pytest.mark.parametrize("remember", [False, True])
+def test_new_steady_state_chunked_equals_batch(remember):
+    frame = _stream()
+    frame.iloc[1100:, 0] -= 6.0
+    rule = candidates.NewSteadyState(
+        DriftAwareMonitor(), window=60, recede=1.0, remember=remember
+    ).fit(frame.iloc[:400])
+    batch = rule.evaluate(frame)
+    assert batch.events  # the rule fires in this stream
+    alarms, ratios, events, state = [], [], [], None
+    for start in range(0, len(frame), 137):
+        part = rule.evaluate(frame.iloc[start : start + 137], state=state)
+        alarms.append(part.alarm)
+        ratios.append(part.ratio)
+        events += part.events
+        state = part.state
+    np.testing.assert_array_equal(np.concatenate(alarms), batch.alarm)
+    np.testing.assert_array_equal(np.concatenate(ratios), batch.ratio)
+    assert [e["row"] for e in events] == [e["row"] for e in batch.events]
+    assert len(part.references) == len(batch.references)

@@ -36,9 +36,10 @@ row alarms only if it is abnormal against both (the wrapped detector also
 scores the unshifted stream), so a plant that returns to its training state is
 not alarmed for leaving the new one.
 
-Costs: the detector is re-evaluated once per re-anchoring. Evaluation is of a
-whole stream (not chunked yet: carrying the offset, the event's peak and the
-last ``window`` rows would make it chunkable).
+Costs: the detector scores the unshifted rows once and the shifted rows once
+per re-anchoring. A stream evaluated chunk by chunk with the carried
+:class:`NewSteadyStateState` gives the batch result when the wrapped detector
+does (the window statistics are computed on their own rows).
 
 **Guarded adaptation** is :class:`faultwatch.DriftAwareMonitor`'s own protected
 re-learning (``relearn_rate``, ``relearn_hold``): an exponentially weighted
@@ -68,6 +69,7 @@ __all__ = [
     "Candidate",
     "NewStateResult",
     "NewSteadyState",
+    "NewSteadyStateState",
     "candidate_grid",
     "exceedance_ratio",
 ]
@@ -97,6 +99,49 @@ def exceedance_ratio(result: Any) -> np.ndarray:
     return np.where(np.isfinite(ratio), ratio, 0.0)
 
 
+@dataclass
+class NewSteadyStateState:
+    """What :meth:`NewSteadyState.evaluate` carries from one chunk to the next.
+
+    Attributes
+    ----------
+    base : object
+        The wrapped detector's stream state on the unshifted rows.
+    shifted : object
+        Its stream state on the shifted rows (used once ``anchored``).
+    anchored : bool
+        True once a re-anchoring happened.
+    offset : ndarray of shape (m,)
+        The reference in force minus the training mean.
+    references : list of ndarray
+        Every reference offset so far, the training one (zeros) first.
+    tail : ndarray of shape (<= window, m)
+        The last ``window`` raw rows.
+    ratio_tail : ndarray
+        The last ``window // 2 - 1`` exceedance ratios.
+    rows_seen : int
+        Rows evaluated so far (the stream's row numbers continue from here).
+    event_start : int
+        Row where the current alarm event began, -1 when the alarm is off.
+    peak : float
+        Largest exceedance ratio of the current event.
+    last_anchor : int
+        Row of the last re-anchoring (``-window`` before any).
+    """
+
+    base: Any
+    shifted: Any
+    anchored: bool
+    offset: np.ndarray
+    references: list[np.ndarray]
+    tail: np.ndarray
+    ratio_tail: np.ndarray
+    rows_seen: int
+    event_start: int
+    peak: float
+    last_anchor: int
+
+
 @dataclass(frozen=True)
 class NewStateResult:
     """Output of :meth:`NewSteadyState.evaluate`.
@@ -109,18 +154,27 @@ class NewStateResult:
         The wrapped detector's exceedance ratio (:func:`exceedance_ratio`) on
         the rows it saw (shifted by the reference in force).
     events : list of dict
-        One per re-anchoring: ``kind`` (:data:`NEW_STATE_EVENT`), ``row``,
-        ``at`` (the index value), ``offset_sd`` (tag -> new reference minus
-        training mean, in training sd) and ``drifted`` (the tags whose
-        reference moved by more than 1 sd, largest first).
+        One per re-anchoring in this chunk: ``kind`` (:data:`NEW_STATE_EVENT`),
+        ``row`` (counted from the stream's start), ``at`` (the index value),
+        ``offset_sd`` (tag -> new reference minus training mean, in training
+        sd), ``previous_offset_sd`` and ``drifted`` (the tags whose reference
+        moved by more than 1 sd, largest first).
     references : list of ndarray
-        Every reference offset in force, the training one (zeros) first.
+        Every reference offset in force so far, the training one (zeros) first.
+    state : NewSteadyStateState
+        Pass as ``state=`` with the next chunk of the same stream.
     """
 
     alarm: np.ndarray
     ratio: np.ndarray
     events: list[dict[str, Any]]
     references: list[np.ndarray]
+    state: NewSteadyStateState
+
+
+def _windows(values: np.ndarray, window: int) -> np.ndarray:
+    """Every ``window`` consecutive rows: shape ``(n - window + 1, m, window)``."""
+    return np.lib.stride_tricks.sliding_window_view(values, window, axis=0)
 
 
 class NewSteadyState:
@@ -147,6 +201,12 @@ class NewSteadyState:
         After a re-anchoring, alarm only where the rows are abnormal against
         the new reference *and* against the training one: a plant back at its
         training state is normal again (the old reference is remembered).
+
+    Notes
+    -----
+    Every window statistic is computed on its own rows (no running sums), so
+    a stream evaluated chunk by chunk with the carried ``result.state`` gives
+    the batch result exactly when the wrapped detector does.
     """
 
     def __init__(
@@ -176,7 +236,7 @@ class NewSteadyState:
         Parameters
         ----------
         X : DataFrame
-            Normal training rows.
+            Normal training rows (at least twice ``window``).
 
         Returns
         -------
@@ -184,43 +244,83 @@ class NewSteadyState:
             self.
         """
         values = np.asarray(X, dtype=np.float64)
-        self.detector.fit(X)
-        self.columns_ = list(X.columns)
-        self.mean_ = values.mean(axis=0)
-        self.scale_ = values.std(axis=0, ddof=1)
-        self.diff_scale_ = np.diff(values, axis=0).std(axis=0, ddof=1)
         if len(values) < 2 * self.window:
             raise DataError(
                 f"the new-steady-state rule needs at least {2 * self.window} training "
                 f"rows (twice its window); got {len(values)}."
             )
-        self.shift_limit_ = self.max_shift * np.nanmax(self._half_shift(values), axis=0)
+        self.detector.fit(X)
+        self.columns_ = list(X.columns)
+        self.mean_ = values.mean(axis=0)
+        self.scale_ = values.std(axis=0, ddof=1)
+        self.diff_scale_ = np.diff(values, axis=0).std(axis=0, ddof=1)
+        shifts = self._half_shift(_windows(values, self.window))
+        self.shift_limit_ = self.max_shift * shifts.max(axis=0)
         return self
 
-    def _half_shift(self, values: np.ndarray) -> np.ndarray:
-        """Per row and tag: ``|mean(last half) - mean(first half)|`` of the window."""
+    def _half_shift(self, windows: np.ndarray) -> np.ndarray:
+        """Per window and tag: ``|mean(last half) - mean(first half)|``."""
         half = self.window // 2
-        recent = pd.DataFrame(values).rolling(half).mean()
-        return (recent - recent.shift(self.window - half)).abs().to_numpy()
+        recent = windows[:, :, self.window - half :].mean(axis=2)
+        earlier = windows[:, :, :half].mean(axis=2)
+        return np.abs(recent - earlier)
 
     def _stationary(self, values: np.ndarray) -> np.ndarray:
         """Per row: are the ``window`` rows ending here stationary on every tag?"""
-        shift_ok = self._half_shift(values) <= self.shift_limit_
-        diffs = pd.DataFrame(np.diff(values, axis=0, prepend=values[:1]))
-        diff_sd = diffs.rolling(self.window - 1).std().to_numpy()
+        out = np.zeros(len(values), dtype=bool)
+        if len(values) < self.window:
+            return out
+        windows = _windows(values, self.window)
+        shift_ok = self._half_shift(windows) <= self.shift_limit_
         checked = self.diff_scale_ > 0
-        ratio = diff_sd[:, checked] / self.diff_scale_[checked]
+        diff_sd = np.diff(windows[:, checked, :], axis=2).std(axis=2, ddof=1)
+        ratio = diff_sd / self.diff_scale_[checked]
         noise_ok = (ratio >= 1.0 / self.noise_ratio) & (ratio <= self.noise_ratio)
-        shift_all = shift_ok[:, self.scale_ > 0].all(axis=1)
-        return shift_all & noise_ok.all(axis=1)
+        steady = shift_ok[:, self.scale_ > 0].all(axis=1) & noise_ok.all(axis=1)
+        out[self.window - 1 :] = steady
+        return out
 
-    def evaluate(self, X: pd.DataFrame) -> NewStateResult:
-        """Score a whole stream (training rows may come first) with the rule.
+    def _start(self, m: int) -> NewSteadyStateState:
+        return NewSteadyStateState(
+            base=None,
+            shifted=None,
+            anchored=False,
+            offset=np.zeros(m),
+            references=[np.zeros(m)],
+            tail=np.empty((0, m)),
+            ratio_tail=np.empty(0),
+            rows_seen=0,
+            event_start=-1,
+            peak=0.0,
+            last_anchor=-self.window,
+        )
+
+    def _event(
+        self, row: int, at: Any, offset: np.ndarray, previous: np.ndarray
+    ) -> dict[str, Any]:
+        unit = np.where(self.scale_ > 0, self.scale_, 1.0)
+        scaled = offset / unit
+        order = np.argsort(-np.abs(scaled))
+        return {
+            "kind": NEW_STATE_EVENT,
+            "row": int(row),
+            "at": at,
+            "offset_sd": dict(zip(self.columns_, scaled.tolist(), strict=True)),
+            "previous_offset_sd": (previous / unit).tolist(),
+            "drifted": [self.columns_[j] for j in order if abs(scaled[j]) > 1],
+        }
+
+    def evaluate(
+        self, X: pd.DataFrame, *, state: NewSteadyStateState | None = None
+    ) -> NewStateResult:
+        """Score a stream (or its next chunk) with the rule.
 
         Parameters
         ----------
         X : DataFrame
-            The stream, with the training columns.
+            The rows, with the training columns (training rows may come first).
+        state : NewSteadyStateState, optional
+            The previous chunk's ``result.state``; None starts a stream.
 
         Returns
         -------
@@ -228,70 +328,89 @@ class NewSteadyState:
         """
         X = X[self.columns_]
         raw = X.to_numpy(dtype=np.float64)
-        n = len(raw)
-        stationary = self._stationary(raw)
+        n, m = raw.shape
+        old = self._start(m) if state is None else state
+        k = len(old.tail)
+        buffer = np.vstack([old.tail, raw])
+        stationary = self._stationary(buffer)[k:]
+        half = self.window // 2
+        r = len(old.ratio_tail)
+        ratio_buffer = np.concatenate([old.ratio_tail, np.zeros(n)])
+        base = self.detector.evaluate(
+            pd.DataFrame(raw, columns=self.columns_), state=old.base
+        )
+        base_alarm = np.asarray(base.alarm, dtype=bool)
         alarm = np.zeros(n, dtype=bool)
         ratio = np.zeros(n)
-        offset = np.zeros(raw.shape[1])
-        references = [offset.copy()]
+        references = list(old.references)
         events: list[dict[str, Any]] = []
-        half = self.window // 2
-        training_alarm = np.zeros(n, dtype=bool)
-        pos, state, last_anchor = 0, None, -self.window
-        event_start, peak = -1, 0.0
+        anchored, offset, shifted = old.anchored, old.offset, old.shifted
+        event_start, peak, last_anchor = old.event_start, old.peak, old.last_anchor
+        first = old.rows_seen
+        pos = 0
         while pos < n:
-            shifted = pd.DataFrame(raw[pos:] - offset, columns=self.columns_)
-            result = self.detector.evaluate(shifted, state=state)
-            seg_alarm = np.asarray(result.alarm, dtype=bool)
+            if anchored:
+                rows = pd.DataFrame(raw[pos:] - offset, columns=self.columns_)
+                result = self.detector.evaluate(rows, state=shifted)
+                seg_alarm = np.asarray(result.alarm, dtype=bool)
+                if self.remember:
+                    seg_alarm = seg_alarm & base_alarm[pos:]
+            else:
+                result = base
+                seg_alarm = base_alarm
             seg_ratio = exceedance_ratio(result)
-            if pos == 0:
-                training_alarm = seg_alarm
-            elif self.remember:
-                seg_alarm = seg_alarm & training_alarm[pos:]
+            offset_in_result = 0 if anchored else pos
             anchor = None
-            for i in range(n - pos):
-                t = pos + i
-                alarm[t], ratio[t] = seg_alarm[i], seg_ratio[i]
-                if not alarm[t]:
+            for i in range(pos, n):
+                j = i - pos + offset_in_result
+                alarm[i], ratio[i] = seg_alarm[j], seg_ratio[j]
+                ratio_buffer[r + i] = ratio[i]
+                t = first + i
+                if not alarm[i]:
                     event_start, peak = -1, 0.0
                     continue
                 if event_start < 0:
                     event_start = t
-                peak = max(peak, ratio[t])
+                peak = max(peak, ratio[i])
                 if (
                     t - event_start + 1 >= self.window
                     and t - last_anchor >= self.window
-                    and stationary[t]
-                    and ratio[t - half + 1 : t + 1].mean() <= self.recede * peak
+                    and stationary[i]
+                    and ratio_buffer[r + i - half + 1 : r + i + 1].mean()
+                    <= self.recede * peak
                 ):
-                    anchor = t
+                    anchor = i
                     break
             if anchor is None:
+                if anchored:
+                    shifted = result.state
                 break
-            recent = raw[anchor - self.window + 1 : anchor + 1]
-            previous = offset
-            offset = recent.mean(axis=0) - self.mean_
+            recent = buffer[k + anchor - self.window + 1 : k + anchor + 1]
+            previous, offset = offset, recent.mean(axis=0) - self.mean_
             references.append(offset.copy())
-            scaled = offset / np.where(self.scale_ > 0, self.scale_, 1.0)
-            order = np.argsort(-np.abs(scaled))
             events.append(
-                {
-                    "kind": NEW_STATE_EVENT,
-                    "row": int(anchor),
-                    "at": X.index[anchor],
-                    "offset_sd": dict(zip(self.columns_, scaled.tolist(), strict=True)),
-                    "previous_offset_sd": (
-                        previous / np.where(self.scale_ > 0, self.scale_, 1.0)
-                    ).tolist(),
-                    "drifted": [self.columns_[j] for j in order if abs(scaled[j]) > 1],
-                }
+                self._event(first + anchor, X.index[anchor], offset, previous)
             )
             warm = pd.DataFrame(recent - offset, columns=self.columns_)
-            state = self.detector.evaluate(warm).state
+            shifted = self.detector.evaluate(warm).state
+            anchored = True
             alarm[anchor] = False
-            last_anchor, event_start, peak = anchor, -1, 0.0
+            last_anchor, event_start, peak = first + anchor, -1, 0.0
             pos = anchor + 1
-        return NewStateResult(alarm, ratio, events, references)
+        new = NewSteadyStateState(
+            base=base.state,
+            shifted=shifted,
+            anchored=anchored,
+            offset=offset,
+            references=references,
+            tail=buffer[-self.window :].copy(),
+            ratio_tail=ratio_buffer[max(0, len(ratio_buffer) - (half - 1)) :].copy(),
+            rows_seen=first + n,
+            event_start=event_start,
+            peak=peak,
+            last_anchor=last_anchor,
+        )
+        return NewStateResult(alarm, ratio, events, references, new)
 
 
 @dataclass(frozen=True)
