@@ -460,6 +460,129 @@ def test_the_import_reader_sees_every_form(tmp_path, monkeypatch):
 
 
 # ---------------------------------------------------------------------------
+# (g) never take a private name from another module
+# ---------------------------------------------------------------------------
+
+#: The benchmark scripts: clients of the package, held to the same rule.
+BENCHMARKS: dict[str, Path] = {
+    f"benchmarks/{path.name}": path
+    for path in sorted(
+        (Path(__file__).resolve().parents[1] / "benchmarks").glob("*.py")
+    )
+}
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _module_named(dotted: str) -> str | None:
+    """The table name of the faultwatch module ``dotted`` names exactly, else None."""
+    reached = _resolve(dotted)
+    if reached is None:
+        return None
+    exact = "faultwatch" if reached == "__init__" else f"faultwatch.{reached}"
+    return reached if exact == dotted else None
+
+
+def _private_names_taken(source: str | None, path: Path) -> list[tuple[int, str]]:
+    """Where ``path`` takes an underscore name from another faultwatch module.
+
+    ``from faultwatch.x import _name`` (relative too) and ``x._name`` on a name
+    bound to a faultwatch module by an import (``from . import x``, ``import
+    faultwatch.x as x``, ``import faultwatch.x``), at module level or inside
+    functions. Private modules (``_kernels``, ``plants._base``) and dunders are
+    not private names; ``source`` is the table name of the module itself (None
+    for a script outside the package).
+    """
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    modules: dict[str, str] = {}  # local name -> faultwatch module it is bound to
+    taken: list[tuple[int, str]] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.asname and _module_named(alias.name):
+                    modules[alias.asname] = _module_named(alias.name)
+                elif not alias.asname and alias.name.split(".")[0] == "faultwatch":
+                    modules["faultwatch"] = "__init__"
+        elif isinstance(node, ast.ImportFrom):
+            base = (
+                _absolute(source, node.module, node.level)
+                if source is not None
+                else node.module or ""
+            )
+            owner = _module_named(base)
+            for alias in node.names:
+                submodule = _module_named(f"{base}.{alias.name}")
+                if submodule is not None:
+                    modules[alias.asname or alias.name] = submodule
+                elif owner not in (None, source) and _is_private(alias.name):
+                    taken.append((node.lineno, f"from {base} import {alias.name}"))
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Attribute) and _is_private(node.attr)):
+            continue
+        chain: list[str] = []
+        value = node.value
+        while isinstance(value, ast.Attribute):
+            chain.insert(0, value.attr)
+            value = value.value
+        if not (isinstance(value, ast.Name) and value.id in modules):
+            continue
+        bound = modules[value.id]
+        head = "faultwatch" if bound == "__init__" else f"faultwatch.{bound}"
+        dotted = ".".join([head, *chain])
+        owner = _module_named(dotted)
+        if owner in (None, source) or _module_named(f"{dotted}.{node.attr}"):
+            continue  # an attribute of an object, the module itself, a submodule
+        taken.append((node.lineno, f"{ast.unparse(node)} ({dotted})"))
+    return sorted(taken)
+
+
+@pytest.mark.parametrize("source", [*sorted(SOURCES), *BENCHMARKS])
+def test_no_private_name_taken_from_another_module(source):
+    if source in SOURCES:
+        path, where = SOURCES[source], SOURCES[source].relative_to(PACKAGE)
+        taken = _private_names_taken(source, path)
+    else:
+        path, where = BENCHMARKS[source], source
+        taken = _private_names_taken(None, path)
+    assert not taken, (
+        "never take a private (underscore) name from another module: if two "
+        "modules need it, it is public in the lower one\n"
+        + "\n".join(f"{where}:{line}: {text}" for line, text in taken)
+    )
+
+
+def test_the_private_name_reader_sees_every_form(tmp_path, monkeypatch):
+    code = (
+        "import faultwatch.dask\n"
+        "import faultwatch.alarms as al\n"
+        "from . import alarms, _kernels\n"
+        "from .plants import _base\n"
+        "from .alarms import _run_lengths, hysteresis\n"
+        "from .cli._common import _split_names as split\n"
+        "def late():\n"
+        "    from .studies.tep import _pct\n"
+        "    return (alarms._delays_kernel, al._x, faultwatch.dask._compute,\n"
+        "            _kernels.spe, _base.Plant, faultwatch.__version__,\n"
+        "            alarms.AlarmDelayFilter._active)\n"
+    )
+    (tmp_path / "zz_probe.py").write_text(code, encoding="utf-8")
+    monkeypatch.setattr(
+        sys.modules[__name__], "_package_of", lambda source: "faultwatch"
+    )
+    taken = _private_names_taken("zz_probe", tmp_path / "zz_probe.py")
+    assert {text for _, text in taken} == {
+        "from faultwatch.alarms import _run_lengths",
+        "from faultwatch.cli._common import _split_names",
+        "from faultwatch.studies.tep import _pct",
+        "alarms._delays_kernel (faultwatch.alarms)",
+        "al._x (faultwatch.alarms)",
+        "faultwatch.dask._compute (faultwatch.dask)",
+    }
+
+
+# ---------------------------------------------------------------------------
 # (d) docstrings; (e) sizes; (f) no module-level __getattr__
 # ---------------------------------------------------------------------------
 

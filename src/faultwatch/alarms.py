@@ -36,8 +36,10 @@ __all__ = [
     "check_bool_signal",
     "check_times",
     "combine_alarms",
+    "delays_kernel",
     "hysteresis",
     "k_of_n",
+    "run_lengths",
 ]
 
 
@@ -306,8 +308,22 @@ def alarm_events(
 # ---------------------------------------------------------------------------
 
 
-def _run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
-    """Length of the run of True ending at each sample (``carry`` before start)."""
+def run_lengths(flags: np.ndarray, carry: int) -> np.ndarray:
+    """Length of the run of True ending at each sample (``carry`` before start).
+
+    Parameters
+    ----------
+    flags : ndarray of bool, shape (n,)
+    carry : int
+        Length of the run of True that ended just before the first sample (the
+        state carried from the previous chunk).
+
+    Returns
+    -------
+    ndarray of int, shape (n,)
+        0 where ``flags`` is False; else the number of consecutive True samples
+        up to and including this one, plus ``carry`` while the first run lasts.
+    """
     index = np.arange(flags.size)
     last_false = np.maximum.accumulate(np.where(flags, -1 - carry, index))
     return index - last_false
@@ -360,8 +376,8 @@ def hysteresis(
     """
     exceed = np.asarray(exceed, dtype=bool)
     release = np.asarray(release, dtype=bool)
-    exceed_runs = _run_lengths(exceed, run_exceed)
-    release_runs = _run_lengths(release, run_release)
+    exceed_runs = run_lengths(exceed, run_exceed)
+    release_runs = run_lengths(release, run_release)
     raise_ = exceed_runs > on_delay
     clear = (release_runs > off_delay) & ~raise_
     trigger = np.where(raise_, 1, np.where(clear, 0, -1))
@@ -427,7 +443,7 @@ class HysteresisState:
         return alarm, HysteresisState(active, above, below)
 
 
-def _delays_kernel(
+def delays_kernel(
     exceed: np.ndarray,
     on_delay: int,
     off_delay: int,
@@ -435,7 +451,29 @@ def _delays_kernel(
     run_exceed: int,
     run_normal: int,
 ) -> tuple[np.ndarray, bool, int, int]:
-    """On/off delays: :func:`hysteresis` with ``release = ~exceed``."""
+    """On/off delays: :func:`hysteresis` with ``release = ~exceed``.
+
+    The kernel of :class:`AlarmDelayFilter` and of the streaming monitor's
+    alarm delays: pure, with the state carried from chunk to chunk.
+
+    Parameters
+    ----------
+    exceed : ndarray of bool, shape (n,)
+    on_delay, off_delay : int
+        As :func:`hysteresis`.
+    active : bool
+        Whether the alarm is raised before the first sample.
+    run_exceed, run_normal : int
+        The runs of exceeding and normal samples that ended before the first
+        sample.
+
+    Returns
+    -------
+    alarm : ndarray of bool, shape (n,)
+    active : bool
+    run_exceed, run_normal : int
+        The state after the last sample.
+    """
     return hysteresis(
         exceed,
         ~exceed,
@@ -729,7 +767,7 @@ class AlarmDelayFilter(_ChunkFilter):
         return self
 
     def _filter(self, values: np.ndarray) -> np.ndarray:
-        out, self._active, self._run_exceed, self._run_normal = _delays_kernel(
+        out, self._active, self._run_exceed, self._run_normal = delays_kernel(
             values,
             self.on_delay,
             self.off_delay,

@@ -75,6 +75,7 @@ __all__ = [
     "PartitionRuns",
     "ScoreReport",
     "check_fittable",
+    "compute",
     "evaluate_dask",
     "find_partitions",
     "fit_dask",
@@ -271,16 +272,32 @@ def open_client(
         cluster.close()
 
 
-def _compute(
-    *graphs: Any, client: Any = None, collect: bool = False
-) -> tuple[Any, ...]:
+def compute(*graphs: Any, client: Any = None, collect: bool = False) -> tuple[Any, ...]:
     """``dask.compute`` on ``client`` (None: Dask's default), with Dask's own
     failures (a task's worker died too often) turned into one clear error.
 
-    ``collect``: on a ``distributed`` client, fetch each result as soon as its
-    task finishes and release it on the worker (``as_completed``), so results
-    that wait for the whole job (one per partition) do not pile up in a
-    worker's memory; the order of the results is kept."""
+    Parameters
+    ----------
+    *graphs
+        Dask collections or delayed objects.
+    client : distributed.Client or scheduler, optional
+        None uses Dask's current default.
+    collect : bool
+        On a ``distributed`` client, fetch each result as soon as its task
+        finishes and release it on the worker (``as_completed``), so results
+        that wait for the whole job (one per partition) do not pile up in a
+        worker's memory; the order of the results is kept.
+
+    Returns
+    -------
+    tuple
+        One result per graph, in order.
+
+    Raises
+    ------
+    FaultwatchError
+        If workers died or the scheduler went away.
+    """
     try:
         if client is None:
             return dask.compute(*graphs)
@@ -440,7 +457,7 @@ def fit_partitions(
     task = dask.delayed(_labelled_moments, pure=True)
     pieces = [task(p.path, kind, past, future, options) for p in parts]
     total = tree_reduce(pieces, dask.delayed(_merge_pair, pure=True))
-    ((moments, _),) = _compute(total, client=client)
+    ((moments, _),) = compute(total, client=client)
     return detector.fit_run_moments(moments)
 
 
@@ -539,7 +556,7 @@ class PartitionRuns:
         """The row count of every partition (one parallel pass); all must have
         one set of names."""
         task = dask.delayed(partition_rows, pure=True)
-        counted = _compute(
+        counted = compute(
             *[task(p.path, self.options) for p in self.parts], client=self.client
         )
         names = counted[0][1]
@@ -569,7 +586,7 @@ class PartitionRuns:
 
     def compute(self, *values: Any) -> tuple[Any, ...]:
         """Compute on the client."""
-        return tuple(_compute(*values, client=self.client))
+        return tuple(compute(*values, client=self.client))
 
 
 def _labelled_moments(
@@ -656,7 +673,7 @@ def fit_dask(
     task = dask.delayed(_block_moments, pure=True)
     pieces = [task(b, kind, past, future, names) for b in blocks]
     total = tree_reduce(pieces, dask.delayed(merge_run_moments, pure=True))
-    (moments,) = _compute(total, client=client)
+    (moments,) = compute(total, client=client)
     return detector.fit_run_moments(moments)
 
 
@@ -1222,7 +1239,7 @@ def _score_all(
         if chained:
             state = carried
         outcomes.append(outcome)
-    return list(_compute(*outcomes, client=client, collect=True))
+    return list(compute(*outcomes, client=client, collect=True))
 
 
 def evaluate_dask(detector: Any, X: Any, *, client: Any = None) -> Any:

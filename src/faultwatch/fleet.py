@@ -87,10 +87,10 @@ def _run(
         return [func(*args) for func, args in tasks]
     import dask
 
-    from .dask import _compute
+    from .dask import compute
 
     graphs = [dask.delayed(func, pure=False)(*args) for func, args in tasks]
-    return list(_compute(*graphs, client=client))
+    return list(compute(*graphs, client=client))
 
 
 def _read_raw(path: str, sep: str | None) -> pd.DataFrame:

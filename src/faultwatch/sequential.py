@@ -1,6 +1,6 @@
 """Sequential change-detection kernels on whitened vectors, with carried state.
 
-Pure functions on arrays, in the style of :func:`faultwatch.alarms._delays_kernel`:
+Pure functions on arrays, in the style of :func:`faultwatch.alarms.delays_kernel`:
 each takes the state left by the previous chunk and returns the new one, so a
 stream scored chunk by chunk gives exactly the batch numbers (the batch call is
 the streaming call on one chunk).

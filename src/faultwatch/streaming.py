@@ -31,7 +31,7 @@ import pandas as pd
 
 from ._base import Detector, Result, check_columns
 from ._validation import check_array, check_int, frame_to_array
-from .alarms import _delays_kernel, alarm_run_peaks, alarm_runs
+from .alarms import alarm_run_peaks, alarm_runs, delays_kernel
 from .exceptions import DataError
 
 __all__ = [
@@ -453,7 +453,7 @@ class OnlineMonitor:
         alarm = result.alarm
         if self.on_delay or self.off_delay:
             active, run_e, run_n = self._delay
-            alarm, active, run_e, run_n = _delays_kernel(
+            alarm, active, run_e, run_n = delays_kernel(
                 alarm, self.on_delay, self.off_delay, active, run_e, run_n
             )
             self._delay = (active, run_e, run_n)

@@ -2,19 +2,22 @@
 
 Holds the table options every command that reads data takes (``--time-column``,
 ``--time-format``, ``--sep``, ``--decimal``, ``--layout``, ``--sheet``,
-``--non-numeric``, ``--nan-policy``, ``--max-gap``), :func:`_resolve_reading`
-(options left out are taken from the model file) and :func:`_read`, which
-applies them; the argument types ``_parse_components``, ``_parse_rows`` and
-:func:`parse_param` (``--param NAME=VALUE``); ``_split_names`` for comma-separated
-column lists; :func:`detector_params` (the constructor parameters the options give
-the chosen detector, for ``fit``, ``fit --engine dask`` and ``fleet fit``);
+``--non-numeric``, ``--nan-policy``, ``--max-gap``), :func:`resolve_reading`
+(options left out are taken from the model file) and
+:func:`read_with_options`, which applies them; the argument types
+:func:`parse_components`, :func:`parse_rows`, :func:`parse_gap` and
+:func:`parse_param` (``--param NAME=VALUE``); :func:`split_names` for
+comma-separated column lists; :func:`detector_params` (the constructor
+parameters the options give the chosen detector, for ``fit``, ``fit --engine
+dask`` and ``fleet fit``);
 :func:`add_scoring_options`, the one set of scoring options (``--threshold``,
 ``--window``, ``--adaptive-confidence``, ``--statistic``, ``--ignore-extra``) of
 ``monitor`` and ``fleet monitor``; and :func:`save_figure`.
 
 May import: the standard library and :mod:`faultwatch.exceptions` at module level;
 faultwatch library modules, numpy, pandas and matplotlib only inside functions (so
-that ``faultwatch --help`` and ``--version`` stay fast). Imported by the other
+that ``faultwatch --help`` and ``--version`` stay fast), and
+:mod:`faultwatch.io` for annotations (``TYPE_CHECKING``). Imported by the other
 ``faultwatch.cli`` modules only.
 """
 
@@ -23,28 +26,33 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..exceptions import DataError
+
+if TYPE_CHECKING:
+    from ..io import Table
 
 __all__ = [
     "PARAMETER_OPTIONS",
     "SCORING_DEFAULTS",
-    "_add_sep_option",
-    "_add_table_options",
-    "_parse_components",
-    "_parse_rows",
-    "_read",
-    "_resolve_reading",
-    "_split_names",
     "add_scoring_options",
+    "add_sep_option",
+    "add_table_options",
     "detector_params",
+    "parse_components",
     "parse_param",
+    "parse_rows",
+    "read_with_options",
+    "resolve_reading",
     "save_figure",
+    "split_names",
 ]
 
 
-def _parse_components(text: str) -> int | str:
+def parse_components(text: str) -> int | str:
+    """``--components``: a number of components, or the name of a rule in
+    :data:`faultwatch.components.COMPONENT_RULES`."""
     from ..components import COMPONENT_RULES
 
     if text.isdigit():
@@ -56,7 +64,9 @@ def _parse_components(text: str) -> int | str:
     )
 
 
-def _parse_rows(text: str) -> slice:
+def parse_rows(text: str) -> slice:
+    """``--rows START:END``: the rows as a slice (0-based, END excluded; either
+    side may be left out)."""
     try:
         start_text, end_text = text.split(":")
         start = int(start_text) if start_text else None
@@ -68,7 +78,9 @@ def _parse_rows(text: str) -> slice:
     return slice(start, end)
 
 
-def _split_names(text: str | None) -> list[str]:
+def split_names(text: str | None) -> list[str]:
+    """The names of a comma-separated list (``--exclude a,b``), blanks dropped;
+    None or empty gives ``[]``."""
     return [name.strip() for name in text.split(",") if name.strip()] if text else []
 
 
@@ -93,7 +105,8 @@ def _parse_sep(text: str) -> str | None:
     return text
 
 
-def _add_sep_option(parser: argparse.ArgumentParser) -> None:
+def add_sep_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--sep`` (one character, or auto, comma, semicolon, tab)."""
     parser.add_argument(
         "--sep",
         type=_parse_sep,
@@ -103,7 +116,7 @@ def _add_sep_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _parse_gap(text: str) -> float:
+def parse_gap(text: str) -> float:
     """``--max-gap``: a number (the time column's units; seconds for date-times)
     or a duration such as ``15min``, ``2h``, ``90s``."""
     try:
@@ -131,7 +144,7 @@ def _parse_decimal(text: str) -> str | None:
     return names[text.lower()]
 
 
-def _add_table_options(
+def add_table_options(
     parser: argparse.ArgumentParser, *, scoring: bool = False
 ) -> None:
     """The reading options; with ``scoring`` (monitor, contributions) their
@@ -151,7 +164,7 @@ def _add_table_options(
         help="date-time format of the time column, e.g. '%%d.%%m.%%Y %%H:%%M:%%S' or "
         "ISO8601; default: sniffed" + remembered,
     )
-    _add_sep_option(parser)
+    add_sep_option(parser)
     parser.add_argument(
         "--decimal",
         type=_parse_decimal,
@@ -195,7 +208,7 @@ def _add_table_options(
     )
     parser.add_argument(
         "--max-gap",
-        type=_parse_gap,
+        type=parse_gap,
         default=None,
         help="a step in time longer than this (a number in the time column's "
         "units, or 15min, 2h) is a gap: reported, a data-quality event, and dynamic "
@@ -222,7 +235,7 @@ _REMEMBERED = {
 }
 
 
-def _resolve_reading(args: argparse.Namespace, reading: dict | None) -> list[str]:
+def resolve_reading(args: argparse.Namespace, reading: dict | None) -> list[str]:
     """Fill reading options left out from the model's ``reading``, then the
     scoring defaults; returns a note for each option taken from the model."""
     notes = []
@@ -244,7 +257,7 @@ def add_scoring_options(
     monitor``): ``--threshold``, ``--window``, ``--adaptive-confidence``,
     ``--statistic`` and ``--ignore-extra``; ``whose`` names the model(s) whose
     parameters are the defaults. The reading options (``--nan-policy``,
-    ``--non-numeric``, ``--max-gap``, ...) are :func:`_add_table_options` with
+    ``--non-numeric``, ``--max-gap``, ...) are :func:`add_table_options` with
     ``scoring=True``."""
     parser.add_argument(
         "--threshold",
@@ -277,14 +290,17 @@ def add_scoring_options(
     )
 
 
-def _read(
+def read_with_options(
     path: str,
     args: argparse.Namespace,
     exclude: Sequence[str] = (),
     *,
     ignore: Sequence[str] = (),
     keep: Sequence[str] | None = None,
-):
+) -> Table:
+    """:func:`faultwatch.io.read_table` of ``path`` with the table options of
+    ``args`` (:func:`add_table_options`); ``exclude``, ``ignore`` and ``keep``
+    are passed through."""
     from ..io import read_table
 
     sheet = getattr(args, "sheet", None)

@@ -28,17 +28,20 @@ def _parse_faults(text: str) -> list[int]:
 
 
 def _cmd_tep(args: argparse.Namespace) -> int:
-    from ..studies.tep import _pct, run_benchmark, write_outputs
+    from ..studies.tep import format_percent, run_benchmark, write_outputs
 
     result = run_benchmark(
         faults=args.faults, tradeoff=not args.no_tradeoff, progress=sys.stderr
     )
     written = write_outputs(result, args.out, html=not args.no_html)
     recommended = result["methods"]["recommended"]
+    detection = format_percent(recommended["mean_fdr_18"])
+    false_alarms = format_percent(recommended["far_d00_te"])
+    first_160 = format_percent(recommended["far_first160_mean"])
     print(
-        f"recommended: mean detection rate {_pct(recommended['mean_fdr_18'])} on the "
-        f"detectable faults, false alarms {_pct(recommended['far_d00_te'])} on d00_te, "
-        f"{_pct(recommended['far_first160_mean'])} on samples 1-160"
+        f"recommended: mean detection rate {detection} on the "
+        f"detectable faults, false alarms {false_alarms} on d00_te, "
+        f"{first_160} on samples 1-160"
     )
     for path in written:
         print(f"wrote {path}")

@@ -19,15 +19,15 @@ from typing import Any
 
 from ..exceptions import DataError
 from ._common import (
-    _add_sep_option,
-    _add_table_options,
-    _parse_components,
-    _parse_gap,
-    _resolve_reading,
-    _split_names,
     add_scoring_options,
+    add_sep_option,
+    add_table_options,
     detector_params,
+    parse_components,
+    parse_gap,
     parse_param,
+    resolve_reading,
+    split_names,
 )
 
 __all__ = ["add_parser"]
@@ -67,7 +67,7 @@ def _cmd_fleet_fit(args: argparse.Namespace) -> int:
             engine=args.engine,
             client=client,
             time_column=args.time_column,
-            exclude=_split_names(args.exclude),
+            exclude=split_names(args.exclude),
             nan_policy=args.nan_policy,
             non_numeric=args.non_numeric,
             sep=args.sep,
@@ -86,7 +86,7 @@ def _cmd_fleet_fit(args: argparse.Namespace) -> int:
 def _cmd_fleet_monitor(args: argparse.Namespace) -> int:
     from ..fleet import monitor_fleet
 
-    _resolve_reading(args, None)  # monitor's defaults: missing values scored
+    resolve_reading(args, None)  # monitor's defaults: missing values scored
     with _client(args) as client:
         report = monitor_fleet(
             args.models,
@@ -102,7 +102,7 @@ def _cmd_fleet_monitor(args: argparse.Namespace) -> int:
             ignore_extra=args.ignore_extra,
             max_gap=args.max_gap,
             time_column=args.time_column,
-            exclude=_split_names(args.exclude),
+            exclude=split_names(args.exclude),
             nan_policy=args.nan_policy,
             non_numeric=args.non_numeric,
             sep=args.sep,
@@ -223,7 +223,7 @@ def _add_common(parser: argparse.ArgumentParser, *, scoring: bool = False) -> No
     parser.add_argument(
         "--scheduler", default=None, help="address of a running Dask scheduler"
     )
-    _add_table_options(parser, scoring=scoring)
+    add_table_options(parser, scoring=scoring)
 
 
 def add_parser(commands: Any) -> None:
@@ -253,7 +253,7 @@ def add_parser(commands: Any) -> None:
         "--method", help="registered detector (default pca; see 'faultwatch fit')"
     )
     fit.add_argument(
-        "--components", type=_parse_components, default=None, help="PCA components"
+        "--components", type=parse_components, default=None, help="PCA components"
     )
     fit.add_argument("--cpv", type=float, default=None, help="CPV target")
     fit.add_argument("--confidence", type=float, default=None, help="limit confidence")
@@ -334,13 +334,13 @@ def _add_watch(sub: Any) -> None:
         default="auto",
         help="time column; 'auto' takes 'time', 'timestamp' or 'datetime'; 'none'",
     )
-    _add_sep_option(watch)
+    add_sep_option(watch)
     watch.add_argument(
         "--decimal", choices=(".", ","), default=None, help="decimal mark (default .)"
     )
     watch.add_argument(
         "--silent-after",
-        type=_parse_gap,
+        type=parse_gap,
         default=None,
         help="an asset is silent when the stream's time is this far past its last "
         "row (a number in the time column's units, or 15min, 2h; lines without a "

@@ -20,15 +20,15 @@ from typing import TYPE_CHECKING, Any
 
 from ..exceptions import DataError
 from ._common import (
-    _add_table_options,
-    _parse_components,
-    _parse_rows,
-    _read,
-    _split_names,
     add_scoring_options,
+    add_table_options,
     detector_params,
+    parse_components,
     parse_param,
+    parse_rows,
+    read_with_options,
     save_figure,
+    split_names,
 )
 from .scale import add_engine_options, check_engine_options
 
@@ -59,13 +59,13 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         from .scale import fit_with_dask
 
         return fit_with_dask(args)
-    commands = _split_names(args.commands)
+    commands = split_names(args.commands)
     default = (
         DEFAULT_METHOD_WITH_COMMANDS if commands else DEFAULT_METHOD_WITHOUT_COMMANDS
     )
     method = args.method or default
     cls = detector_for_method(method)
-    excluded = _split_names(args.exclude)
+    excluded = split_names(args.exclude)
     labels = [] if args.keep_labels else _label_columns(args, excluded + commands)
     excluded += labels
     params = detector_params(args, cls, commands)
@@ -286,7 +286,7 @@ def _read_runs(
             if excluded:
                 raise
             # not readable as it is: read as given (its own error, or nothing left out)
-            return [_read(path, args) for path in args.train], SilentTags()
+            return [read_with_options(path, args) for path in args.train], SilentTags()
     present = [[c for c in excluded if c in p.data.columns] for p in probes]
     silent = find_silent_tags(
         [p.data.drop(columns=left) for p, left in zip(probes, present, strict=True)],
@@ -302,7 +302,7 @@ def _read_runs(
             "names, time range) or the --exclude list."
         )
     tables = [
-        _read(
+        read_with_options(
             path,
             args,
             exclude=[*left, *(c for c in silent.names if c in probe.data.columns)],
@@ -534,10 +534,10 @@ def _read_for_model(args: argparse.Namespace, saved: Any):
         for variant in (name, name.title(), name.upper())
     }
     ignore = (_left_out_at_fit(saved) | labels) - set(wanted)
-    table = _read(
+    table = read_with_options(
         args.data,
         args,
-        exclude=_split_names(args.exclude),
+        exclude=split_names(args.exclude),
         ignore=sorted(ignore),
         keep=keep,
     )
@@ -562,7 +562,7 @@ def _say_if_silent_tags_revive(
         observed = read_table(
             args.data,
             time_column=args.time_column,
-            exclude=_split_names(args.exclude),
+            exclude=split_names(args.exclude),
             non_numeric="missing",
             nan_policy="score",
             sep=getattr(args, "sep", None),
@@ -587,14 +587,14 @@ def _say_if_silent_tags_revive(
 
 def _scoring_defaults(args: argparse.Namespace, saved: Any) -> list[str]:
     """Reading options from the model file where the command line gives none."""
-    from ._common import _resolve_reading
+    from ._common import resolve_reading
 
     reading = dict(saved.reading or {})
     if saved.time_column and "time_column" not in reading:
         reading["time_column"] = saved.time_column
     if getattr(args, "sep", None) is None and getattr(args, "decimal", None) is None:
         reading = _sniffed_dialect(args.data, reading)
-    return _resolve_reading(args, reading)
+    return resolve_reading(args, reading)
 
 
 def _sniffed_dialect(path: str, reading: dict[str, Any]) -> dict[str, Any]:
@@ -798,7 +798,7 @@ def _cmd_contributions(args: argparse.Namespace) -> int:
             raise DataError(
                 "--method ratio needs the training data: pass --train FILE."
             )
-        train = _read(args.train, args, exclude=_split_names(args.exclude))
+        train = read_with_options(args.train, args, exclude=split_names(args.exclude))
         reference = _prepare_monitor_data(saved, train, True)
     # blame of every row (dynamic detectors need the history), then the range
     blame = monitor.blame(data, method=method, reference=reference)
@@ -855,7 +855,7 @@ def add_parser(commands: Any) -> None:
     )
     fit.add_argument(
         "--components",
-        type=_parse_components,
+        type=parse_components,
         default=None,
         help="PCA-type detectors: number of components or rule: cpv "
         "(default), broken-stick, variance-0.7, variance-1.0, press, aic, bic",
@@ -951,7 +951,7 @@ def add_parser(commands: Any) -> None:
         help="also write an HTML report (.html): the model and the data-quality "
         "summary of the training data per tag",
     )
-    _add_table_options(fit)
+    add_table_options(fit)
     add_engine_options(fit)
     fit.set_defaults(handler=_cmd_fit)
 
@@ -973,7 +973,7 @@ def add_parser(commands: Any) -> None:
         help="also write an HTML report (.html): the monitoring chart, the alarm "
         "events with the variables to blame, the data-quality summary and events",
     )
-    _add_table_options(monitor, scoring=True)
+    add_table_options(monitor, scoring=True)
     add_engine_options(monitor)
     monitor.set_defaults(handler=_cmd_monitor)
 
@@ -987,7 +987,7 @@ def add_parser(commands: Any) -> None:
     contributions.add_argument(
         "--rows",
         required=True,
-        type=_parse_rows,
+        type=parse_rows,
         help="rows START:END (0-based, END excluded)",
     )
     contributions.add_argument(
@@ -1008,5 +1008,5 @@ def add_parser(commands: Any) -> None:
         action="store_true",
         help="ignore columns that are not in the model",
     )
-    _add_table_options(contributions, scoring=True)
+    add_table_options(contributions, scoring=True)
     contributions.set_defaults(handler=_cmd_contributions)

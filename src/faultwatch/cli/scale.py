@@ -68,9 +68,9 @@ def fit_with_dask(args: argparse.Namespace) -> int:
     from .._base import detector_for_method
     from ..io import save_model
     from ..moments import table_columns
-    from ._common import _split_names, detector_params
+    from ._common import detector_params, split_names
 
-    if _split_names(args.commands):
+    if split_names(args.commands):
         raise DataError(
             "--engine dask fits pca, dpca, cva, calibrated-cva or drift from "
             "partitioned data; the command-driven detectors (--commands) are "
@@ -97,7 +97,7 @@ def fit_with_dask(args: argparse.Namespace) -> int:
     detector = cls(**params)
     engine.check_fittable(detector)  # refuse early, before starting a cluster
     parts = engine.find_partitions(args.train)
-    excluded = _split_names(args.exclude)
+    excluded = split_names(args.exclude)
     time_name, variables = table_columns(
         parts[0].path, time_column=args.time_column, sep=args.sep
     )
@@ -151,7 +151,7 @@ def monitor_with_dask(args: argparse.Namespace) -> int:
     """``faultwatch monitor MODEL PATH --engine dask -o OUTDIR``."""
     from .. import dask as engine
     from ..io import load_model
-    from ._common import _split_names
+    from ._common import split_names
 
     if args.chart:
         raise DataError(
@@ -171,7 +171,7 @@ def monitor_with_dask(args: argparse.Namespace) -> int:
             adaptive_confidence=args.adaptive_confidence,
             alarm_rule=args.statistic,
             time_column=args.time_column,
-            exclude=_split_names(args.exclude),
+            exclude=split_names(args.exclude),
             nan_policy=args.nan_policy,
             non_numeric=args.non_numeric,
             sep=args.sep,

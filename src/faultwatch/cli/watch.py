@@ -21,7 +21,7 @@ import argparse
 import signal
 from typing import Any
 
-from ._common import _add_sep_option, _parse_gap
+from ._common import add_sep_option, parse_gap
 
 __all__ = ["add_parser", "run_stoppable", "run_watch", "watcher_keywords"]
 
@@ -123,7 +123,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
         default="auto",
         help="time column; 'auto' takes 'time', 'timestamp' or 'datetime'; 'none'",
     )
-    _add_sep_option(parser)
+    add_sep_option(parser)
     parser.add_argument(
         "--nan-policy",
         choices=("score", "error"),
@@ -141,7 +141,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--max-gap",
-        type=_parse_gap,
+        type=parse_gap,
         default=None,
         help="a step in time longer than this (15min, 2h, or a number) is a "
         "data-quality gap event (default 5 x the training's sampling step)",

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from scipy.signal import lfilter
 
-from ..alarms import _run_lengths
+from ..alarms import run_lengths
 from .kernels import (
     ekf_loop,
     fir_kernel,
@@ -189,7 +189,7 @@ class Filtering:
                 # one it agrees with (ekf_kernel), and that one continues after
                 locked = np.abs(eps[:, m.driver]) > float(self.protect)
                 need = int(np.ceil(3.0 * m.rho_tau))
-                quiet = _run_lengths(
+                quiet = run_lengths(
                     ~locked, int(aux_field(state.aux[j], AUX_QUIET, 10**9))
                 )
                 split = closed & (quiet < need)

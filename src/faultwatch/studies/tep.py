@@ -70,6 +70,7 @@ __all__ = [
     "detection_delay_consecutive",
     "fit_cva_mewma",
     "fit_recommended",
+    "format_percent",
     "run_benchmark",
     "score_alarms",
     "write_outputs",
@@ -620,9 +621,9 @@ def run_benchmark(
             figures = methods[name]
             _echo(
                 f"      {name:<22} mean FDR (18 faults) "
-                f"{_pct(figures['mean_fdr_18'])}, FAR d00_te "
-                f"{_pct(figures['far_d00_te'])}, FAR 1-160 "
-                f"{_pct(figures['far_first160_mean'])}",
+                f"{format_percent(figures['mean_fdr_18'])}, FAR d00_te "
+                f"{format_percent(figures['far_d00_te'])}, FAR 1-160 "
+                f"{format_percent(figures['far_first160_mean'])}",
                 progress,
             )
     curves = None
@@ -674,7 +675,9 @@ def run_benchmark(
 # ----------------------------------------------------------------------------
 # outputs
 # ----------------------------------------------------------------------------
-def _pct(value: float | None) -> str:
+def format_percent(value: float | None) -> str:
+    """A rate as a percentage with one decimal (``0.123`` -> ``"12.3 %"``);
+    None (not computed) as ``"-"``."""
     return "-" if value is None else f"{100 * value:.1f} %"
 
 
@@ -713,8 +716,9 @@ def _curve_table(name: str, points: list[dict[str, Any]]) -> list[str]:
     ]
     for point in points:
         lines.append(
-            f"| {point[setting]} | {_pct(point['mean_fdr_18'])} | "
-            f"{_pct(point['far_d00_te'])} | {_pct(point['far_first160_mean'])} | "
+            f"| {point[setting]} | {format_percent(point['mean_fdr_18'])} | "
+            f"{format_percent(point['far_d00_te'])} | "
+            f"{format_percent(point['far_first160_mean'])} | "
             f"{_delay(point.get('mean_delay_18'))} | "
             f"{_delay(point.get('mean_delay_detected'))} |"
         )
@@ -781,7 +785,8 @@ def _markdown(result: dict[str, Any]) -> str:
         lines += ["", "## Recommended detector: selection", "", selection["rule"], ""]
         for name, fig in selection["figures"].items():
             lines.append(
-                f"- {name}: mean FDR (18) {_pct(fig['mean_fdr_18'])}, FAR d00_te "
+                f"- {name}: mean FDR (18) {format_percent(fig['mean_fdr_18'])}, "
+                f"FAR d00_te "
                 f"{_pct2(fig['far_d00_te'])}, FAR 1-160 "
                 f"{_pct2(fig['far_first160_mean'])}, "
                 f"mean delay (18) {_delay(fig['mean_delay_18'])}"
