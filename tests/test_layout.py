@@ -81,6 +81,7 @@ MODULES: dict[str, str] = {
     "kalman.model": "detectors",
     # data in and out
     "io": "data in/out",
+    "io.batches": "data in/out",
     "io.checks": "data in/out",
     "io.columns": "data in/out",
     "io.dialect": "data in/out",

@@ -28,7 +28,7 @@ from faultwatch.io import (
     save_model,
     sniff_separator,
 )
-from faultwatch.moments import iter_table_batches, table_columns
+from faultwatch.io.batches import iter_table_batches, table_columns
 from faultwatch.watch import Watcher
 
 SKAB = Path(__file__).resolve().parents[1].parent / "shared" / "skab"

@@ -62,10 +62,10 @@ import numpy as np
 import pandas as pd
 
 from .exceptions import DataError, FaultwatchError
+from .io.batches import iter_table_batches
 from .moments import (
     RunMoments,
     RunMomentsAccumulator,
-    iter_table_batches,
     merge_run_moments,
     tree_reduce,
 )
@@ -349,7 +349,7 @@ def partition_moments(
 ) -> RunMoments:
     """The :class:`~faultwatch.moments.RunMoments` of one partition file.
 
-    Read in batches (:func:`faultwatch.moments.iter_table_batches`), so memory
+    Read in batches (:func:`faultwatch.io.batches.iter_table_batches`), so memory
     is one batch whatever the file's size; the partition is one run.
 
     Parameters
@@ -429,7 +429,7 @@ def fit_partitions(
         and dynamic PCA models), and ``partitioned_fit`` set.
     client : distributed.Client, optional
     time_column, exclude, nan_policy, sep, batch_rows
-        As :func:`faultwatch.moments.iter_table_batches`.
+        As :func:`faultwatch.io.batches.iter_table_batches`.
 
     Returns
     -------
@@ -511,7 +511,7 @@ def partition_rows(path: str, options: Any = None) -> tuple[int, tuple[str, ...]
     rows : int
     names : tuple of str
     """
-    from .moments import table_columns
+    from .io.batches import table_columns
 
     options = _read_options() if options is None else options
     _, names = table_columns(
@@ -783,7 +783,7 @@ def _batch_columns(path: str, options: Any) -> tuple[str | None, list[str]] | No
     import pyarrow.types as pat
 
     from .io import is_long_layout  # the layout test read_table applies
-    from .moments import table_columns
+    from .io.batches import table_columns
 
     schema = pq.read_schema(path)
     if is_long_layout(schema.names):
@@ -818,7 +818,7 @@ def _partition_blocks(
             status = table.status[:, [columns.index(c) for c in present]]
         yield _Block(table.data[present], table.time, table.time_name, status)
         return
-    from .moments import iter_timed_batches
+    from .io.batches import iter_timed_batches
 
     system_memory_pool()
     time_name, names = columns

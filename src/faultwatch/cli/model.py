@@ -238,7 +238,7 @@ def _constant_columns(runs: list) -> list[str]:
 def _label_columns(args: argparse.Namespace, taken: list[str]) -> list[str]:
     """Label columns (``anomaly``, ``changepoint``, ...) of the training files."""
     from ..io import LABEL_COLUMN_CANDIDATES
-    from ..moments import table_columns
+    from ..io.batches import table_columns
 
     found: list[str] = []
     for path in args.train:
@@ -385,7 +385,7 @@ def _fit_out_of_core(
     args: argparse.Namespace, excluded: list[str], params: dict
 ) -> int:
     from ..io import save_model
-    from ..moments import fit_table_out_of_core, table_columns
+    from ..io.batches import fit_table_out_of_core, table_columns
     from ..monitor import PCAMonitor
 
     if len(args.train) != 1:

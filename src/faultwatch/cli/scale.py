@@ -67,7 +67,7 @@ def fit_with_dask(args: argparse.Namespace) -> int:
     from .. import dask as engine
     from .._base import detector_for_method
     from ..io import save_model
-    from ..moments import table_columns
+    from ..io.batches import table_columns
     from ._common import detector_params, split_names
 
     if split_names(args.commands):
