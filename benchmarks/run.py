@@ -328,7 +328,7 @@ _MEMORY_SNIPPET = textwrap.dedent(
     import json, resource, sys, time
     sys.path.insert(0, {src!r})
     from faultwatch import PCAMonitor
-    from faultwatch.moments import fit_table_out_of_core
+    from faultwatch.io.batches import fit_table_out_of_core
     start = time.perf_counter()
     model = fit_table_out_of_core({path!r}, monitor=PCAMonitor(n_components=9))
     hwm = None

@@ -250,7 +250,7 @@ def _timed_job(workers: int, job: Any) -> dict:
 def bench_scale(rows: list[int], work: Path) -> dict:
     from faultwatch import PCAMonitor
     from faultwatch.dask import find_partitions, fit_partitions, score_partitions
-    from faultwatch.moments import fit_table_out_of_core
+    from faultwatch.io.batches import fit_table_out_of_core
 
     out: dict[str, Any] = {"part_rows": PART_ROWS, "runs": []}
     for n in rows:

@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from faultwatch import PCAMonitor
     from faultwatch.dask import find_partitions, score_partitions
-    from faultwatch.moments import fit_table_out_of_core
+    from faultwatch.io.batches import fit_table_out_of_core
 
     cloudpickle.register_pickle_by_value(scale)
     parts = find_partitions(scale._write_partitions(Path(args.work), args.rows))

@@ -20,8 +20,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from faultwatch.alarms import hysteresis
 from faultwatch.cli import main as cli_main
-from faultwatch.drift import DriftAwareMonitor, DriftAwareState, hysteresis, moving_sums
+from faultwatch.drift import DriftAwareMonitor, DriftAwareState, moving_sums
 from faultwatch.exceptions import DataError
 from faultwatch.studies import skab
 from faultwatch.studies.skab import (
@@ -348,6 +349,20 @@ def test_to_dict_round_trip_gives_identical_results(fitted):
     assert list(loaded.feature_names_in_) == ["flow", "temperature", "vibration"]
 
 
+def test_a_model_saved_with_the_old_name_release_still_loads(fitted):
+    detector = fitted["default"]
+    data = json.loads(json.dumps(detector.to_dict(), allow_nan=False))
+    params = data["params"]
+    params["release"] = params.pop("release_quantile")  # as saved before the rename
+    loaded = DriftAwareMonitor.from_dict(data)
+    assert loaded.release_quantile == detector.release_quantile
+    assert "release" not in loaded.get_params()
+    assert loaded.fingerprint() == detector.fingerprint()
+    np.testing.assert_array_equal(
+        loaded.evaluate(_faulty()).alarm, detector.evaluate(_faulty()).alarm
+    )
+
+
 def test_a_step_is_held_and_a_wandering_variable_is_accepted(fitted):
     detector = fitted["default"]
     result = detector.evaluate(_faulty())
@@ -371,8 +386,8 @@ def test_evaluate_is_pure_and_warm_up_rows_never_alarm(fitted):
 def test_bad_parameters_and_data_are_refused():
     with pytest.raises(DataError, match="combine"):
         DriftAwareMonitor(combine="sum").fit(_plant(400, 1))
-    with pytest.raises(DataError, match="release"):
-        DriftAwareMonitor(release=1.5).fit(_plant(400, 1))
+    with pytest.raises(DataError, match="release_quantile"):
+        DriftAwareMonitor(release_quantile=1.5).fit(_plant(400, 1))
     with pytest.raises(DataError, match="at least"):
         DriftAwareMonitor().fit(_plant(40, 1))
     constant = _plant(400, 1).assign(flow=3.0)

@@ -17,12 +17,9 @@ from hypothesis import strategies as st
 from faultwatch import DataError, PCAMonitor
 from faultwatch._base import Detector, Result
 from faultwatch.alarms import alarm_events, apply_alarm_delays
-from faultwatch.moments import (
-    batch_moments,
-    fit_from_batches,
-    fit_table_out_of_core,
-    merge_moments,
-)
+from faultwatch.io.batches import fit_table_out_of_core
+from faultwatch.moments import batch_moments, merge_moments
+from faultwatch.monitor import fit_from_batches
 from faultwatch.streaming import OnlineMonitor
 from faultwatch.wavelets import CausalWaveletDenoiser, WaveletDenoiser
 

@@ -46,7 +46,7 @@ recent past** predicts:
    would otherwise accept.
 7. **Hysteresis**: the alarm is raised when the index exceeds 1 (for
    ``on_delay + 1`` samples) and cleared only when it falls back to a typical
-   normal value, the ``release`` quantile of the held-out index (for
+   normal value, the ``release_quantile`` of the held-out index (for
    ``off_delay + 1`` samples), so one event gives one alarm rather than a
    flicker of change points.
 8. **Optional protected re-learning** (``relearn_rate > 0``): once the alarm
@@ -116,7 +116,6 @@ __all__ = [
     "COMBINE_RULES",
     "DriftAwareMonitor",
     "DriftAwareState",
-    "hysteresis",
     "moving_sums",
 ]
 
@@ -535,6 +534,18 @@ def _array(data: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
         ) from None
 
 
+#: Parameters renamed since a model could be saved: old name -> today's.
+_RENAMED_PARAMS = {"release": "release_quantile"}
+
+
+def _renamed_params(params: Any) -> Any:
+    """A saved model's parameters under today's names (a model saved when
+    ``release_quantile`` was ``release`` still loads)."""
+    if not isinstance(params, dict):
+        return params  # refused by the constructor, as before
+    return {_RENAMED_PARAMS.get(name, name): value for name, value in params.items()}
+
+
 @dataclass
 class DriftAwareState:
     """What a :class:`DriftAwareMonitor` stream carries between chunks.
@@ -655,10 +666,11 @@ class DriftAwareMonitor(Detector):
     quantile : float, default 1.0
         Quantile of the held-out statistics used as each limit (1.0: the
         largest held-out value).
-    release : float, default 0.8
-        Hysteresis: the alarm clears when the index falls below its
-        ``release`` quantile on the held-out training data (a typical normal
-        value), ``release_level_``; it is raised when the index exceeds 1.
+    release_quantile : float, default 0.8
+        Hysteresis: the alarm clears when the index falls below this quantile
+        of the index on the held-out training data (a typical normal value),
+        ``release_level_``; it is raised when the index exceeds 1. (Named
+        ``release`` before; a model saved with that name still loads.)
     level_factor : float or None, default 8.0
         The level statistic alarms beyond this multiple of its limit; None
         switches the level backstop off.
@@ -723,7 +735,7 @@ class DriftAwareMonitor(Detector):
         combine: str = "mahalanobis",
         n_folds: int = 5,
         quantile: float = 1.0,
-        release: float = 0.8,
+        release_quantile: float = 0.8,
         level_factor: float | None = 8.0,
         on_delay: int = 0,
         off_delay: int = 0,
@@ -736,7 +748,7 @@ class DriftAwareMonitor(Detector):
         self.combine = combine
         self.n_folds = n_folds
         self.quantile = quantile
-        self.release = release
+        self.release_quantile = release_quantile
         self.level_factor = level_factor
         self.on_delay = on_delay
         self.off_delay = off_delay
@@ -761,7 +773,7 @@ class DriftAwareMonitor(Detector):
         out["combine"] = self.combine
         floats = {
             "quantile": self.quantile,
-            "release": self.release,
+            "release_quantile": self.release_quantile,
             "relearn_rate": self.relearn_rate,
             "ridge": self.ridge,
         }
@@ -774,8 +786,10 @@ class DriftAwareMonitor(Detector):
                 raise DataError(f"{name} must be finite; got {value!r}.")
         if not 0.0 < out["quantile"] <= 1.0:
             raise DataError(f"quantile must lie in (0, 1]; got {self.quantile}.")
-        if not 0.0 <= out["release"] <= 1.0:
-            raise DataError(f"release must lie in [0, 1]; got {self.release}.")
+        if not 0.0 <= out["release_quantile"] <= 1.0:
+            raise DataError(
+                f"release_quantile must lie in [0, 1]; got {self.release_quantile}."
+            )
         if not 0.0 <= out["relearn_rate"] < 1.0:
             raise DataError(
                 f"relearn_rate must lie in [0, 1); got {self.relearn_rate}."
@@ -988,7 +1002,7 @@ class DriftAwareMonitor(Detector):
             self.calibration_residual_, self.calibration_level_, params
         )
         self.release_level_ = float(
-            min(np.quantile(held_index, params["release"]), 1.0)
+            min(np.quantile(held_index, params["release_quantile"]), 1.0)
         )
         return self
 
@@ -1300,9 +1314,10 @@ class DriftAwareMonitor(Detector):
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DriftAwareMonitor:
-        """Rebuild a fitted detector from :meth:`to_dict` output."""
+        """Rebuild a fitted detector from :meth:`to_dict` output (also of a model
+        saved when ``release_quantile`` was named ``release``)."""
         try:
-            detector = cls(**data["params"])
+            detector = cls(**_renamed_params(data["params"]))
             params = detector._checked()
             names = [str(v) for v in data["variables"]]
             m, p = len(names), params["order"]

@@ -6,17 +6,19 @@ new samples with Hotelling's T² and Q, against fixed or time-varying thresholds
 It is fitted from data or from merged moments (:meth:`PCAMonitor.fit_moments`,
 the partitioned-fit hook of :class:`~faultwatch._base.Detector`); rows with
 missing values are scored by :mod:`faultwatch.pca_missing`.
+:func:`fit_from_batches` fits one from an iterable of row batches, in one pass.
 
 May import: NumPy, pandas, :mod:`faultwatch._kernels`, :mod:`faultwatch._base`,
 :mod:`faultwatch._validation`, :mod:`faultwatch.alarms`,
 :mod:`faultwatch.components`, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.moments` (the batch moments of :func:`fit_from_batches`),
 :mod:`faultwatch.pca_missing`, :mod:`faultwatch.stats`,
 :mod:`faultwatch.thresholds`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,6 +38,7 @@ from ._base import (
 from ._validation import as_named_array, check_array, check_is_fitted
 from .alarms import combine_alarms
 from .exceptions import DataError
+from .moments import Moments, batch_moments, merge_moments
 from .stats import adaptive_z, hotelling_t2, spe, spe_limit, t2_limit
 from .thresholds import (
     DEFAULT_MIN_PERIODS,
@@ -47,7 +50,7 @@ from .thresholds import (
     time_varying_threshold,
 )
 
-__all__ = ["MonitorState", "PCAMonitor", "PCARowScorer"]
+__all__ = ["MonitorState", "PCAMonitor", "PCARowScorer", "fit_from_batches"]
 
 #: Ways to combine the T² and Q alarms (see :func:`faultwatch.alarms.combine_alarms`).
 ALARM_RULES = ("t2", "q", "either", "both")
@@ -285,7 +288,7 @@ class PCAMonitor(Detector):
 
         For data larger than memory: accumulate ``mean`` and
         ``scatter = Σ (x - mean)(x - mean)ᵀ`` over batches (Chan et al. merging,
-        :func:`faultwatch.streaming.merge_moments` style) and fit here; the model
+        :func:`faultwatch.moments.merge_moments`) and fit here; the model
         equals the in-memory fit. The PRESS rule needs the data and is refused.
 
         Parameters
@@ -926,3 +929,60 @@ class PCARowScorer:
             rule=rule,
             threshold=self.kind,
         )
+
+
+def fit_from_batches(
+    batches: Iterable[object],
+    *,
+    feature_names: Sequence[str] | None = None,
+    monitor: PCAMonitor | None = None,
+) -> PCAMonitor:
+    """Fit a :class:`PCAMonitor` from an iterable of row batches, in one pass.
+
+    Parameters
+    ----------
+    batches : iterable of array-like or DataFrame, each of shape (n_i, m)
+        The training rows, in any number of batches. DataFrames give the
+        variable names (and must all have the same columns).
+    feature_names : sequence of str, optional
+        Variable names (default: the first DataFrame's columns, or ``x0..``).
+    monitor : PCAMonitor, optional
+        An unfitted monitor carrying the parameters (default ``PCAMonitor()``).
+
+    Returns
+    -------
+    PCAMonitor
+        Fitted with :meth:`PCAMonitor.fit_moments` (the moments merged by
+        :func:`faultwatch.moments.merge_moments`); equal to ``fit`` on the
+        concatenated rows to rounding.
+
+    Raises
+    ------
+    DataError
+        No rows, batches with different variables, NaN/inf.
+    """
+    total = Moments(0, np.zeros(0), np.zeros((0, 0)))
+    names = None if feature_names is None else [str(v) for v in feature_names]
+    for i, batch in enumerate(batches):
+        if isinstance(batch, pd.DataFrame):
+            columns = [str(c) for c in batch.columns]
+            if names is None:
+                names = columns
+            elif columns != names:
+                raise DataError(
+                    f"Batch {i} has variables {columns}; the first batch had {names}."
+                )
+            batch = batch.to_numpy(dtype=np.float64)
+        if np.shape(batch)[0] == 0:
+            continue
+        part = batch_moments(batch)
+        if total.n and part.mean.size != total.mean.size:
+            raise DataError(
+                f"Batch {i} has {part.mean.size} variables; the first had "
+                f"{total.mean.size}."
+            )
+        total = merge_moments(total, part)
+    if total.n == 0:
+        raise DataError("No training rows: every batch was empty.")
+    monitor = PCAMonitor() if monitor is None else monitor
+    return monitor.fit_moments(total.mean, total.scatter, total.n, feature_names=names)

@@ -1,8 +1,8 @@
 """Reading plant data (CSV, Parquet, Excel) and saving models (JSON, never pickle).
 
 Tables are validated here, once, for every reader of plant data: the in-memory
-:func:`read_table`, the out-of-core reader of :mod:`faultwatch.moments` and the
-live line parser of :mod:`faultwatch.watch` all resolve their columns with
+:func:`read_table`, the out-of-core reader of :mod:`faultwatch.io.batches` and
+the live line parser of :mod:`faultwatch.watch` all resolve their columns with
 :func:`resolve_columns` and check their cells with :func:`check_block` (non-numeric
 text such as "I/O Timeout", inf, missing values, a time that is not a time or goes
 backwards). :func:`check_block` only reports; each caller decides: ``read_table``
@@ -25,7 +25,9 @@ The modules, lowest first: :mod:`~faultwatch.io.times` (the time column),
 columns), :mod:`~faultwatch.io.tables` (reading and writing tables),
 :mod:`~faultwatch.io.silent` (dead and frozen tags),
 :mod:`~faultwatch.io.models` (model files) and :mod:`~faultwatch.io.outputs`
-(atomic files and directories). Import the names from here.
+(atomic files and directories). Import the names from here, except those of
+:mod:`~faultwatch.io.batches` (reading a table in batches, fitting PCA out of
+core), which needs the detectors and is imported from there.
 
 May import: the modules of :mod:`faultwatch.io`.
 """
