@@ -21,6 +21,7 @@ import pytest
 from faultwatch import DataError, PCAMonitor
 from faultwatch.cli import build_parser
 from faultwatch.cli import main as cli_main
+from faultwatch.cli.watch import watcher_keywords
 from faultwatch.io import (
     check_block,
     read_table,
@@ -71,7 +72,7 @@ def _watch_rows(model: Path, data: Path, tmp_path: Path, *extra: str):
             *extra,
         ]
     )
-    watcher = Watcher(args)
+    watcher = Watcher(**watcher_keywords(args))
     watcher.last_time, watcher.last_token = None, ""
     source = watcher._open_input(None)
     rows, times, first = [], [], 2

@@ -492,3 +492,59 @@ def test_a_checkpoint_is_written_whole_or_not_at_all(tmp_path):
         ("fault", '[["v1", 0.5]]')
     ]
     db.close()
+
+
+def test_the_scoring_state_survives_json(model_file):
+    """``ScoringState.to_dict``/``from_dict``: chunks scored with the state
+    carried through JSON give the rows of one call."""
+    from faultwatch.scoring import ScoringState, score_table
+
+    _, model = model_file
+    frame = _data(400, seed=4, faults=[(250, 330, 1)])
+    data, time_ = frame[NAMES], frame["time"]
+    whole = score_table(model, data, time=time_, max_gap=5.0).frame
+    first = score_table(model, data.iloc[:170], time=time_.iloc[:170], max_gap=5.0)
+    document = json.loads(json.dumps(first.state.to_dict()))
+    state = ScoringState.from_dict(document, model=model)
+    assert state.rows == 170 and state.last_time == float(time_.iloc[169])
+    second = score_table(
+        model, data.iloc[170:], time=time_.iloc[170:], max_gap=5.0, state=state
+    )
+    chunked = pd.concat([first.frame, second.frame], ignore_index=True)
+    pd.testing.assert_frame_equal(chunked, whole)
+    empty = ScoringState.from_dict(ScoringState().to_dict(), model=model)
+    assert empty == ScoringState()
+
+
+def test_a_tag_left_out_at_fit_that_comes_alive_is_said_once(tmp_path):
+    """A tag that fit left out as frozen is named in one log line when it moves."""
+    from faultwatch.watch import Watcher
+
+    train = _data(600, seed=1)
+    train["stuck"] = 5.0
+    train.to_csv(tmp_path / "train.csv", index=False)
+    model = tmp_path / "model.json"
+    assert cli_main(["fit", str(tmp_path / "train.csv"), "-o", str(model)]) == 0
+    data = _data(300, seed=2)
+    data["stuck"] = 5.0
+    data.loc[120:, "stuck"] = 7.5
+    data.to_csv(tmp_path / "data.csv", index=False)
+    logs: list[str] = []
+    watcher = Watcher(
+        model,
+        str(tmp_path / "data.csv"),
+        tmp_path / "a.sqlite",
+        batch_rows=50,
+        log=logs.append,
+    )
+    assert watcher.run() == 0
+    alive = [line for line in logs if "come alive" in line]
+    assert len(alive) == 1 and "'stuck'" in alive[0] and "frozen at 5" in alive[0]
+    # still frozen: nothing said
+    data["stuck"] = 5.0
+    data.to_csv(tmp_path / "quiet.csv", index=False)
+    logs.clear()
+    Watcher(
+        model, str(tmp_path / "quiet.csv"), tmp_path / "b.sqlite", log=logs.append
+    ).run()
+    assert not [line for line in logs if "come alive" in line]

@@ -28,15 +28,14 @@ only when complete (written under a temporary name, then renamed).
   restart. Unknown and silent assets are reported, not fatal.
 
 May import: NumPy, pandas and the faultwatch library below the CLI (``io``,
-``alarms``, ``_base``, ``scoring``, ``streaming``, ``watch``'s line input,
-``wavelets``);
+``alarms``, ``_base``, ``scoring``, ``streaming``, ``lines`` (the line input
+and the watchers' read loop), ``wavelets``);
 dask only inside the functions, for ``engine="dask"``.
 """
 
 from __future__ import annotations
 
 import csv
-import io
 import json
 import os
 import re
@@ -47,7 +46,6 @@ import time as _time
 import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +53,7 @@ import numpy as np
 import pandas as pd
 
 from .exceptions import DataError, FaultwatchError
+from .lines import LineWatcher, header_columns
 
 __all__ = [
     "FleetReport",
@@ -877,7 +876,7 @@ class _AssetStream:
         self.peak = row["peak"]
 
 
-class FleetWatcher:
+class FleetWatcher(LineWatcher):
     """Watch the rows of a fleet as they arrive; one online state per asset.
 
     The input is what ``faultwatch watch`` reads (a CSV file, growing with
@@ -1021,11 +1020,9 @@ class FleetWatcher:
         self.stream_start: float | None = None
         self.now: float | None = None
         self.pending_events: list[dict[str, Any]] = []
-        self.pending_bad: list[tuple[int, str, str]] = []
+        self._start_counters()
         self.dirty: set[str] = set()
         self.dirty_unknown: set[str] = set()
-        self.n_events = 0
-        self.n_bad = 0
         self.alarms = str(alarms)
 
     # -- checkpoint ------------------------------------------------------------------
@@ -1139,14 +1136,10 @@ class FleetWatcher:
             ),
         )
         self.card = None
-        self.n_events += len(self.pending_events)
-        self.n_bad += len(self.pending_bad)
+        self._committed(len(self.pending_events))
         self.pending_events = []
-        self.pending_bad = []
         self.dirty = set()
         self.dirty_unknown = set()
-        self.rows_since_commit = 0
-        self.last_commit = _time.monotonic()
         if self.checkpoint_path is not None:
             self._write_checkpoint(position)
 
@@ -1221,22 +1214,13 @@ class FleetWatcher:
             stopped=lambda: self.stop_requested,
             on_header=lambda line: self._set_columns(line, path),
         )
-        self.input_offset = len(header)
-        self.lines_consumed = 0
-        if resume is not None:
-            self.input_offset = resume["input_offset"]
-            self.lines_consumed = resume["lines_consumed"]
+        self._position(header, resume)
         return source
 
     def _set_columns(self, header_line: bytes, name: str) -> None:
-        from .io import resolve_columns, sniff_separator
+        from .io import resolve_columns
 
-        header = header_line.decode("utf-8", errors="replace")
-        header = header.strip("\r\n").lstrip("\ufeff")
-        self.sep = self.sep_option or sniff_separator([header])
-        self.columns = [
-            c.strip() for c in next(csv.reader([header], delimiter=self.sep))
-        ]
+        self.sep, self.columns, _ = header_columns(header_line, self.sep_option)
         if self.by not in self.columns:
             raise DataError(
                 f"{name}: no column {self.by!r} naming the asset of each row (its "
@@ -1344,10 +1328,6 @@ class FleetWatcher:
     def _count_unknown(self, asset: str) -> None:
         self.unknown[asset][0] += 1
         self.dirty_unknown.add(asset)
-
-    def _bad(self, line: int, reason: str, text: str) -> None:
-        self._log(f"{self.input_name}: line {line}: bad row ({reason}): {text[:200]}")
-        self.pending_bad.append((line, reason, text))
 
     def _score_lines(self, lines: list[bytes], first_line: int) -> None:
         """Parse a batch of lines, split it by asset, score each asset's rows."""
@@ -1522,6 +1502,33 @@ class FleetWatcher:
 
     # -- main loop --------------------------------------------------------------------
 
+    def _take(self, lines: list[bytes], first_line: int) -> None:
+        """Score a batch of lines; then the assets gone silent."""
+        self._score_lines(lines, first_line)
+        if self.time_name is None and self.stream_start is not None:
+            self.now = float(first_line + len(lines) - 1)
+        self._check_silence()
+
+    def _input_ended(self) -> bool:
+        """A directory goes on with its next file (a commit first)."""
+        if not self.directory:
+            return False
+        self._close_source()
+        self._commit()  # the file is done
+        try:
+            self.source = self._next_file()
+        except KeyboardInterrupt:
+            self.source = None
+        return True
+
+    def _drain(self) -> bool:
+        """A directory's file is read to its end when a later file is there (or
+        when not following), then the next one."""
+        if self.directory and (not self.follow or self._later_file() is not None):
+            self.source.follow = False  # drain it, then the next file
+            return True
+        return False
+
     def run(self) -> FleetWatchReport:
         """Read, score and commit until the input ends or a stop is asked.
 
@@ -1559,44 +1566,7 @@ class FleetWatcher:
                 self.source = None
             if resume is None:
                 self._commit()  # the starting point
-            while self.source is not None and not self.stop_requested:
-                lines = self.source.read(self.batch_rows)
-                if not lines:
-                    if self.source.closed:
-                        if not self.directory:
-                            break
-                        self._close_source()
-                        self._commit()  # the file is done
-                        try:
-                            self.source = self._next_file()
-                        except KeyboardInterrupt:
-                            self.source = None
-                        continue
-                    if self.directory and (
-                        not self.follow or self._later_file() is not None
-                    ):
-                        self.source.follow = False  # drain it, then the next file
-                        continue
-                    if self.rows_since_commit and (
-                        _time.monotonic() - self.last_commit >= self.checkpoint_seconds
-                    ):
-                        self._commit()
-                    if self.source.regular:
-                        _time.sleep(self.poll)
-                    continue
-                first_line = self.lines_consumed + 2  # 1-based, after the header
-                self._score_lines(lines, first_line)
-                self.lines_consumed += len(lines)
-                self.input_offset += sum(len(line) for line in lines)
-                if self.time_name is None and self.stream_start is not None:
-                    self.now = float(first_line + len(lines) - 1)
-                self._check_silence()
-                if (
-                    self.rows_since_commit >= self.checkpoint_every
-                    or len(self.pending_bad) >= self.checkpoint_every
-                    or _time.monotonic() - self.last_commit >= self.checkpoint_seconds
-                ):
-                    self._commit()
+            self._read_loop()
             self._commit()
         finally:
             self._close_source()

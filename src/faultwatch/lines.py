@@ -11,7 +11,12 @@ while the input is quiet:
   checkpoint stopped (a byte offset in a file, a count of lines on stdin);
 - :func:`read_lines_frame`: a batch of checked lines as a table, read as
   :func:`faultwatch.io.read_table` reads a file (then checked by
-  :func:`faultwatch.io.check_block`).
+  :func:`faultwatch.io.check_block`); :func:`header_columns`: the separator
+  and columns of a header line;
+- :class:`LineWatcher`: the machine both watchers (:class:`faultwatch.watch.
+  Watcher`, :class:`faultwatch.fleet.FleetWatcher`) are configurations of:
+  the read loop, when to commit, bad rows, and the read position taken back
+  from a checkpoint.
 
 OPC UA and MQTT sources (:mod:`faultwatch.live.sources`) give the same
 interface (``read(n)``, ``closed``, ``poll``, ``regular``; ``live = True``:
@@ -24,6 +29,7 @@ May import: the standard library, pandas, :mod:`faultwatch.exceptions` and
 
 from __future__ import annotations
 
+import csv
 import io
 import os
 import select
@@ -36,7 +42,15 @@ import pandas as pd
 
 from .exceptions import DataError
 
-__all__ = ["LineSource", "open_lines", "position", "read_header", "read_lines_frame"]
+__all__ = [
+    "LineSource",
+    "LineWatcher",
+    "header_columns",
+    "open_lines",
+    "position",
+    "read_header",
+    "read_lines_frame",
+]
 
 
 class LineSource:
@@ -288,3 +302,133 @@ def read_lines_frame(
     if decimal == ",":
         frame = comma_decimals(frame, skip=[time_name])
     return frame
+
+
+def header_columns(
+    header_line: bytes | str, sep: str | None
+) -> tuple[str, list[str], str]:
+    """The separator and column names of a header line.
+
+    Parameters
+    ----------
+    header_line : bytes or str
+        The header line (newline and byte-order mark are removed).
+    sep : str, optional
+        The separator; sniffed (``,``, ``;`` or tab) when None.
+
+    Returns
+    -------
+    sep : str
+    columns : list of str
+        Stripped of surrounding blanks.
+    header : str
+        The header line as text.
+    """
+    from .io import sniff_separator
+
+    if isinstance(header_line, bytes):
+        header_line = header_line.decode("utf-8", errors="replace")
+    header = header_line.strip("\r\n").lstrip("\ufeff")
+    sep = sep or sniff_separator([header])
+    columns = [c.strip() for c in next(csv.reader([header], delimiter=sep))]
+    return sep, columns, header
+
+
+class LineWatcher:
+    """The machine ``watch`` and ``fleet watch`` share: read lines in batches,
+    hand them over, commit on a cadence, record bad rows, and take the read
+    position back from a checkpoint.
+
+    A subclass sets ``batch_rows``, ``checkpoint_every``,
+    ``checkpoint_seconds``, ``poll``, ``input_name``, ``source`` and ``_log``
+    and gives :meth:`_take` (score a batch of lines), :meth:`_commit` (one
+    transaction, :func:`faultwatch.alarmfile.write_checkpoint`; it calls
+    :meth:`_committed`) and, for inputs of several files, :meth:`_input_ended`
+    and :meth:`_drain`.
+    """
+
+    #: Set by a signal handler: stop after the current batch.
+    stop_requested = False
+
+    def _start_counters(self) -> None:
+        """Nothing pending, nothing committed yet in this run."""
+        self.pending_bad: list[tuple[int, str, str]] = []
+        self.rows_since_commit = 0
+        self.last_commit = _time.monotonic()
+        self.n_events = 0
+        self.n_bad = 0
+
+    def _position(self, header: bytes, resume: dict[str, Any] | None) -> None:
+        """The read position: just after the header, or the checkpoint's."""
+        self.input_offset = len(header)
+        self.lines_consumed = 0
+        if resume is not None:
+            self.input_offset = resume["input_offset"]
+            self.lines_consumed = resume["lines_consumed"]
+
+    def _bad(self, line_no: int, reason: str, text: str) -> None:
+        """Log a bad row and keep it for the next commit."""
+        self._log(
+            f"{self.input_name}: line {line_no}: bad row ({reason}): {text[:200]}"
+        )
+        self.pending_bad.append((line_no, reason, text))
+
+    def _commit_due(self) -> bool:
+        """Enough rows, bad rows or seconds since the last commit."""
+        return bool(
+            self.rows_since_commit >= self.checkpoint_every
+            or (self.pending_bad and len(self.pending_bad) >= self.checkpoint_every)
+            or _time.monotonic() - self.last_commit >= self.checkpoint_seconds
+        )
+
+    def _committed(self, n_events: int) -> None:
+        """Bookkeeping after a commit of ``n_events`` events and the pending
+        bad rows."""
+        self.n_events += n_events
+        self.n_bad += len(self.pending_bad)
+        self.pending_bad = []
+        self.rows_since_commit = 0
+        self.last_commit = _time.monotonic()
+
+    def _take(self, lines: list[bytes], first_line: int) -> None:
+        """Parse and score a batch of lines (``first_line``: the 1-based line
+        number of the first)."""
+        raise NotImplementedError
+
+    def _commit(self) -> None:
+        raise NotImplementedError
+
+    def _input_ended(self) -> bool:
+        """The current input ended: True to go on (``source`` is the next one,
+        or None), False to stop reading."""
+        return False
+
+    def _drain(self) -> bool:
+        """At the end of what has arrived: True to read on at once instead of
+        waiting (a file to finish before the next one)."""
+        return False
+
+    def _read_loop(self) -> None:
+        """Read, hand over and commit until the input ends or a stop is asked."""
+        while self.source is not None and not self.stop_requested:
+            lines = self.source.read(self.batch_rows)
+            if not lines:
+                if self.source.closed:
+                    if self._input_ended():
+                        continue
+                    break
+                if self._drain():
+                    continue
+                if self.rows_since_commit and (
+                    _time.monotonic() - self.last_commit >= self.checkpoint_seconds
+                ):
+                    self._commit()
+                if self.source.regular:
+                    _time.sleep(self.poll)
+                continue
+            first_line = self.lines_consumed + 2  # 1-based, after the header
+            self._take(lines, first_line)
+            self.lines_consumed += len(lines)
+            self.input_offset += sum(len(line) for line in lines)
+            if self._commit_due():
+                self._commit()

@@ -47,6 +47,7 @@ __all__ = [
     "quality_events",
     "quality_summary",
     "score_rows",
+    "status_texts",
 ]
 
 #: The kinds of data-quality flags, in the order of the output columns.
@@ -58,10 +59,27 @@ QUALITY_KINDS = ("frozen", "range", "status", "gap")
 # ---------------------------------------------------------------------------
 
 
-def _status_texts(
+def status_texts(
     scored: np.ndarray, absent: np.ndarray, names: Sequence[str], reason: str
 ) -> np.ndarray:
-    """``ok``, ``missing: a, b`` or ``not scored: ...`` for each row."""
+    """The ``status`` column: ``ok``, ``missing: a, b`` or ``not scored: ...``
+    for each row.
+
+    Parameters
+    ----------
+    scored : ndarray of bool, shape (n,)
+        Rows the detector scored.
+    absent : ndarray of bool, shape (n, m)
+        Missing cells.
+    names : sequence of str
+        The m variable names.
+    reason : str
+        Why a row was not scored.
+
+    Returns
+    -------
+    ndarray of object, shape (n,)
+    """
     out = np.full(scored.size, "ok", dtype=object)
     rows = np.flatnonzero(absent.any(axis=1) | ~scored)
     for i in rows.tolist():
@@ -229,7 +247,7 @@ def score_rows(
     else:
         reason = f"{detector.kind} does not score rows with missing values"
     fields["columns"]["n_missing"] = absent.sum(axis=1).astype(np.int64)
-    fields["columns"]["status"] = _status_texts(fields["scored"], absent, names, reason)
+    fields["columns"]["status"] = status_texts(fields["scored"], absent, names, reason)
     index = X.index if isinstance(X, pd.DataFrame) else None
     return Result(state=current, index=index, **fields)
 

@@ -79,6 +79,51 @@ class ScoringState:
     last_time: float | None = None
     rows: int = 0
 
+    def to_dict(self) -> dict[str, Any]:
+        """The state as JSON-able data (for a checkpoint); :meth:`from_dict`
+        reads it back.
+
+        Returns
+        -------
+        dict
+            ``detector`` (the detector state's ``to_dict()``, or None),
+            ``quality`` (:meth:`QualityState.to_dict`, or None), ``last_time``
+            and ``rows``.
+        """
+        return {
+            "detector": None if self.detector is None else self.detector.to_dict(),
+            "quality": None if self.quality is None else self.quality.to_dict(),
+            "last_time": self.last_time,
+            "rows": int(self.rows),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, model: Detector) -> ScoringState:
+        """A state from :meth:`to_dict` output.
+
+        Parameters
+        ----------
+        data : dict
+        model : Detector
+            The fitted detector the state was carried for (its ``state_type``
+            reads the detector state).
+
+        Returns
+        -------
+        ScoringState
+        """
+        detector = data.get("detector")
+        quality = data.get("quality")
+        last_time = data.get("last_time")
+        return cls(
+            detector=None
+            if detector is None
+            else type(model).state_type.from_dict(detector),
+            quality=None if quality is None else QualityState.from_dict(quality),
+            last_time=None if last_time is None else float(last_time),
+            rows=int(data.get("rows", 0)),
+        )
+
 
 @dataclass(frozen=True, eq=False)
 class ScoredTable:

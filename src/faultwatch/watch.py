@@ -41,8 +41,13 @@ the ``samples`` table (one row per ``sample_rows`` rows: statistics, limits,
 alarm, variable means; the newest ``keep_samples`` kept) that ``faultwatch
 serve`` draws (``docs/live.md``).
 
-May import: the standard library, NumPy, :mod:`faultwatch.exceptions`,
-:mod:`faultwatch.alarmfile`, :mod:`faultwatch.lines`, :mod:`faultwatch.io`,
+A tag that ``fit`` left out as dead (all empty) or frozen is named in one log
+line when it comes alive (:meth:`faultwatch.io.SilentTags.revived`); it is
+still not scored.
+
+May import: the standard library, NumPy, pandas (inside a method),
+:mod:`faultwatch.exceptions`, :mod:`faultwatch.alarmfile`,
+:mod:`faultwatch.lines`, :mod:`faultwatch.io` (and :mod:`faultwatch.io.checks`),
 :mod:`faultwatch.streaming`, :mod:`faultwatch.wavelets` and
 :mod:`faultwatch.quality` (inside the methods for rows with missing values).
 """
@@ -53,7 +58,6 @@ import csv
 import json
 import os
 import sys
-import time as _time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -72,12 +76,20 @@ from .alarmfile import (
 )
 from .exceptions import DataError
 from .io import (
+    SilentTags,
     TimeMark,
     check_block,
     resolve_columns,
-    sniff_separator,
 )
-from .lines import LineSource, open_lines, read_header, read_lines_frame
+from .io.checks import cell_numbers
+from .lines import (
+    LineSource,
+    LineWatcher,
+    header_columns,
+    open_lines,
+    read_header,
+    read_lines_frame,
+)
 
 __all__ = ["Watcher"]
 
@@ -233,7 +245,7 @@ class _ChunkScoring:
         is static); other detectors' scores depend on the stream's state, so
         these rows get an empty alarm and do not enter the online monitor's
         state or its fault events."""
-        from .quality import _status_texts, score_rows
+        from .quality import score_rows, status_texts
 
         if self.monitor.scores_missing and not self.model.rows_independent:
             # a stateful detector that scores missing values (Kalman: predict
@@ -246,7 +258,7 @@ class _ChunkScoring:
                 absent = np.isnan(X)
                 scored = online.result.scored
                 scored = np.ones(X.shape[0], bool) if scored is None else scored
-                status = _status_texts(
+                status = status_texts(
                     scored, absent, self.model.variables_, "too few variables present"
                 )
                 extra = {
@@ -274,7 +286,7 @@ class _ChunkScoring:
         self.rows_apart += X.shape[0]
 
 
-class Watcher(_ChunkScoring):
+class Watcher(_ChunkScoring, LineWatcher):
     """The state machine behind ``faultwatch watch`` (see the module docstring).
 
     Parameters
@@ -405,6 +417,10 @@ class Watcher(_ChunkScoring):
         self.excluded |= set(self.reading.get("excluded_columns", []))
         self.excluded |= set(self.reading.get("dropped_constant", []))
         self.excluded |= set((saved.metadata or {}).get("dropped_constant", []))
+        # the dead and frozen tags fit left out: said once when one comes alive
+        self.silent_tags = SilentTags.from_reading(self.reading)
+        self.revived: set[str] = set()
+        self.silent_positions: dict[str, int] = {}
         denoiser = None
         if isinstance(saved.denoiser, CausalWaveletDenoiser) and not ignore_denoiser:
             denoiser = saved.denoiser  # the model's own causal de-noiser
@@ -445,18 +461,14 @@ class Watcher(_ChunkScoring):
         )
         self.stop_requested = False
         self.db = connect(alarms)
+        self._start_counters()
         self.pending_events: list[dict[str, Any]] = []
-        self.pending_bad: list[tuple[int, str, str]] = []
         self.pending_samples: list[tuple] = []
         self.sample_rows = max(1, int(sample_rows))
         self.keep_samples = max(1, int(keep_samples))
         self.source: Any = None
         self.out: Any = None
-        self.rows_since_commit = 0
         self.rows_apart = 0  # rows with missing values scored outside the monitor
-        self.last_commit = _time.monotonic()
-        self.n_events = 0
-        self.n_bad = 0
         self._init_quality(nan_policy, decimal, max_gap)
 
     # -- checkpoint ----------------------------------------------------------------
@@ -496,12 +508,8 @@ class Watcher(_ChunkScoring):
         self.model_card = None
         self.pending_samples = []
         self.pending_quality = []
-        self.n_events += len(events)
-        self.n_bad += len(self.pending_bad)
         self.pending_events = []
-        self.pending_bad = []
-        self.rows_since_commit = 0
-        self.last_commit = _time.monotonic()
+        self._committed(len(events))
         if self.checkpoint_path is not None:
             write_checkpoint_json(
                 self.checkpoint_path,
@@ -578,12 +586,7 @@ class Watcher(_ChunkScoring):
                 line.decode("utf-8", errors="replace")
             ),
         )
-        self.header_bytes = len(header_line)
-        self.input_offset = self.header_bytes
-        self.lines_consumed = 0
-        if resume is not None:
-            self.input_offset = resume["input_offset"]
-            self.lines_consumed = resume["lines_consumed"]
+        self._position(header_line, resume)
         return source
 
     def _read_header(self, source: Any) -> bytes:
@@ -595,10 +598,9 @@ class Watcher(_ChunkScoring):
         remembered = self.reading.get("sep")
         if remembered and len(next(csv.reader([header], delimiter=remembered))) < 2:
             remembered = None  # the model's separator does not split this header
-        self.sep = self.sep_option or remembered or sniff_separator([header])
-        self.columns = [
-            c.strip() for c in next(csv.reader([header], delimiter=self.sep))
-        ]
+        self.sep, self.columns, _ = header_columns(
+            header, self.sep_option or remembered
+        )
         time_column = self.time_column
         fitted_time = self.reading.get("time_column")
         if time_column == "auto" and fitted_time in self.columns:
@@ -620,6 +622,11 @@ class Watcher(_ChunkScoring):
         self.time_index = (
             None if self.time_name is None else self.columns.index(self.time_name)
         )
+        self.silent_positions = {
+            name: self.columns.index(name)
+            for name in self.silent_tags.names
+            if name in self.columns
+        }
 
     def _parse(
         self, lines: list[bytes], first_line: int
@@ -632,16 +639,23 @@ class Watcher(_ChunkScoring):
         """
         numbers: list[int] = []
         texts: list[str] = []
+        silent: list[list[str]] = []
+        watching = bool(set(self.silent_positions) - self.revived)
         for k, raw in enumerate(lines):
             text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
             if not text.strip():
                 continue
-            n = len(next(csv.reader([text], delimiter=self.sep)))
+            fields = next(csv.reader([text], delimiter=self.sep))
+            n = len(fields)
             if n != self.n_fields:
                 self._bad(first_line + k, f"{n} fields, expected {self.n_fields}", text)
                 continue
             numbers.append(first_line + k)
             texts.append(text)
+            if watching:
+                silent.append(fields)
+        if silent:
+            self._check_revived(silent, numbers)
         if not texts:
             return np.empty((0, len(self.names))), []
         frame = read_lines_frame(
@@ -682,12 +696,32 @@ class Watcher(_ChunkScoring):
         self._parsed_stamps = None if check.stamps is None else check.stamps[good]
         return check.values[good], times
 
-    def _bad(self, line_no: int, reason: str, text: str) -> None:
-        """Log a bad row and keep it for the next commit."""
-        self._log(
-            f"{self.input_name}: line {line_no}: bad row ({reason}): {text[:200]}"
-        )
-        self.pending_bad.append((line_no, reason, text))
+    def _check_revived(self, rows: list[list[str]], numbers: list[int]) -> None:
+        """One log line for each tag that fit left out as dead or frozen and
+        that holds other values in these rows (fields of lines ``numbers``)."""
+        import pandas as pd
+
+        for name, k in self.silent_positions.items():
+            if name in self.revived:
+                continue
+            cells = [row[k].strip() for row in rows]
+            if self.decimal != ".":
+                cells = [cell.replace(self.decimal, ".") for cell in cells]
+            values, _ = cell_numbers(pd.Series(cells, dtype=object))
+            finite = values[np.isfinite(values)]
+            if not finite.size:
+                continue
+            observed = {
+                name: (int(finite.size), float(finite.min()), float(finite.max()))
+            }
+            found = self.silent_tags.revived(observed)
+            if found:
+                self.revived.add(name)
+                self._log(
+                    f"{self.input_name}: lines {numbers[0]}-{numbers[-1]}: tag "
+                    f"{found[0]}, left out at fit, has come alive (not scored; fit "
+                    "again to use it)"
+                )
 
     # -- live sources and the dashboard's samples (docs/live.md) ----------------------
 
@@ -707,13 +741,8 @@ class Watcher(_ChunkScoring):
             self.input, self.names, map_path=self.map_path, poll=self.poll
         )
         header_line = self._read_header(source)
-        self.header_bytes = len(header_line)
         self._set_columns(header_line.decode("utf-8"))
-        self.input_offset = self.header_bytes
-        self.lines_consumed = 0
-        if resume is not None:
-            self.input_offset = resume["input_offset"]
-            self.lines_consumed = resume["lines_consumed"]
+        self._position(header_line, resume)
         return source
 
     def _keep_samples(self, result: Any, X: np.ndarray, times: list[str]) -> None:
@@ -795,33 +824,7 @@ class Watcher(_ChunkScoring):
             self._open_out(resume)
         if resume is None:
             self._commit()  # the starting point
-        batch = self.batch_rows
-        while not self.stop_requested:
-            lines = source.read(batch)
-            if not lines:
-                if source.closed:
-                    break
-                if self.rows_since_commit and (
-                    _time.monotonic() - self.last_commit >= self.checkpoint_seconds
-                ):
-                    self._commit()
-                if source.regular:
-                    _time.sleep(self.poll)
-                continue
-            first_line = self.lines_consumed + 2  # 1-based, after the header
-            X, times = self._parse(lines, first_line)
-            self.lines_consumed += len(lines)
-            self.input_offset += sum(len(line) for line in lines)
-            if X.shape[0]:
-                self._score_batch(X, times)
-            if self.out is not None:
-                self.out.flush()
-            if (
-                self.rows_since_commit >= self.checkpoint_every
-                or (self.pending_bad and len(self.pending_bad) >= self.checkpoint_every)
-                or _time.monotonic() - self.last_commit >= self.checkpoint_seconds
-            ):
-                self._commit()
+        self._read_loop()
         if getattr(source, "live", False):
             source.close()  # an outage still going on goes into the last commit
         self._commit()
@@ -848,6 +851,14 @@ class Watcher(_ChunkScoring):
         if source.regular:
             os.close(source.fd)
         return 0
+
+    def _take(self, lines: list[bytes], first_line: int) -> None:
+        """Parse a batch of lines and score its good rows."""
+        X, times = self._parse(lines, first_line)
+        if X.shape[0]:
+            self._score_batch(X, times)
+        if self.out is not None:
+            self.out.flush()
 
     def _open_out(self, resume: dict[str, Any] | None) -> None:
         path = self.out_path

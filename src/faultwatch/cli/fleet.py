@@ -140,6 +140,7 @@ def _cmd_fleet_watch(args: argparse.Namespace) -> int:
         checkpoint=args.checkpoint,
         threshold=args.threshold,
         window=args.window,
+        adaptive_confidence=args.adaptive_confidence,
         alarm_rule=args.statistic,
         on_delay=args.on_delay,
         off_delay=args.off_delay,
@@ -316,14 +317,7 @@ def _add_watch(sub: Any) -> None:
     watch.add_argument(
         "--summary", help="write the ranked asset summary here at the end (.csv)"
     )
-    watch.add_argument(
-        "--threshold",
-        choices=("fixed", "adaptive", "combined", "vsa"),
-        default=None,
-        help="PCA: threshold (default: each model's)",
-    )
-    watch.add_argument("--window", type=int, default=None, help="PCA: window")
-    watch.add_argument("--statistic", default=None, help="alarm rule")
+    add_scoring_options(watch, whose="each model's")
     watch.add_argument("--on-delay", type=int, default=0, help="alarm on-delay")
     watch.add_argument("--off-delay", type=int, default=0, help="alarm off-delay")
     watch.add_argument(

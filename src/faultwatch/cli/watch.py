@@ -21,7 +21,7 @@ import argparse
 import signal
 from typing import Any
 
-from ._common import add_sep_option, parse_gap
+from ._common import add_scoring_options, add_sep_option, parse_gap
 
 __all__ = ["add_parser", "run_stoppable", "run_watch", "watcher_keywords"]
 
@@ -76,30 +76,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", help="per-row results (.csv), the columns of 'monitor'"
     )
-    parser.add_argument(
-        "--threshold",
-        choices=("fixed", "adaptive", "combined", "vsa"),
-        default=None,
-        help="threshold (default: the model's)",
-    )
-    parser.add_argument(
-        "--window",
-        type=int,
-        default=None,
-        help="moving-window length in samples (default: the model's)",
-    )
-    parser.add_argument(
-        "--adaptive-confidence",
-        type=float,
-        default=None,
-        help="confidence of the adaptive part (default: the model's)",
-    )
-    parser.add_argument(
-        "--statistic",
-        choices=("t2", "q", "either", "both"),
-        default=None,
-        help="which statistic raises 'alarm'",
-    )
+    add_scoring_options(parser)
     parser.add_argument(
         "--on-delay",
         type=int,
@@ -145,11 +122,6 @@ def _configure(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="a step in time longer than this (15min, 2h, or a number) is a "
         "data-quality gap event (default 5 x the training's sampling step)",
-    )
-    parser.add_argument(
-        "--ignore-extra",
-        action="store_true",
-        help="ignore columns that are not in the model",
     )
     parser.add_argument(
         "--ignore-denoiser",
