@@ -87,6 +87,7 @@ MODULES: dict[str, str] = {
     "io.dialect": "data in/out",
     "io.layout": "data in/out",
     "io.models": "data in/out",
+    "io.outages": "data in/out",
     "io.outputs": "data in/out",
     "io.silent": "data in/out",
     "io.tables": "data in/out",

@@ -467,7 +467,10 @@ def test_historian_export_every_row_out_and_the_fit_remembered(tmp_path, capsys)
     assert main(fit) == 1
     err = capsys.readouterr().err
     assert "status word" in err and "--non-numeric status" in err
-    assert main([*fit, "--non-numeric", "status"]) == 1
+    # the empty cells: fit leaves their rows out by default (--nan-policy auto)
+    assert main([*fit, "--non-numeric", "status"]) == 0
+    assert "row(s) with an empty cell" in capsys.readouterr().err
+    assert main([*fit, "--non-numeric", "status", "--nan-policy", "error"]) == 1
     assert "--nan-policy" in capsys.readouterr().err
     assert (
         main(

@@ -194,8 +194,8 @@ def test_the_missing_value_message_names_every_column(tmp_path):
         f"{path}: 35 missing value(s) in rows 0-9, in 5 columns: 'Q_gas' (3 cells, "
         "first at row 0), 'DEAD_1' (empty in every row), 'DEAD_2' (empty in every "
         "row), 'DEAD_3' (empty in every row), 'P_out' (2 cells, first at row 2). "
-        "Choose --nan-policy drop or ffill to proceed (monitor scores such rows by "
-        "default: --nan-policy score)."
+        "Choose --nan-policy auto (fit's default), drop or ffill to proceed "
+        "(monitor scores such rows by default: --nan-policy score)."
     )
 
 
@@ -294,3 +294,239 @@ def test_the_commands_hint_names_only_commanded_looking_columns(
         assert "--commands" not in out
     else:
         assert hint in out and "to get the kalman detector" in out
+
+
+# -- sporadic empty cells and outages: fit's default --nan-policy auto --------------
+
+LIVE = ["P-TPT", "T-TPT", "P-MON-CKP", "T-JUS-CKP"]
+SILENT = ["P-PDG", "P-JUS-CKGL", "T-JUS-CKGL", "QGL"]
+
+
+def _well_export(
+    n: int, seed: int, outage: tuple[int, int], fault_at: int | None = None
+) -> pd.DataFrame:
+    """A 1 Hz oil-well historian export, 8 tags as they come: 4 live ones driven
+    by two slow processes, each with sporadic empty cells (every 211th row from
+    its own offset) and a 30-row outage together; 'P-PDG' fails after 30 % of the
+    rows (mostly empty), 'P-JUS-CKGL' is frozen at 0, 'T-JUS-CKGL' and 'QGL' are
+    empty in every row. With ``fault_at``, 'T-TPT' ramps up by 2 degrees over a
+    minute from that row."""
+    rng = np.random.default_rng(seed)
+    latent = np.zeros((n, 2))
+    shocks = rng.normal(scale=0.2, size=(n, 2))
+    for t in range(1, n):
+        latent[t] = 0.98 * latent[t - 1] + shocks[t]
+    mixing = np.array([[1.0, 0.5], [0.6, -0.8], [0.9, 0.2], [-0.3, 1.0]])
+    live = latent @ mixing.T + 0.1 * rng.normal(size=(n, 4))
+    values = np.array([150.0, 80.0, 40.0, 60.0]) + np.array([2.0, 0.5, 1.0, 0.4]) * live
+    if fault_at is not None:
+        values[fault_at:, 1] += 2.0 * np.minimum(np.arange(n - fault_at) / 60, 1.0)
+    times = pd.date_range("2026-03-01", periods=n, freq="1s")
+    frame = pd.DataFrame({"timestamp": times.strftime("%Y-%m-%d %H:%M:%S")})
+    frame["P-PDG"] = 1.5 * values[:, 0]
+    frame.loc[int(0.3 * n) :, "P-PDG"] = np.nan
+    for j, name in enumerate(LIVE):
+        frame[name] = values[:, j]
+    frame["P-JUS-CKGL"] = 0.0
+    frame["T-JUS-CKGL"] = np.nan
+    frame["QGL"] = np.nan
+    for j, name in enumerate(LIVE):
+        frame.loc[np.arange(50 + 37 * j, n, 211), name] = np.nan
+    frame.loc[outage[0] : outage[1] - 1, LIVE] = np.nan
+    return frame
+
+
+@pytest.fixture
+def well(tmp_path):
+    """The training export (30 min, outage at rows 900-929) and a model path."""
+    train = tmp_path / "well.csv"
+    _well_export(1800, 0, (900, 930)).to_csv(train, index=False)
+    return train, tmp_path / "well.json"
+
+
+def _fit_notes(train: Path) -> list[str]:
+    return [
+        "faultwatch fit: left out 4 tag(s) that carry little or no information (2 "
+        "empty in every row: 'T-JUS-CKGL', 'QGL'; 1 frozen at one value: "
+        "'P-JUS-CKGL' (at 0); 1 mostly empty: 'P-PDG' (empty in 70 % of the "
+        "rows)); the model remembers them and monitor says if one comes alive",
+        "faultwatch fit: left out 64 of 1800 row(s) with an empty cell (empty "
+        "cells: 'P-TPT' 39, 'T-TPT' 39, 'P-MON-CKP' 38, 'T-JUS-CKP' 38); the "
+        f"longest outage: 30 row(s) ({train} rows 900-929); the rest split there "
+        "into 34 run(s), 2 run(s) shorter than 20 rows dropped (6 rows) "
+        "(--nan-policy auto)",
+    ]
+
+
+def test_fit_with_no_options_fits_a_raw_well_export_with_two_notes(well, capsys):
+    train, model = well
+    assert main(["fit", str(train), "-o", str(model)]) == 0
+    captured = capsys.readouterr()
+    err = captured.err.splitlines()
+    assert err[:2] == _fit_notes(train)
+    assert all(line.startswith("data quality:") for line in err[2:])
+    assert "fitted drift on 34 run(s), 1730 samples" in captured.out
+    saved = load_model(model)
+    assert list(saved.monitor.feature_names_in_) == LIVE
+    silent = SilentTags.from_reading(saved.reading)
+    assert silent.dead == ["T-JUS-CKGL", "QGL"]
+    assert silent.frozen == {"P-JUS-CKGL": 0.0}
+    assert silent.sparse == {"P-PDG": 0.7}
+    reading = saved.reading
+    assert reading["dropped_constant"] == ["T-JUS-CKGL", "QGL", "P-JUS-CKGL"]
+    assert reading["excluded_columns"] == ["P-PDG"]  # left out, not constant
+    assert reading["incomplete_rows"] == {
+        "rows": 1800,
+        "left_out": 64,
+        "empty_cells": {"P-TPT": 39, "T-TPT": 39, "P-MON-CKP": 38, "T-JUS-CKP": 38},
+        "longest_outage": {"rows": 30, "source": str(train), "first_row": 900},
+        "runs": 34,
+        "split": True,
+        "min_run_rows": 20,
+        "short_runs_dropped": 2,
+        "short_rows_dropped": 6,
+    }
+    assert saved.metadata["dropped_nan_rows"] == 64
+
+
+def test_the_drift_detector_is_fitted_on_runs_split_at_the_outage(well):
+    from faultwatch.drift import DriftAwareMonitor
+    from faultwatch.io import complete_runs
+
+    train, model = well
+    assert main(["fit", str(train), "-o", str(model)]) == 0
+    data = read_table(train, nan_policy="score", exclude=SILENT).data
+    incomplete = data.isna().any(axis=1).to_numpy()
+    complete = complete_runs([data], min_rows=20)
+    assert len(complete.runs) == 34
+    # no run, so no lag or moving window, holds a left-out row or spans the outage
+    for _, start, stop in complete.bounds:
+        assert not incomplete[start:stop].any()
+        assert stop <= 900 or start >= 930
+    # a run ends at the empty cell of row 894 (rows 895-899 are too short to be
+    # one); after the outage, row 930 is alone (931 has an empty cell): the next
+    # run starts at row 932
+    assert 894 in [stop for _, _, stop in complete.bounds]
+    assert 932 in [start for _, start, _ in complete.bounds]
+    fitted = load_model(model).monitor
+    assert fitted.to_dict() == DriftAwareMonitor().fit(complete.runs).to_dict()
+    joined = DriftAwareMonitor().fit(data[~incomplete].reset_index(drop=True))
+    assert fitted.to_dict() != joined.to_dict()  # as --nan-policy drop would
+
+
+def test_monitor_with_no_options_detects_the_fault_and_says_what_is_missing(
+    well, tmp_path, capsys
+):
+    train, model = well
+    assert main(["fit", str(train), "-o", str(model)]) == 0
+    data = tmp_path / "later.csv"
+    _well_export(1500, 1, (300, 330), fault_at=900).to_csv(data, index=False)
+    out = tmp_path / "out.csv"
+    capsys.readouterr()
+    assert main(["monitor", str(model), str(data), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert (
+        "ignored: excluded at fit: P-PDG; constant at fit: P-JUS-CKGL; empty at "
+        "fit: T-JUS-CKGL, QGL" in err
+    )
+    assert "come alive" not in err
+    assert "data quality:   P-TPT: 37 missing" in err.splitlines()
+    results = pd.read_csv(out)
+    assert len(results) == 1500
+    scored = results["alarm"].notna()
+    assert results.loc[:899, "alarm"][scored].mean() <= 0.02  # few false alarms
+    assert results.loc[960:, "alarm"][scored].mean() >= 0.9  # the ramp is caught
+    assert results.loc[900:960, "alarm"].max() == 1
+    outage = results.loc[300:329]
+    assert (outage["n_missing"] == 4).all() and outage["alarm"].isna().all()
+    assert (
+        outage["status"]
+        .str.endswith("(missing: P-TPT, T-TPT, P-MON-CKP, T-JUS-CKP)")
+        .all()
+    )
+    assert results.loc[50, "n_missing"] == 1
+    assert results.loc[50, "status"].endswith("(missing: P-TPT)")
+
+
+def test_explicit_nan_policy_error_still_refuses_naming_every_column(well, capsys):
+    train, model = well
+    fit = ["fit", str(train), "--nan-policy", "error", "-o", str(model)]
+    assert main(fit) == 1
+    assert capsys.readouterr().err.strip() == (
+        f"faultwatch: error: {train}: 1414 missing value(s) in rows 0-1799, in 5 "
+        "columns: 'P-TPT' (39 cells, first at row 50), 'T-TPT' (39 cells, first at "
+        "row 87), 'P-MON-CKP' (38 cells, first at row 124), 'T-JUS-CKP' (38 cells, "
+        "first at row 161), 'P-PDG' (1260 cells, first at row 540). Choose "
+        "--nan-policy auto (fit's default), drop or ffill to proceed (monitor "
+        "scores such rows by default: --nan-policy score)."
+    )
+
+
+def test_pca_leaves_the_incomplete_rows_out_without_splitting(well, capsys):
+    from faultwatch.monitor import PCAMonitor
+
+    train, model = well
+    assert main(["fit", str(train), "--method", "pca", "-o", str(model)]) == 0
+    assert capsys.readouterr().err.splitlines()[1] == (
+        "faultwatch fit: left out 64 of 1800 row(s) with an empty cell (empty "
+        "cells: 'P-TPT' 39, 'T-TPT' 39, 'P-MON-CKP' 38, 'T-JUS-CKP' 38); the "
+        f"longest outage: 30 row(s) ({train} rows 900-929); 1736 complete row(s) "
+        "fitted, each row on its own (--nan-policy auto)"
+    )
+    data = read_table(train, nan_policy="drop", exclude=SILENT).data
+    assert load_model(model).monitor.to_dict() == PCAMonitor().fit(data).to_dict()
+
+
+def test_too_little_complete_data_is_one_clear_error(tmp_path, capsys):
+    frame = _well_export(600, 3, (0, 0))
+    frame.loc[np.arange(0, 600, 9), "P-TPT"] = np.nan
+    frame.loc[np.arange(4, 600, 9), "T-TPT"] = np.nan
+    path = tmp_path / "holey.csv"
+    frame.to_csv(path, index=False)
+    assert main(["fit", str(path), "-o", str(tmp_path / "m.json")]) == 1
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        f"faultwatch: error: {path}: too little complete data to fit: 144 of 600 "
+        "row(s) have an empty cell (the most in 'T-TPT' 70, 'P-TPT' 69, "
+        "'P-MON-CKP' 3, 'T-JUS-CKP' 3), and 139 stretch(es) of complete rows "
+        "between them are shorter than 20 rows; 0 row(s) remain. Leave the tags "
+        "with the most empty cells out with --exclude, or choose --nan-policy "
+        "ffill."
+    )
+
+
+def test_a_complete_export_fits_as_before(messy, tmp_path):
+    train, model = messy
+    assert main(["fit", str(train), "-o", str(model)]) == 0
+    before = tmp_path / "error.json"
+    assert main(["fit", str(train), "--nan-policy", "error", "-o", str(before)]) == 0
+    assert load_model(model).monitor.to_dict() == load_model(before).monitor.to_dict()
+    assert "incomplete_rows" not in load_model(model).reading
+
+
+def test_mostly_empty_is_more_than_half_the_rows():
+    from faultwatch.io import find_silent_tags
+
+    frame = pd.DataFrame({"a": np.arange(10.0), "b": np.arange(10.0)})
+    frame.loc[:4, "a"] = np.nan  # half empty: kept
+    frame.loc[:5, "b"] = np.nan  # 60 % empty: left out
+    assert find_silent_tags([frame]).sparse == {}  # only with mostly_empty
+    silent = find_silent_tags([frame], mostly_empty=0.5)
+    assert silent.sparse == {"b": 0.6} and silent.names == ["b"]
+    assert silent.revived({"b": (4, 6.0, 9.0)}, rows=10) == []
+    assert silent.revived({"b": (9, 1.0, 9.0)}) == []  # rows unknown: not judged
+    assert silent.revived({"b": (9, 1.0, 9.0)}, rows=10) == [
+        "'b' (empty in 60 % of the rows at fit, in 10 % now)"
+    ]
+
+
+def test_out_of_core_drops_the_incomplete_rows_by_default(tmp_path):
+    frame = _export(300, 9)[["time", *GOOD]]
+    frame.loc[[10, 200], "P_out"] = np.nan
+    path = tmp_path / "plain.csv"
+    frame.to_csv(path, index=False)
+    model = tmp_path / "m.json"
+    assert (
+        main(["fit", str(path), "--method", "pca", "--out-of-core", "-o", str(model)])
+        == 0
+    )
+    assert load_model(model).monitor.n_samples_ == 298

@@ -145,11 +145,13 @@ def _parse_decimal(text: str) -> str | None:
 
 
 def add_table_options(
-    parser: argparse.ArgumentParser, *, scoring: bool = False
+    parser: argparse.ArgumentParser, *, scoring: bool = False, fitting: bool = False
 ) -> None:
     """The reading options; with ``scoring`` (monitor, contributions) their
     defaults come from the model file (what ``fit`` read), then from
-    :data:`SCORING_DEFAULTS`."""
+    :data:`SCORING_DEFAULTS`; with ``fitting`` (``fit``) ``--nan-policy`` also
+    takes ``auto``, its default (rows with an empty cell left out, the rest split
+    into runs there: :func:`faultwatch.io.complete_runs`)."""
     remembered = " (default: as the model was fitted)" if scoring else ""
     parser.add_argument(
         "--time-column",
@@ -195,14 +197,20 @@ def add_table_options(
         "--nan-policy",
         choices=("error", "drop", "ffill", "score")
         if scoring
+        else ("auto", "error", "drop", "ffill")
+        if fitting
         else ("error", "drop", "ffill"),
-        default=None if scoring else "error",
+        default=None if scoring else "auto" if fitting else "error",
         help="missing values: stop, drop the rows, carry forward"
         + (
             ", or 'score' (default): score each row with the variables present "
             "(columns n_missing, status; a row that cannot be scored gets an "
             "empty alarm)"
             if scoring
+            else ", or 'auto' (default): leave out tags empty in most rows and the "
+            "rows with an empty cell, and split the rest into runs there for "
+            "detectors with memory (one note says what was left out)"
+            if fitting
             else " (default: stop)"
         ),
     )
@@ -300,7 +308,8 @@ def read_with_options(
 ) -> Table:
     """:func:`faultwatch.io.read_table` of ``path`` with the table options of
     ``args`` (:func:`add_table_options`); ``exclude``, ``ignore`` and ``keep``
-    are passed through."""
+    are passed through. ``--nan-policy auto`` (``fit``) reads empty cells as NaN,
+    as ``score`` does: ``fit`` leaves their rows out itself."""
     from ..io import read_table
 
     sheet = getattr(args, "sheet", None)
@@ -311,7 +320,7 @@ def read_with_options(
         time_column=args.time_column,
         exclude=exclude,
         non_numeric=args.non_numeric,
-        nan_policy=args.nan_policy,
+        nan_policy="score" if args.nan_policy == "auto" else args.nan_policy,
         sep=getattr(args, "sep", None),
         decimal=getattr(args, "decimal", None),
         time_format=getattr(args, "time_format", None),

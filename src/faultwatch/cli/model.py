@@ -55,6 +55,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         raise DataError(
             "--report is not available with --engine dask or --out-of-core."
         )
+    if args.nan_policy == "auto" and (args.engine == "dask" or args.out_of_core):
+        # no split into runs there: PCA out of core drops the rows, dask stops
+        args.nan_policy = "drop" if args.out_of_core else "error"
     if args.engine == "dask":
         from .scale import fit_with_dask
 
@@ -81,6 +84,10 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         runs = [run.drop(columns=dropped) for run in runs]
     denoiser = None
     quality_runs = list(runs)
+    complete = None
+    if args.nan_policy == "auto":
+        complete = _complete_runs(tables, runs, cls)
+        runs = complete.runs
     if args.denoise:
         from ..wavelets import CausalWaveletDenoiser, WaveletDenoiser
 
@@ -88,15 +95,26 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         denoiser = kind(wavelet=args.wavelet, level=args.wavelet_level)
         denoiser.fit(runs[0] if len(runs) == 1 else _pooled(runs))
         runs = [denoiser.transform(run) for run in runs]
-    detector = cls(**params).fit(runs if len(runs) > 1 else runs[0])
+    try:
+        detector = cls(**params).fit(runs if len(runs) > 1 else runs[0])
+    except DataError as error:
+        if not complete:
+            raise
+        why = f"; {method} refuses them: {error}"
+        raise _too_little_left(complete, args.train, why) from None
     if silent:
         print(f"faultwatch fit: {silent.note()}", file=sys.stderr)
+    if complete:
+        print(f"faultwatch fit: {complete.note()}", file=sys.stderr)
     n_rows = int(sum(len(run) for run in runs))
-    reading = _training_reading(
-        args, tables, quality_runs, excluded, [*silent.names, *dropped]
-    )
+    # dead and frozen tags are remembered as constant, mostly empty ones as excluded
+    constant = [*silent.dead, *silent.frozen, *dropped]
+    excluded += list(silent.sparse)
+    reading = _training_reading(args, tables, quality_runs, excluded, constant)
     if silent:
         reading.update(silent.to_reading())
+    if complete:
+        reading["incomplete_rows"] = complete.reading()
     save_model(
         args.output,
         detector,
@@ -106,9 +124,11 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             "method": method,
             "train_files": [str(p) for p in args.train],
             "train_rows": n_rows,
-            "dropped_constant": [*silent.names, *dropped],
+            "dropped_constant": constant,
             "excluded_columns": excluded,
-            "dropped_nan_rows": sum(t.dropped_rows for t in tables),
+            "dropped_nan_rows": complete.left_out
+            if complete
+            else sum(t.dropped_rows for t in tables),
         },
         reading=reading,
     )
@@ -253,6 +273,50 @@ def _label_columns(args: argparse.Namespace, taken: list[str]) -> list[str]:
     return found
 
 
+#: ``--nan-policy auto``: the shortest run of complete rows kept for a detector
+#: with memory (drift needs more than order + window + 1 = 11 rows with its
+#: defaults; dpca and cva skip runs shorter than their lags themselves), and for
+#: one driven by commanded inputs (kalman, residual: 50 rows to identify).
+SHORTEST_RUN_ROWS = 20
+SHORTEST_COMMANDED_RUN_ROWS = 50
+
+
+def _complete_runs(tables: list, runs: list, cls: type) -> Any:
+    """``--nan-policy auto``: the rows of ``runs`` (the tables' live tags) with an
+    empty cell left out, the rest split into runs there unless the detector
+    treats each row on its own (:func:`faultwatch.io.complete_runs`)."""
+    from ..io import complete_runs
+
+    complete = complete_runs(
+        runs,
+        sources=[t.source for t in tables],
+        split=not cls.rows_independent,
+        min_rows=SHORTEST_COMMANDED_RUN_ROWS
+        if cls.needs_commands
+        else SHORTEST_RUN_ROWS,
+    )
+    if not complete.runs:
+        raise _too_little_left(complete, [t.source for t in tables])
+    return complete
+
+
+def _too_little_left(complete: Any, sources: list, why: str = "") -> DataError:
+    """The error when the complete rows of the training are too few to fit."""
+    short = (
+        f", and {complete.short_runs} stretch(es) of complete rows between them "
+        f"are shorter than {complete.min_rows} rows"
+        if complete.short_runs
+        else ""
+    )
+    return DataError(
+        f"{', '.join(map(str, sources))}: too little complete data to fit: "
+        f"{complete.left_out} of {complete.rows} row(s) have an empty cell (the "
+        f"most in {complete.tags(5)}){short}; {complete.used_rows} row(s) remain"
+        f"{why}. Leave the tags with the most empty cells out with --exclude, or "
+        "choose --nan-policy ffill."
+    )
+
+
 def _read_runs(
     args: argparse.Namespace, excluded: list[str], commands: list[str]
 ) -> tuple[list, Any]:
@@ -261,10 +325,11 @@ def _read_runs(
     Each file is first read as it is (text and missing cells as NaN) to find the
     ``--exclude`` names present (they may be absent from some runs) and the dead
     and frozen tags of all runs together (:func:`faultwatch.io.find_silent_tags`;
-    commanded inputs are never left out); then it is read with the options
-    given, without them. Returns the tables and the :class:`SilentTags`.
+    with ``--nan-policy auto`` the mostly empty ones too; commanded inputs are
+    never left out); then it is read with the options given, without them.
+    Returns the tables and the :class:`SilentTags`.
     """
-    from ..io import SilentTags, find_silent_tags, read_table
+    from ..io import MOSTLY_EMPTY_SHARE, SilentTags, find_silent_tags, read_table
 
     probes = []
     for path in args.train:
@@ -291,6 +356,7 @@ def _read_runs(
     silent = find_silent_tags(
         [p.data.drop(columns=left) for p, left in zip(probes, present, strict=True)],
         skip=commands,
+        mostly_empty=MOSTLY_EMPTY_SHARE if args.nan_policy == "auto" else None,
     )
     usable = {c for p in probes for c in p.data.columns if c not in excluded} - set(
         silent.names
@@ -951,7 +1017,7 @@ def add_parser(commands: Any) -> None:
         help="also write an HTML report (.html): the model and the data-quality "
         "summary of the training data per tag",
     )
-    add_table_options(fit)
+    add_table_options(fit, fitting=True)
     add_engine_options(fit)
     fit.set_defaults(handler=_cmd_fit)
 

@@ -23,7 +23,8 @@ The modules, lowest first: :mod:`~faultwatch.io.times` (the time column),
 :mod:`~faultwatch.io.layout` (the long layout), :mod:`~faultwatch.io.checks`
 (the cell checks), :mod:`~faultwatch.io.columns` (time, variables, a model's
 columns), :mod:`~faultwatch.io.tables` (reading and writing tables),
-:mod:`~faultwatch.io.silent` (dead and frozen tags),
+:mod:`~faultwatch.io.silent` (dead, frozen and mostly empty tags),
+:mod:`~faultwatch.io.outages` (training rows with empty cells, split into runs),
 :mod:`~faultwatch.io.models` (model files) and :mod:`~faultwatch.io.outputs`
 (atomic files and directories). Import the names from here, except those of
 :mod:`~faultwatch.io.batches` (reading a table in batches, fitting PCA out of
@@ -72,8 +73,9 @@ from .models import (
     save_model,
     save_model_file,
 )
+from .outages import CompleteRuns, complete_runs
 from .outputs import publish_dir, staging_dir, write_atomic
-from .silent import SilentTags, find_silent_tags
+from .silent import MOSTLY_EMPTY_SHARE, SilentTags, find_silent_tags
 from .tables import (
     LAYOUTS,
     ReadOptions,
@@ -90,6 +92,7 @@ __all__ = [
     "LAYOUTS",
     "MODEL_FORMAT",
     "MODEL_FORMAT_VERSION",
+    "MOSTLY_EMPTY_SHARE",
     "NAN_POLICIES",
     "NON_NUMERIC_POLICIES",
     "READ_TABLE_HINTS",
@@ -99,6 +102,7 @@ __all__ = [
     "TIME_COLUMN_CANDIDATES",
     "TIME_FORMATS",
     "BlockCheck",
+    "CompleteRuns",
     "Problem",
     "ReadOptions",
     "ReadReport",
@@ -109,6 +113,7 @@ __all__ = [
     "TimeMark",
     "check_block",
     "comma_decimals",
+    "complete_runs",
     "csv_dialect",
     "csv_separator",
     "find_silent_tags",

@@ -102,8 +102,8 @@ _SEVERITY = np.array([0, 1, 1, 2, 2, 3])
 READ_TABLE_HINTS = {
     "non-numeric": "Fix the export or pass --non-numeric missing to treat such cells "
     "as missing.",
-    "missing": "Choose --nan-policy drop or ffill to proceed (monitor scores such "
-    "rows by default: --nan-policy score).",
+    "missing": "Choose --nan-policy auto (fit's default), drop or ffill to proceed "
+    "(monitor scores such rows by default: --nan-policy score).",
     "backwards": "Sort the data by time or fix the export.",
 }
 
