@@ -29,7 +29,7 @@ only when complete (written under a temporary name, then renamed).
 
 May import: NumPy, pandas and the faultwatch library below the CLI (``io``,
 ``alarms``, ``_base``, ``scoring``, ``streaming``, ``lines`` (the line input
-and the watchers' read loop), ``wavelets``);
+and the watchers' read loop), ``watch`` (the per-asset stream), ``wavelets``);
 dask only inside the functions, for ``engine="dask"``.
 """
 
@@ -54,6 +54,7 @@ import pandas as pd
 
 from .exceptions import DataError, FaultwatchError
 from .lines import LineWatcher, header_columns
+from .watch import AssetStream
 
 __all__ = [
     "FleetReport",
@@ -812,13 +813,12 @@ class FleetWatchReport:
     stopped: bool
 
 
-class _AssetStream:
-    """One asset's model and online state (detector, alarm hysteresis, open
-    event) plus the counters of the fleet summary."""
+class _AssetStream(AssetStream):
+    """One asset's stream (:class:`faultwatch.watch.AssetStream`: model, online
+    state, last good row's time) plus the counters of the fleet summary."""
 
     def __init__(self, asset: str, model_path: str, settings: dict[str, Any]) -> None:
         from .io import load_model
-        from .streaming import OnlineMonitor
         from .wavelets import CausalWaveletDenoiser
 
         saved = load_model(model_path)
@@ -829,18 +829,12 @@ class _AssetStream:
                 "its model de-noises with the offline WaveletDenoiser, which cannot "
                 "run on a stream (fit with --denoise causal)"
             )
+        super().__init__(saved, model_path, settings, nan_policy="error")
         self.asset = asset
         self.model_path = model_path
         self.detector = saved.monitor.kind
         self.train_rows = (saved.metadata or {}).get("train_rows")
         self.names = [str(v) for v in saved.monitor.variables_]
-        self.monitor = OnlineMonitor(
-            saved.monitor,
-            denoiser=saved.denoiser,
-            contributions=True,
-            **settings,
-        )
-        self.last_time: Any = None  # io.TimeMark of the last good row
         self.alarm_rows = 0
         self.events = 0
         self.first_alarm_row: int | None = None
@@ -852,7 +846,7 @@ class _AssetStream:
         """The JSON-able state (``fleet_assets.state``)."""
         return {
             "monitor": self.monitor.state_dict(),
-            "last_time": None if self.last_time is None else list(self.last_time),
+            "last_time": None if self.time_mark is None else list(self.time_mark),
         }
 
     def load(self, row: sqlite3.Row) -> None:
@@ -867,7 +861,7 @@ class _AssetStream:
                 f"asset {self.asset!r}: {exc} Start over with --reset."
             ) from None
         last = state.get("last_time")
-        self.last_time = None if last is None else TimeMark(float(last[0]), last[1])
+        self.time_mark = None if last is None else TimeMark(float(last[0]), last[1])
         self.alarm_rows = int(row["alarm_rows"])
         self.events = int(row["events"])
         self.first_alarm_row = row["first_alarm_row"]
@@ -1390,13 +1384,13 @@ class FleetWatcher(LineWatcher):
                 stream.names,
                 time_name=self.time_name,
                 source=self.input_name,
-                last_time=stream.last_time,
+                last_time=stream.time_mark,
             )
             for row, problem in check.row_problems().items():
                 self._bad(numbers[rows[row]], check.reason(problem), texts[rows[row]])
             good = ~check.bad
             if check.last_time is not None:
-                stream.last_time = check.last_time
+                stream.time_mark = check.last_time
             if good.any():
                 times = None if labels is None else labels[start:stop][good].tolist()
                 if check.stamps is not None:

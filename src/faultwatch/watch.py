@@ -114,23 +114,101 @@ def _default_log(message: str) -> None:
     print(f"faultwatch watch: {message}", file=sys.stderr, flush=True)
 
 
-class _ChunkScoring:
-    """Scoring of parsed rows (complete runs, rows with missing values) and the
-    data-quality checks: the one piece of :class:`Watcher` that the library's
-    scoring pipeline is to replace.
+class AssetStream:
+    """One asset's model and everything that goes with its rows: the online
+    monitor (detector state, alarm delays, open event, de-noiser), the last
+    good row's time, missing-value scoring, the data-quality checks and their
+    events, the ``--out`` rows, the dashboard's samples and the tags fit left
+    out (:class:`Watcher` runs one; ``fleet watch`` one per asset).
 
-    Uses the watcher's ``model``, ``monitor``, ``names``, ``reading``, ``db``,
-    ``out``, ``time_index``, ``input_name``, ``pending_events``,
-    ``rows_since_commit``, ``rows_apart``, ``_log``, ``_keep_samples`` and
-    ``_write_out``.
+    Parameters
+    ----------
+    saved : SavedModel
+        From :func:`faultwatch.io.load_model`.
+    model_path : str
+        Its file, for messages.
+    settings : dict
+        Scoring-time parameters of the online monitor (``threshold``,
+        ``window``, ``adaptive_confidence``, ``alarm_rule``, ``on_delay``,
+        ``off_delay``, ``top``).
+    nan_policy : {"score", "error"}, default "score"
+    decimal : str, optional
+    max_gap : float, optional
+    ignore_denoiser : bool, default False
+    causal_denoiser : str or Path, optional
+    out : str or Path, optional
+        Per-row results (CSV).
+    sample_rows : int, default 10
+    log : callable, optional
     """
+
+    def __init__(
+        self,
+        saved: Any,
+        model_path: str,
+        settings: dict[str, Any],
+        *,
+        nan_policy: str | None = "score",
+        decimal: str | None = None,
+        max_gap: float | None = None,
+        ignore_denoiser: bool = False,
+        causal_denoiser: str | Path | None = None,
+        out: str | Path | None = None,
+        sample_rows: int = 10,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        from .streaming import OnlineMonitor
+        from .wavelets import CausalWaveletDenoiser
+
+        self.reading = saved.reading or {}
+        self._log = log or _default_log
+        self.input_name = ""
+        # the dead and frozen tags fit left out: said once when one comes alive
+        self.silent_tags = SilentTags.from_reading(self.reading)
+        self.revived: set[str] = set()
+        self.silent_positions: dict[str, int] = {}
+        denoiser = None
+        if isinstance(saved.denoiser, CausalWaveletDenoiser) and not ignore_denoiser:
+            denoiser = saved.denoiser  # the model's own causal de-noiser
+        elif saved.denoiser is not None and not ignore_denoiser:
+            raise DataError(
+                f"{model_path} de-noises with the offline WaveletDenoiser, which is "
+                "not causal and cannot run on a stream. Fit with --denoise (causal), "
+                "or pass --ignore-denoiser to monitor the raw rows."
+            )
+        if causal_denoiser:
+            try:
+                document = json.loads(Path(causal_denoiser).read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise DataError(f"{causal_denoiser}: cannot be read ({exc}).") from None
+            denoiser = CausalWaveletDenoiser.from_dict(document)
+        self.model = saved.monitor
+        self.names = [str(v) for v in self.model.feature_names_in_]
+        self.monitor = OnlineMonitor(
+            self.model,
+            denoiser=denoiser,
+            contributions=True,
+            missing="score" if (nan_policy or "score") == "score" else "error",
+            **settings,
+        )
+        self.last_time: float | None = None  # the last good row's time ...
+        self.last_token = ""  # ... as read
+        self.time_name: str | None = None
+        self.time_index: int | None = None
+        self.pending_events: list[dict[str, Any]] = []
+        self.pending_samples: list[tuple] = []
+        self.sample_rows = max(1, int(sample_rows))
+        self.out_path = None if out is None else Path(out)
+        self.out: Any = None
+        self.out_header_pending = False
+        self.rows_apart = 0  # rows with missing values scored outside the monitor
+        self._init_quality(nan_policy, decimal, max_gap)
 
     def _init_quality(
         self, nan_policy: str | None, decimal: str | None, max_gap: float | None
     ) -> None:
-        """Missing-value scoring and the data-quality reference of the model;
-        the stored data-quality state (unless starting over)."""
-        from .quality import QualityReference, QualityState
+        """Missing-value scoring and the data-quality reference of the model."""
+        from .quality import QualityReference
 
         self.nan_policy = nan_policy or "score"
         self.decimal = self.reading.get("decimal") or "."
@@ -152,9 +230,50 @@ class _ChunkScoring:
                 self.quality_reference = reference
                 self.quality_positions = [self.names.index(n) for n in reference.names]
         self.quality_state = None
-        state = load_quality_state(self.db)
-        if state is not None and not self.reset:
+
+    @property
+    def time_mark(self) -> TimeMark | None:
+        """The last good row's time (:class:`faultwatch.io.TimeMark`), or None."""
+        if self.last_time is None:
+            return None
+        return TimeMark(self.last_time, self.last_token)
+
+    @time_mark.setter
+    def time_mark(self, mark: TimeMark | None) -> None:
+        self.last_time, self.last_token = (None, "") if mark is None else mark
+
+    def load_quality(self, state: dict[str, Any] | None) -> None:
+        """Continue the data-quality checks from a stored state."""
+        from .quality import QualityState
+
+        if state is not None:
             self.quality_state = QualityState.from_dict(state)
+
+    def watch_columns(self, columns: list[str], time_name: str | None) -> None:
+        """The input's columns are known: where its time and the tags fit left
+        out are."""
+        self.time_name = time_name
+        self.time_index = None if time_name is None else columns.index(time_name)
+        self.silent_positions = {
+            name: columns.index(name)
+            for name in self.silent_tags.names
+            if name in columns
+        }
+
+    def score(
+        self,
+        X: np.ndarray,
+        times: list[str],
+        lines: list[int],
+        status: np.ndarray | None,
+        stamps: np.ndarray | None,
+    ) -> None:
+        """Score good rows (input lines ``lines``; status cells and time stamps
+        as :func:`faultwatch.io.check_block` found them)."""
+        self._parsed_lines = lines
+        self._parsed_status = status
+        self._parsed_stamps = stamps
+        self._score_batch(X, times)
 
     def _quality_columns(self, X: np.ndarray) -> dict[str, list] | None:
         """Data-quality flags of the parsed rows; their events are kept for the
@@ -234,7 +353,6 @@ class _ChunkScoring:
             n = X.shape[0]
             extra = {"n_missing": [0] * n, "status": [_Cell("ok")] * n}
             self._write_out(result, times, {**extra, **(quality or {})})
-        self.rows_since_commit += X.shape[0]
 
     def _score_incomplete(
         self, X: np.ndarray, times: list[str], quality: dict[str, list] | None
@@ -268,7 +386,6 @@ class _ChunkScoring:
                 self._write_out(
                     online, times, {**extra, **(quality or {})}, scored=scored
                 )
-            self.rows_since_commit += X.shape[0]
             return
         if self.model.rows_independent:
             result = score_rows(self.model, X, threshold="fixed")
@@ -282,11 +399,162 @@ class _ChunkScoring:
             self._write_out(
                 result, times, {**extra, **(quality or {})}, scored=result.scored
             )
-        self.rows_since_commit += X.shape[0]
         self.rows_apart += X.shape[0]
 
+    def quality_rows(self) -> list[tuple]:
+        """The pending data-quality events as ``events`` rows."""
+        return [
+            (
+                event["start"],
+                event["end"],
+                None,
+                None,
+                event["kind"],
+                event.get("length"),
+                None,
+                event["n_rows"],
+                None,
+                json.dumps([] if event["tag"] is None else [[event["tag"], None]]),
+                "data-quality",
+                None,
+            )
+            for event in self.pending_quality
+        ]
 
-class Watcher(_ChunkScoring, LineWatcher):
+    def check_revived(self, rows: list[list[str]], numbers: list[int]) -> None:
+        """One log line for each tag that fit left out as dead or frozen and
+        that holds other values in these rows (fields of lines ``numbers``)."""
+        import pandas as pd
+
+        for name, k in self.silent_positions.items():
+            if name in self.revived:
+                continue
+            cells = [row[k].strip() for row in rows]
+            if self.decimal != ".":
+                cells = [cell.replace(self.decimal, ".") for cell in cells]
+            values, _ = cell_numbers(pd.Series(cells, dtype=object))
+            finite = values[np.isfinite(values)]
+            if not finite.size:
+                continue
+            observed = {
+                name: (int(finite.size), float(finite.min()), float(finite.max()))
+            }
+            found = self.silent_tags.revived(observed)
+            if found:
+                self.revived.add(name)
+                self._log(
+                    f"{self.input_name}: lines {numbers[0]}-{numbers[-1]}: tag "
+                    f"{found[0]}, left out at fit, has come alive (not scored; fit "
+                    "again to use it)"
+                )
+
+    def _keep_samples(self, result: Any, X: np.ndarray, times: list[str]) -> None:
+        """One stored sample per ``sample_rows`` stream rows, for the dashboard.
+
+        Each sample keeps, per statistic, the statistic and limit of the bucket's
+        row closest to (or furthest over) its limit, whether any row alarmed,
+        and the mean of each variable.
+        """
+        n = X.shape[0]
+        first = self.monitor.n_rows - n
+        buckets = (first + np.arange(n)) // self.sample_rows
+        cuts = np.flatnonzero(np.diff(buckets)) + 1
+        statistics = {
+            k: np.asarray(v, dtype=float) for k, v in result.statistics.items()
+        }
+        limits = {k: np.asarray(result.limits[k], dtype=float) for k in statistics}
+        alarm = np.asarray(result.alarm, dtype=bool)
+
+        def number(value: float) -> float | None:
+            return float(value) if np.isfinite(value) else None
+
+        for rows in np.split(np.arange(n), cuts):
+            stats: dict[str, float | None] = {}
+            lims: dict[str, float | None] = {}
+            for name, values in statistics.items():
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    ratio = values[rows] / limits[name][rows]
+                ratio = np.where(np.isfinite(ratio), ratio, -np.inf)
+                k = (
+                    rows[int(np.argmax(ratio))]
+                    if np.isfinite(ratio).any()
+                    else rows[-1]
+                )
+                stats[name] = number(values[k])
+                lims[name] = number(limits[name][k])
+            with np.errstate(invalid="ignore"):
+                means = np.nanmean(X[rows], axis=0) if rows.size else []
+            self.pending_samples.append(
+                (
+                    first + int(rows[-1]),
+                    times[int(rows[-1])] if times else None,
+                    int(rows.size),
+                    json.dumps(stats),
+                    json.dumps(lims),
+                    int(alarm[rows].any()),
+                    json.dumps(
+                        {v: number(m) for v, m in zip(self.names, means, strict=True)}
+                    ),
+                )
+            )
+
+    def open_out(self, resume: dict[str, Any] | None) -> None:
+        path = self.out_path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if resume is None or resume["out_offset"] == 0:
+            self.out = open(path, "w", newline="")
+            self.out_header_pending = True  # written with the first rows
+            return
+        if not path.exists() or path.stat().st_size < resume["out_offset"]:
+            raise DataError(
+                f"{path} is shorter than the checkpoint says ({resume['out_offset']} "
+                "bytes); it was changed outside the watcher. Start over with --reset."
+            )
+        self.out = open(path, "r+", newline="")
+        self.out.truncate(resume["out_offset"])
+        self.out.seek(resume["out_offset"])
+
+    def _write_out(
+        self,
+        result: Any,
+        times: list[str],
+        extra: dict[str, list] | None = None,
+        scored: np.ndarray | None = None,
+    ) -> None:
+        """Append the rows' statistics, limits and alarms (after delays) to --out,
+        then ``extra`` columns (``n_missing``, ``status``, data quality); rows
+        not ``scored`` get an empty alarm."""
+        columns: dict[str, list] = {}
+        for name, values in result.statistics.items():
+            columns[name] = values.tolist()
+            columns[f"{name}_limit"] = result.limits[name].tolist()
+        for name, flags in result.exceed.items():
+            columns[f"alarm_{name}"] = flags.astype(np.int8).tolist()
+        columns["alarm"] = np.asarray(result.alarm).astype(np.int8).tolist()
+        if scored is not None and not scored.all():
+            for name in [c for c in columns if c.startswith("alarm")]:
+                columns[name] = [
+                    v if ok else _EMPTY
+                    for v, ok in zip(columns[name], scored, strict=True)
+                ]
+        columns.update(extra or {})
+        if self.out_header_pending:
+            header = ([self.time_name] if self.time_index is not None else []) + list(
+                columns
+            )
+            self.out.write(",".join(header) + "\n")
+            self.out_header_pending = False
+        rows = zip(*columns.values(), strict=True)
+        if self.time_index is not None:
+            lines = (
+                ",".join([times[i], *map(repr, row)]) for i, row in enumerate(rows)
+            )
+        else:
+            lines = (",".join(map(repr, row)) for row in rows)
+        self.out.write("".join(line + "\n" for line in lines))
+
+
+class Watcher(LineWatcher):
     """The state machine behind ``faultwatch watch`` (see the module docstring).
 
     Parameters
@@ -390,11 +658,8 @@ class Watcher(_ChunkScoring, LineWatcher):
         log: Callable[[str], None] | None = None,
     ) -> None:
         from .io import load_model
-        from .streaming import OnlineMonitor
-        from .wavelets import CausalWaveletDenoiser
 
         self.input = str(source)
-        self.out_path = None if out is None else Path(out)
         self.checkpoint_path = None if checkpoint is None else Path(checkpoint)
         self.follow = bool(follow)
         self.map_path = map_path
@@ -417,131 +682,96 @@ class Watcher(_ChunkScoring, LineWatcher):
         self.excluded |= set(self.reading.get("excluded_columns", []))
         self.excluded |= set(self.reading.get("dropped_constant", []))
         self.excluded |= set((saved.metadata or {}).get("dropped_constant", []))
-        # the dead and frozen tags fit left out: said once when one comes alive
-        self.silent_tags = SilentTags.from_reading(self.reading)
-        self.revived: set[str] = set()
-        self.silent_positions: dict[str, int] = {}
-        denoiser = None
-        if isinstance(saved.denoiser, CausalWaveletDenoiser) and not ignore_denoiser:
-            denoiser = saved.denoiser  # the model's own causal de-noiser
-        elif saved.denoiser is not None and not ignore_denoiser:
-            raise DataError(
-                f"{model} de-noises with the offline WaveletDenoiser, which is "
-                "not causal and cannot run on a stream. Fit with --denoise (causal), "
-                "or pass --ignore-denoiser to monitor the raw rows."
-            )
-        if causal_denoiser:
-            try:
-                document = json.loads(Path(causal_denoiser).read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise DataError(f"{causal_denoiser}: cannot be read ({exc}).") from None
-            denoiser = CausalWaveletDenoiser.from_dict(document)
-        self.model = saved.monitor
-        self.names = [str(v) for v in self.model.feature_names_in_]
+        self.stream = AssetStream(
+            saved,
+            str(model),
+            {
+                "threshold": threshold,
+                "window": window,
+                "adaptive_confidence": adaptive_confidence,
+                "alarm_rule": alarm_rule,
+                "on_delay": on_delay,
+                "off_delay": off_delay,
+                "top": top,
+            },
+            nan_policy=nan_policy,
+            decimal=decimal,
+            max_gap=max_gap,
+            ignore_denoiser=ignore_denoiser,
+            causal_denoiser=causal_denoiser,
+            out=out,
+            sample_rows=sample_rows,
+            log=self._log,
+        )
+        self.names = self.stream.names
         self.model_card = {  # for the dashboard (table watch_info)
             "model": str(model),
-            "kind": type(self.model).__name__,
-            "summary": self.model.summary(),
+            "kind": type(self.stream.model).__name__,
+            "summary": self.stream.model.summary(),
             "variables": self.names,
             "metadata": saved.metadata or {},
             "input": self.input,
         }
-        self.monitor = OnlineMonitor(
-            self.model,
-            threshold=threshold,
-            window=window,
-            adaptive_confidence=adaptive_confidence,
-            alarm_rule=alarm_rule,
-            on_delay=on_delay,
-            off_delay=off_delay,
-            denoiser=denoiser,
-            contributions=True,
-            top=top,
-            missing="score" if (nan_policy or "score") == "score" else "error",
-        )
         self.stop_requested = False
         self.db = connect(alarms)
         self._start_counters()
-        self.pending_events: list[dict[str, Any]] = []
-        self.pending_samples: list[tuple] = []
-        self.sample_rows = max(1, int(sample_rows))
         self.keep_samples = max(1, int(keep_samples))
         self.source: Any = None
-        self.out: Any = None
-        self.rows_apart = 0  # rows with missing values scored outside the monitor
-        self._init_quality(nan_policy, decimal, max_gap)
+        if not self.reset:  # the stored data-quality state
+            self.stream.load_quality(load_quality_state(self.db))
 
     # -- checkpoint ----------------------------------------------------------------
 
     def _commit(self) -> None:
         """Flush ``out``, then commit events, bad rows, samples, data-quality
         events and state and the checkpoint in one transaction."""
-        if self.out is not None:
-            self.out.flush()
-            os.fsync(self.out.fileno())
-            out_offset = self.out.tell()
+        stream = self.stream
+        if stream.out is not None:
+            stream.out.flush()
+            os.fsync(stream.out.fileno())
+            out_offset = stream.out.tell()
         else:
             out_offset = 0
-        state = self.monitor.state_dict()
-        events = [event_row(event) for event in self.pending_events]
+        state = stream.monitor.state_dict()
+        events = [event_row(event) for event in stream.pending_events]
         events += self._outage_rows()
-        events += self._quality_rows()
+        events += stream.quality_rows()
         write_checkpoint(
             self.db,
             Checkpoint(
-                rows_scored=self.monitor.n_rows,
+                rows_scored=stream.monitor.n_rows,
                 lines_consumed=self.lines_consumed,
                 input_offset=self.input_offset,
                 out_offset=out_offset,
-                last_time=self.last_time,
+                last_time=stream.last_time,
                 monitor_state=json.dumps(state, allow_nan=False),
                 events=events,
                 bad_rows=self.pending_bad,
-                samples=self.pending_samples,
+                samples=stream.pending_samples,
                 keep_samples=self.keep_samples,
                 card=self.model_card,
                 quality_state=None
-                if self.quality_state is None
-                else self.quality_state.to_dict(),
+                if stream.quality_state is None
+                else stream.quality_state.to_dict(),
             ),
         )
         self.model_card = None
-        self.pending_samples = []
-        self.pending_quality = []
-        self.pending_events = []
+        stream.pending_samples = []
+        stream.pending_quality = []
+        stream.pending_events = []
         self._committed(len(events))
         if self.checkpoint_path is not None:
             write_checkpoint_json(
                 self.checkpoint_path,
                 {
-                    "rows_scored": self.monitor.n_rows,
+                    "rows_scored": stream.monitor.n_rows,
                     "lines_consumed": self.lines_consumed,
                     "input_offset": self.input_offset,
                     "out_offset": out_offset,
-                    "last_time": self.last_time,
+                    "last_time": stream.last_time,
                     "monitor": state,
                 },
             )
-
-    def _quality_rows(self) -> list[tuple]:
-        """The pending data-quality events as ``events`` rows."""
-        return [
-            (
-                event["start"],
-                event["end"],
-                None,
-                None,
-                event["kind"],
-                event.get("length"),
-                None,
-                event["n_rows"],
-                None,
-                json.dumps([] if event["tag"] is None else [[event["tag"], None]]),
-                "data-quality",
-                None,
-            )
-            for event in self.pending_quality
-        ]
 
     def _outage_rows(self) -> list[tuple]:
         """The live source's outages that ended, logged, as ``events`` rows."""
@@ -554,8 +784,8 @@ class Watcher(_ChunkScoring, LineWatcher):
             )
             rows.append(
                 (
-                    self.monitor.n_rows,
-                    self.monitor.n_rows,
+                    self.stream.monitor.n_rows,
+                    self.stream.monitor.n_rows,
                     outage["start_time"],
                     outage["end_time"],
                     "outage",
@@ -619,14 +849,8 @@ class Watcher(_ChunkScoring, LineWatcher):
             )
         self.n_fields = len(self.columns)
         self.time_name = resolved.time_name
-        self.time_index = (
-            None if self.time_name is None else self.columns.index(self.time_name)
-        )
-        self.silent_positions = {
-            name: self.columns.index(name)
-            for name in self.silent_tags.names
-            if name in self.columns
-        }
+        self.stream.input_name = self.input_name
+        self.stream.watch_columns(self.columns, self.time_name)
 
     def _parse(
         self, lines: list[bytes], first_line: int
@@ -637,10 +861,11 @@ class Watcher(_ChunkScoring, LineWatcher):
         are read as :func:`faultwatch.io.read_table` reads a file and checked by
         :func:`faultwatch.io.check_block` (the time against the last good row).
         """
+        stream = self.stream
         numbers: list[int] = []
         texts: list[str] = []
         silent: list[list[str]] = []
-        watching = bool(set(self.silent_positions) - self.revived)
+        watching = bool(set(stream.silent_positions) - stream.revived)
         for k, raw in enumerate(lines):
             text = raw.decode("utf-8", errors="replace").rstrip("\r\n")
             if not text.strip():
@@ -655,7 +880,7 @@ class Watcher(_ChunkScoring, LineWatcher):
             if watching:
                 silent.append(fields)
         if silent:
-            self._check_revived(silent, numbers)
+            stream.check_revived(silent, numbers)
         if not texts:
             return np.empty((0, len(self.names))), []
         frame = read_lines_frame(
@@ -664,16 +889,12 @@ class Watcher(_ChunkScoring, LineWatcher):
             [*self.names, *([] if self.time_name is None else [self.time_name])],
             sep=self.sep,
             time_name=self.time_name,
-            decimal=self.decimal,
+            decimal=stream.decimal,
         )
         if self.time_name is not None:
             frame[self.time_name] = frame[self.time_name].str.strip()
-        last = (
-            None
-            if self.last_time is None
-            else TimeMark(self.last_time, self.last_token)
-        )
-        scoring = self.nan_policy == "score"
+        last = stream.time_mark
+        scoring = stream.nan_policy == "score"
         check = check_block(
             frame,
             self.names,
@@ -688,40 +909,15 @@ class Watcher(_ChunkScoring, LineWatcher):
             self._bad(numbers[row], check.reason(problem), texts[row])
         good = ~check.bad
         if check.last_time is not None:
-            self.last_time, self.last_token = check.last_time
+            stream.time_mark = check.last_time
         times = [] if self.time_name is None else frame[self.time_name][good].tolist()
-        # for the data-quality checks of the same rows (_score_batch)
-        self._parsed_lines = [n for n, ok in zip(numbers, good, strict=True) if ok]
-        self._parsed_status = None if check.status is None else check.status[good]
-        self._parsed_stamps = None if check.stamps is None else check.stamps[good]
+        # for the data-quality checks of the same rows (AssetStream.score)
+        self.parsed = (
+            [n for n, ok in zip(numbers, good, strict=True) if ok],
+            None if check.status is None else check.status[good],
+            None if check.stamps is None else check.stamps[good],
+        )
         return check.values[good], times
-
-    def _check_revived(self, rows: list[list[str]], numbers: list[int]) -> None:
-        """One log line for each tag that fit left out as dead or frozen and
-        that holds other values in these rows (fields of lines ``numbers``)."""
-        import pandas as pd
-
-        for name, k in self.silent_positions.items():
-            if name in self.revived:
-                continue
-            cells = [row[k].strip() for row in rows]
-            if self.decimal != ".":
-                cells = [cell.replace(self.decimal, ".") for cell in cells]
-            values, _ = cell_numbers(pd.Series(cells, dtype=object))
-            finite = values[np.isfinite(values)]
-            if not finite.size:
-                continue
-            observed = {
-                name: (int(finite.size), float(finite.min()), float(finite.max()))
-            }
-            found = self.silent_tags.revived(observed)
-            if found:
-                self.revived.add(name)
-                self._log(
-                    f"{self.input_name}: lines {numbers[0]}-{numbers[-1]}: tag "
-                    f"{found[0]}, left out at fit, has come alive (not scored; fit "
-                    "again to use it)"
-                )
 
     # -- live sources and the dashboard's samples (docs/live.md) ----------------------
 
@@ -745,56 +941,6 @@ class Watcher(_ChunkScoring, LineWatcher):
         self._position(header_line, resume)
         return source
 
-    def _keep_samples(self, result: Any, X: np.ndarray, times: list[str]) -> None:
-        """One stored sample per ``sample_rows`` stream rows, for the dashboard.
-
-        Each sample keeps, per statistic, the statistic and limit of the bucket's
-        row closest to (or furthest over) its limit, whether any row alarmed,
-        and the mean of each variable.
-        """
-        n = X.shape[0]
-        first = self.monitor.n_rows - n
-        buckets = (first + np.arange(n)) // self.sample_rows
-        cuts = np.flatnonzero(np.diff(buckets)) + 1
-        statistics = {
-            k: np.asarray(v, dtype=float) for k, v in result.statistics.items()
-        }
-        limits = {k: np.asarray(result.limits[k], dtype=float) for k in statistics}
-        alarm = np.asarray(result.alarm, dtype=bool)
-
-        def number(value: float) -> float | None:
-            return float(value) if np.isfinite(value) else None
-
-        for rows in np.split(np.arange(n), cuts):
-            stats: dict[str, float | None] = {}
-            lims: dict[str, float | None] = {}
-            for name, values in statistics.items():
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    ratio = values[rows] / limits[name][rows]
-                ratio = np.where(np.isfinite(ratio), ratio, -np.inf)
-                k = (
-                    rows[int(np.argmax(ratio))]
-                    if np.isfinite(ratio).any()
-                    else rows[-1]
-                )
-                stats[name] = number(values[k])
-                lims[name] = number(limits[name][k])
-            with np.errstate(invalid="ignore"):
-                means = np.nanmean(X[rows], axis=0) if rows.size else []
-            self.pending_samples.append(
-                (
-                    first + int(rows[-1]),
-                    times[int(rows[-1])] if times else None,
-                    int(rows.size),
-                    json.dumps(stats),
-                    json.dumps(lims),
-                    int(alarm[rows].any()),
-                    json.dumps(
-                        {v: number(m) for v, m in zip(self.names, means, strict=True)}
-                    ),
-                )
-            )
-
     # -- main loop --------------------------------------------------------------------
 
     def run(self) -> int:
@@ -808,33 +954,34 @@ class Watcher(_ChunkScoring, LineWatcher):
         if self.reset:
             reset(self.db)
         resume = load_checkpoint(self.db)
-        self.last_time = None if resume is None else resume["last_time"]
-        self.last_token = "" if self.last_time is None else repr(self.last_time)
+        stream = self.stream
+        stream.last_time = None if resume is None else resume["last_time"]
+        stream.last_token = "" if stream.last_time is None else repr(stream.last_time)
         if resume is not None:
-            self.monitor.load_state_dict(json.loads(resume["monitor_state"]))
+            stream.monitor.load_state_dict(json.loads(resume["monitor_state"]))
             self._log(
                 f"resuming after {resume['rows_scored']} scored row(s) "
                 f"({resume['lines_consumed']} line(s) read)"
             )
         source = self._open_input(resume)
         self.source = source
-        self.out = None
-        self.out_header_pending = False
-        if self.out_path is not None:
-            self._open_out(resume)
+        stream.out = None
+        stream.out_header_pending = False
+        if stream.out_path is not None:
+            stream.open_out(resume)
         if resume is None:
             self._commit()  # the starting point
         self._read_loop()
         if getattr(source, "live", False):
             source.close()  # an outage still going on goes into the last commit
         self._commit()
-        still_open = self.monitor.open_event
+        still_open = stream.monitor.open_event
         self._log(
             f"{'stopped' if self.stop_requested else 'end of input'} after "
-            f"{self.monitor.n_rows} scored row(s)"
+            f"{stream.monitor.n_rows} scored row(s)"
             + (
-                f" (+{self.rows_apart} with missing values, scored apart)"
-                if self.rows_apart
+                f" (+{stream.rows_apart} with missing values, scored apart)"
+                if stream.rows_apart
                 else ""
             )
             + f"; {self.n_events} event(s) and "
@@ -846,8 +993,8 @@ class Watcher(_ChunkScoring, LineWatcher):
             )
         )
         self.db.close()
-        if self.out is not None:
-            self.out.close()
+        if stream.out is not None:
+            stream.out.close()
         if source.regular:
             os.close(source.fd)
         return 0
@@ -856,61 +1003,7 @@ class Watcher(_ChunkScoring, LineWatcher):
         """Parse a batch of lines and score its good rows."""
         X, times = self._parse(lines, first_line)
         if X.shape[0]:
-            self._score_batch(X, times)
-        if self.out is not None:
-            self.out.flush()
-
-    def _open_out(self, resume: dict[str, Any] | None) -> None:
-        path = self.out_path
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if resume is None or resume["out_offset"] == 0:
-            self.out = open(path, "w", newline="")
-            self.out_header_pending = True  # written with the first rows
-            return
-        if not path.exists() or path.stat().st_size < resume["out_offset"]:
-            raise DataError(
-                f"{path} is shorter than the checkpoint says ({resume['out_offset']} "
-                "bytes); it was changed outside the watcher. Start over with --reset."
-            )
-        self.out = open(path, "r+", newline="")
-        self.out.truncate(resume["out_offset"])
-        self.out.seek(resume["out_offset"])
-
-    def _write_out(
-        self,
-        result: Any,
-        times: list[str],
-        extra: dict[str, list] | None = None,
-        scored: np.ndarray | None = None,
-    ) -> None:
-        """Append the rows' statistics, limits and alarms (after delays) to --out,
-        then ``extra`` columns (``n_missing``, ``status``, data quality); rows
-        not ``scored`` get an empty alarm."""
-        columns: dict[str, list] = {}
-        for name, values in result.statistics.items():
-            columns[name] = values.tolist()
-            columns[f"{name}_limit"] = result.limits[name].tolist()
-        for name, flags in result.exceed.items():
-            columns[f"alarm_{name}"] = flags.astype(np.int8).tolist()
-        columns["alarm"] = np.asarray(result.alarm).astype(np.int8).tolist()
-        if scored is not None and not scored.all():
-            for name in [c for c in columns if c.startswith("alarm")]:
-                columns[name] = [
-                    v if ok else _EMPTY
-                    for v, ok in zip(columns[name], scored, strict=True)
-                ]
-        columns.update(extra or {})
-        if self.out_header_pending:
-            header = ([self.time_name] if self.time_index is not None else []) + list(
-                columns
-            )
-            self.out.write(",".join(header) + "\n")
-            self.out_header_pending = False
-        rows = zip(*columns.values(), strict=True)
-        if self.time_index is not None:
-            lines = (
-                ",".join([times[i], *map(repr, row)]) for i, row in enumerate(rows)
-            )
-        else:
-            lines = (",".join(map(repr, row)) for row in rows)
-        self.out.write("".join(line + "\n" for line in lines))
+            self.stream.score(X, times, *self.parsed)
+            self.rows_since_commit += X.shape[0]
+        if self.stream.out is not None:
+            self.stream.out.flush()
