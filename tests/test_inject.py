@@ -168,3 +168,36 @@ def test_bias_on_the_real_tep_recording_shifts_only_its_labelled_rows():
     delta[rows, base.columns.get_loc("xmeas_09")] = 0
     assert not delta.any()
     assert description["onset"] >= inject.TEP_LAYOUT.train_rows + 100
+
+
+def test_held_out_kinds_gain_and_quantised():
+    frame = _recording()
+    training = frame["Pressure"].iloc[:TRAIN]
+    mean, sd = training.mean(), training.std(ddof=1)
+    gain, labels, _ = _one("gain", size=6.0)
+    rows = labels.to_numpy() == 1
+    before = frame["Pressure"].to_numpy()[rows] - mean
+    np.testing.assert_allclose(gain["Pressure"].to_numpy()[rows] - mean, 2.5 * before)
+    quantised, _, _ = _one("quantised", size=3.0)
+    values = quantised["Pressure"].to_numpy()[rows] / (1.5 * sd)
+    np.testing.assert_allclose(values, np.round(values), atol=1e-9)
+    np.testing.assert_array_equal(
+        quantised["Pressure"].to_numpy()[~rows], frame["Pressure"].to_numpy()[~rows]
+    )
+
+
+def test_the_development_grid_never_injects_the_held_out_kinds():
+    cases = inject.fault_cases(
+        _recording(2000),
+        inject.InjectionLayout(TRAIN, (50, 100), (100, 200), 100, 20),
+        sizes=(4.0,),
+    )
+    kinds = {c.description["kind"] for c in cases}
+    assert not kinds & set(inject.HELD_OUT_KINDS)
+    held = inject.fault_cases(
+        _recording(2000),
+        inject.InjectionLayout(TRAIN, (50, 100), (100, 200), 100, 20),
+        kinds=inject.HELD_OUT_KINDS,
+        sizes=(3.0,),
+    )
+    assert {c.description["kind"] for c in held} == set(inject.HELD_OUT_KINDS)

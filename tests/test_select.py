@@ -185,3 +185,100 @@ def test_new_steady_state_chunked_equals_batch(remember):
     np.testing.assert_array_equal(np.concatenate(ratios), batch.ratio)
     assert [e["row"] for e in events] == [e["row"] for e in batch.events]
     assert len(part.references) == len(batch.references)
+
+
+def test_frozen_tag_check_alarms_on_a_stuck_tag_and_names_it():
+    frame = _stream(step_at=10_000)
+    frame.iloc[700:900, 1] = frame.iloc[699, 1]  # b is stuck, at a normal value
+    check = candidates.FrozenTagCheck(window=30, ratio=0.1).fit(frame.iloc[:400])
+    alarm, frozen, _ = check.evaluate(frame)
+    assert not alarm[:700].any()
+    assert alarm[730:900].all() and not alarm[910:].any()
+    assert frozen == ["b"]
+
+
+def test_frozen_tag_check_chunked_equals_batch():
+    frame = _stream(step_at=10_000)
+    frame.iloc[700:900, 1] = 0.0
+    check = candidates.FrozenTagCheck(window=30).fit(frame.iloc[:400])
+    batch = check.evaluate(frame)[0]
+    parts, state = [], None
+    for start in range(0, len(frame), 17):
+        alarm, _, state = check.evaluate(frame.iloc[start : start + 17], state=state)
+        parts.append(alarm)
+    np.testing.assert_array_equal(np.concatenate(parts), batch)
+
+
+def test_hold_alarm_merges_re_alarms_and_is_chunkable():
+    alarm = np.array([0, 1, 0, 0, 1, 0, 0, 0, 0, 1], dtype=bool)
+    held, _ = candidates.hold_alarm(alarm, 2)
+    assert held.tolist() == [0, 1, 1, 1, 1, 1, 1, 0, 0, 1]
+    assert select.alarm_events(held) == 2
+    first, since = candidates.hold_alarm(alarm[:5], 2)
+    second, _ = candidates.hold_alarm(alarm[5:], 2, since)
+    np.testing.assert_array_equal(np.concatenate([first, second]), held)
+
+
+def test_residual_guard_needs_a_normal_residual_statistic_to_accept():
+    frame = _stream()
+    rule = candidates.NewSteadyState(
+        DriftAwareMonitor(), window=60, recede=1.0, residual_guard=True
+    ).fit(frame.iloc[:400])
+    result = rule.evaluate(frame)
+    ratio = candidates.residual_ratio(
+        DriftAwareMonitor().fit(frame.iloc[:400]).evaluate(frame)
+    )
+    for event in result.events:
+        row = event["row"]
+        assert ratio[row - 29 : row + 1].max() <= 1.0
+
+
+def test_the_held_out_set_differs_from_the_development_one():
+    assert select.HELD_OUT_SEED != select.SEED
+    assert not set(select.HELD_OUT_SIZES_SD) & set(inject.SIZES_SD)
+    assert not set(inject.HELD_OUT_KINDS) & set(inject.FAULT_KINDS)
+    for source, targets in select.HELD_OUT_TARGETS.items():
+        assert source not in select.SOURCES
+        assert targets == select.TARGETS["injected-" + source.split("-")[-1]]
+
+
+def test_round_two_candidates_are_in_the_full_grid_with_unique_names():
+    names = [c.name for c in candidates.candidate_grid()]
+    assert len(names) == len(set(names))
+    assert {c.name for c in candidates.round_two_grid()} <= set(names)
+
+
+def test_confirm_alarm_drops_short_events_and_is_chunkable():
+    alarm = np.array([1, 1, 0, 1, 1, 1, 1, 0, 1], dtype=bool)
+    shown, _ = candidates.confirm_alarm(alarm, 3)
+    assert shown.tolist() == [0, 0, 0, 0, 0, 1, 1, 0, 0]
+    first, run = candidates.confirm_alarm(alarm[:5], 3)
+    second, _ = candidates.confirm_alarm(alarm[5:], 3, run)
+    np.testing.assert_array_equal(np.concatenate([first, second]), shown)
+
+
+def test_residual_cusum_catches_a_small_bias_on_one_tag_and_is_chunkable():
+    rng = np.random.default_rng(5)
+    frame = pd.DataFrame(rng.standard_normal((1400, 6)), columns=list("abcdef"))
+    frame.iloc[800:1000, 2] += 1.5  # 1.5 sd on one tag of six
+    check = candidates.ResidualCusum(drift=0.5).fit(frame.iloc[:400])
+    batch, _ = check.evaluate(frame)
+    assert batch[800:1000].mean() > 0.5
+    assert batch[:800].mean() < 0.02
+    parts, state = [], None
+    for start in range(0, len(frame), 101):
+        alarm, state = check.evaluate(frame.iloc[start : start + 101], state=state)
+        parts.append(alarm)
+    np.testing.assert_array_equal(np.concatenate(parts), batch)
+
+
+def test_a_candidate_ors_its_checks_then_confirms_then_holds():
+    frame = _stream(step_at=10_000)
+    frame.iloc[700:900, 1] = frame.iloc[699, 1]
+    plain = candidates.Candidate("d", "drift").fit(frame.iloc[:400]).alarm(frame)
+    checked = candidates.Candidate(
+        "d", "drift", frozen={"window": 30, "ratio": 0.1}, confirm=5, hold=20
+    ).fit(frame.iloc[:400])
+    alarm = checked.alarm(frame)
+    assert alarm[740:900].all() and not plain[740:900].all()
+    assert checked.last_frozen == ["b"]

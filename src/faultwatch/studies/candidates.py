@@ -48,7 +48,7 @@ alarm, frozen during and after alarms, the rate bounding how fast the reference
 moves.
 
 May import: NumPy, pandas, :mod:`faultwatch` (public names),
-:mod:`faultwatch.exceptions`.
+:mod:`faultwatch.exceptions`, :mod:`faultwatch.sequential`.
 """
 
 from __future__ import annotations
@@ -63,15 +63,24 @@ import pandas as pd
 import faultwatch
 
 from ..exceptions import DataError
+from ..sequential import cusum
 
 __all__ = [
     "NEW_STATE_EVENT",
     "Candidate",
+    "FrozenTagCheck",
+    "FrozenTagState",
     "NewStateResult",
     "NewSteadyState",
     "NewSteadyStateState",
+    "ResidualCusum",
+    "ResidualCusumState",
     "candidate_grid",
+    "confirm_alarm",
     "exceedance_ratio",
+    "hold_alarm",
+    "residual_ratio",
+    "round_two_grid",
 ]
 
 #: The event kind of a re-anchoring.
@@ -99,6 +108,26 @@ def exceedance_ratio(result: Any) -> np.ndarray:
     return np.where(np.isfinite(ratio), ratio, 0.0)
 
 
+def residual_ratio(result: Any) -> np.ndarray:
+    """The ``"residual"`` statistic over its limit (0 if the detector has none).
+
+    Parameters
+    ----------
+    result : faultwatch.Result
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        0 where it is not finite.
+    """
+    if "residual" not in result.statistics:
+        return np.zeros(len(np.asarray(result.alarm)))
+    ratio = np.asarray(result.statistics["residual"], dtype=np.float64) / np.asarray(
+        result.limits["residual"], dtype=np.float64
+    )
+    return np.where(np.isfinite(ratio), ratio, 0.0)
+
+
 @dataclass
 class NewSteadyStateState:
     """What :meth:`NewSteadyState.evaluate` carries from one chunk to the next.
@@ -119,6 +148,8 @@ class NewSteadyStateState:
         The last ``window`` raw rows.
     ratio_tail : ndarray
         The last ``window // 2 - 1`` exceedance ratios.
+    residual_tail : ndarray
+        The last ``window // 2 - 1`` residual ratios (:func:`residual_ratio`).
     rows_seen : int
         Rows evaluated so far (the stream's row numbers continue from here).
     event_start : int
@@ -136,6 +167,7 @@ class NewSteadyStateState:
     references: list[np.ndarray]
     tail: np.ndarray
     ratio_tail: np.ndarray
+    residual_tail: np.ndarray
     rows_seen: int
     event_start: int
     peak: float
@@ -218,6 +250,7 @@ class NewSteadyState:
         max_shift: float = 1.0,
         noise_ratio: float = 3.0,
         remember: bool = False,
+        residual_guard: bool = False,
     ) -> None:
         if window < 4:
             raise DataError(f"window must be at least 4 rows, got {window}.")
@@ -229,6 +262,7 @@ class NewSteadyState:
         self.max_shift = float(max_shift)
         self.noise_ratio = float(noise_ratio)
         self.remember = bool(remember)
+        self.residual_guard = bool(residual_guard)
 
     def fit(self, X: pd.DataFrame) -> NewSteadyState:
         """Fit the wrapped detector and record the training levels.
@@ -289,6 +323,7 @@ class NewSteadyState:
             references=[np.zeros(m)],
             tail=np.empty((0, m)),
             ratio_tail=np.empty(0),
+            residual_tail=np.empty(0),
             rows_seen=0,
             event_start=-1,
             peak=0.0,
@@ -336,6 +371,7 @@ class NewSteadyState:
         half = self.window // 2
         r = len(old.ratio_tail)
         ratio_buffer = np.concatenate([old.ratio_tail, np.zeros(n)])
+        residual_buffer = np.concatenate([old.residual_tail, np.zeros(n)])
         base = self.detector.evaluate(
             pd.DataFrame(raw, columns=self.columns_), state=old.base
         )
@@ -359,12 +395,14 @@ class NewSteadyState:
                 result = base
                 seg_alarm = base_alarm
             seg_ratio = exceedance_ratio(result)
+            seg_residual = residual_ratio(result)
             offset_in_result = 0 if anchored else pos
             anchor = None
             for i in range(pos, n):
                 j = i - pos + offset_in_result
                 alarm[i], ratio[i] = seg_alarm[j], seg_ratio[j]
                 ratio_buffer[r + i] = ratio[i]
+                residual_buffer[r + i] = seg_residual[j]
                 t = first + i
                 if not alarm[i]:
                     event_start, peak = -1, 0.0
@@ -378,6 +416,10 @@ class NewSteadyState:
                     and stationary[i]
                     and ratio_buffer[r + i - half + 1 : r + i + 1].mean()
                     <= self.recede * peak
+                    and (
+                        not self.residual_guard
+                        or residual_buffer[r + i - half + 1 : r + i + 1].max() <= 1.0
+                    )
                 ):
                     anchor = i
                     break
@@ -405,12 +447,300 @@ class NewSteadyState:
             references=references,
             tail=buffer[-self.window :].copy(),
             ratio_tail=ratio_buffer[max(0, len(ratio_buffer) - (half - 1)) :].copy(),
+            residual_tail=residual_buffer[
+                max(0, len(residual_buffer) - (half - 1)) :
+            ].copy(),
             rows_seen=first + n,
             event_start=event_start,
             peak=peak,
             last_anchor=last_anchor,
         )
         return NewStateResult(alarm, ratio, events, references, new)
+
+
+@dataclass
+class FrozenTagState:
+    """What :meth:`FrozenTagCheck.evaluate` carries: the last ``window - 1`` rows."""
+
+    tail: np.ndarray
+
+
+class FrozenTagCheck:
+    """Alarm on a tag whose variation collapses: a stuck or frozen sensor.
+
+    Per tag, the standard deviation of the first differences over the last
+    ``window`` rows is compared with its training value; the row alarms when
+    it is below ``ratio`` times that value on some tag. Tags that are constant
+    in training, or whose own training windows already fall below
+    ``2 * ratio`` (quantised or mostly constant tags), are not checked.
+
+    Parameters
+    ----------
+    window : int, default 30
+    ratio : float, default 0.1
+
+    Notes
+    -----
+    Causal; a stream evaluated chunk by chunk with the carried state gives the
+    batch result (each window's statistic is computed on its own rows).
+    """
+
+    def __init__(self, *, window: int = 30, ratio: float = 0.1) -> None:
+        if window < 3:
+            raise DataError(f"window must be at least 3 rows, got {window}.")
+        self.window = int(window)
+        self.ratio = float(ratio)
+
+    def _diff_sd(self, values: np.ndarray) -> np.ndarray:
+        """Per window of ``window`` rows and tag: sd of the first differences."""
+        return np.diff(_windows(values, self.window), axis=2).std(axis=2, ddof=1)
+
+    def fit(self, X: pd.DataFrame) -> FrozenTagCheck:
+        """Record the training variation of every tag.
+
+        Parameters
+        ----------
+        X : DataFrame
+            Normal training rows (more than ``window``).
+
+        Returns
+        -------
+        FrozenTagCheck
+            self.
+        """
+        values = np.asarray(X, dtype=np.float64)
+        if len(values) <= self.window:
+            raise DataError(
+                f"the frozen-tag check needs more than {self.window} training rows."
+            )
+        self.columns_ = list(X.columns)
+        self.diff_scale_ = np.diff(values, axis=0).std(axis=0, ddof=1)
+        unit = np.where(self.diff_scale_ > 0, self.diff_scale_, 1.0)
+        lowest = (self._diff_sd(values) / unit).min(axis=0)
+        self.checked_ = (self.diff_scale_ > 0) & (lowest >= 2.0 * self.ratio)
+        return self
+
+    def evaluate(
+        self, X: pd.DataFrame, *, state: FrozenTagState | None = None
+    ) -> tuple[np.ndarray, list[str], FrozenTagState]:
+        """Score a stream (or its next chunk).
+
+        Parameters
+        ----------
+        X : DataFrame
+        state : FrozenTagState, optional
+            The previous chunk's state.
+
+        Returns
+        -------
+        (ndarray of bool, list of str, FrozenTagState)
+            The alarm per row, the tags found frozen in this chunk, the state.
+        """
+        raw = X[self.columns_].to_numpy(dtype=np.float64)
+        tail = np.empty((0, raw.shape[1])) if state is None else state.tail
+        buffer = np.vstack([tail, raw])
+        alarm = np.zeros(len(buffer), dtype=bool)
+        frozen: list[str] = []
+        if len(buffer) >= self.window and self.checked_.any():
+            sd = self._diff_sd(buffer[:, self.checked_])
+            low = sd < self.ratio * self.diff_scale_[self.checked_]
+            alarm[self.window - 1 :] = low.any(axis=1)
+            names = [c for c, k in zip(self.columns_, self.checked_, strict=True) if k]
+            frozen = [names[j] for j in np.flatnonzero(low.any(axis=0))]
+        carried = buffer[max(0, len(buffer) - (self.window - 1)) :].copy()
+        return alarm[len(tail) :], frozen, FrozenTagState(carried)
+
+
+@dataclass
+class ResidualCusumState:
+    """What :meth:`ResidualCusum.evaluate` carries: last ``order`` rows and sums."""
+
+    tail: np.ndarray
+    sums: np.ndarray | None
+
+
+class ResidualCusum:
+    """A two-sided CUSUM of each tag's standardised autoregressive residual.
+
+    Beside a multivariate statistic, which dilutes a fault on one tag among
+    many, each tag gets its own test: the autoscaled tag ``z_j`` is predicted
+    by an autoregression of order ``order`` (ridge least squares on the
+    training rows), the residual is divided by its training standard
+    deviation, and :func:`faultwatch.sequential.cusum` with reference
+    ``drift`` (in residual sd) accumulates it, capped at ``2 h`` so the alarm
+    clears within ``h / drift`` rows after a shift ends. The limit ``h`` is
+    ``margin`` times the largest sum seen out of sample in training: the
+    training rows are cut in two halves, each half's model scores the other.
+
+    Parameters
+    ----------
+    order : int, default 5
+    drift : float, default 0.5
+    margin : float, default 1.0
+    ridge : float, default 1e-3
+
+    Notes
+    -----
+    Causal; chunked evaluation with the carried state gives the batch result.
+    """
+
+    def __init__(
+        self,
+        *,
+        order: int = 5,
+        drift: float = 0.5,
+        margin: float = 1.0,
+        ridge: float = 1e-3,
+    ) -> None:
+        self.order = int(order)
+        self.drift = float(drift)
+        self.margin = float(margin)
+        self.ridge = float(ridge)
+
+    def _design(self, z: np.ndarray) -> np.ndarray:
+        """Per row ``t >= order``: ``[1, z(t-1), ..., z(t-order)]`` per tag."""
+        n = len(z)
+        lags = [z[self.order - k : n - k] for k in range(1, self.order + 1)]
+        return np.stack([np.ones_like(lags[0]), *lags], axis=2)
+
+    def _coefficients(self, z: np.ndarray) -> np.ndarray:
+        """Per tag AR coefficients, shape ``(m, order + 1)``."""
+        design = self._design(z)
+        target = z[self.order :]
+        out = np.empty((z.shape[1], self.order + 1))
+        penalty = self.ridge * np.eye(self.order + 1)
+        for j in range(z.shape[1]):
+            a = design[:, j, :]
+            out[j] = np.linalg.solve(a.T @ a + penalty, a.T @ target[:, j])
+        return out
+
+    def _residuals(self, z: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+        prediction = np.einsum("tjk,jk->tj", self._design(z), coefficients)
+        return z[self.order :] - prediction
+
+    def fit(self, X: pd.DataFrame) -> ResidualCusum:
+        """Fit the autoregressions and set the limit.
+
+        Parameters
+        ----------
+        X : DataFrame
+            Normal training rows.
+
+        Returns
+        -------
+        ResidualCusum
+            self.
+        """
+        values = np.asarray(X, dtype=np.float64)
+        if len(values) < 8 * (self.order + 1):
+            raise DataError("too few training rows for the residual CUSUM.")
+        self.columns_ = list(X.columns)
+        self.mean_ = values.mean(axis=0)
+        scale = values.std(axis=0, ddof=1)
+        self.scale_ = np.where(scale > 0, scale, 1.0)
+        z = (values - self.mean_) / self.scale_
+        self.coefficients_ = self._coefficients(z)
+        sd = self._residuals(z, self.coefficients_).std(axis=0, ddof=1)
+        self.residual_scale_ = np.where(sd > 0, sd, 1.0)
+        half = len(z) // 2
+        largest = 0.0
+        for fit_rows, score_rows in ((z[:half], z[half:]), (z[half:], z[:half])):
+            coefficients = self._coefficients(fit_rows)
+            residuals = self._residuals(score_rows, coefficients)
+            sd = residuals.std(axis=0, ddof=1)
+            eps = residuals / np.where(sd > 0, sd, 1.0)
+            largest = max(largest, float(cusum(eps, self.drift)[0].max()))
+        self.limit_ = self.margin * largest
+        return self
+
+    def evaluate(
+        self, X: pd.DataFrame, *, state: ResidualCusumState | None = None
+    ) -> tuple[np.ndarray, ResidualCusumState]:
+        """Score a stream (or its next chunk): alarm where a sum exceeds the limit.
+
+        Parameters
+        ----------
+        X : DataFrame
+        state : ResidualCusumState, optional
+
+        Returns
+        -------
+        (ndarray of bool, ResidualCusumState)
+        """
+        z = (X[self.columns_].to_numpy(dtype=np.float64) - self.mean_) / self.scale_
+        tail = np.empty((0, z.shape[1])) if state is None else state.tail
+        sums = None if state is None else state.sums
+        buffer = np.vstack([tail, z])
+        alarm = np.zeros(len(buffer), dtype=bool)
+        if len(buffer) > self.order:
+            eps = self._residuals(buffer, self.coefficients_) / self.residual_scale_
+            statistic, _, sums = cusum(eps, self.drift, sums, cap=2.0 * self.limit_)
+            alarm[self.order :] = statistic > self.limit_
+        carried = buffer[max(0, len(buffer) - self.order) :].copy()
+        return alarm[len(tail) :], ResidualCusumState(carried, sums)
+
+
+def confirm_alarm(alarm: np.ndarray, rows: int, run: int = 0) -> tuple[np.ndarray, int]:
+    """Show an alarm event only from its ``rows``-th row on (a minimum duration).
+
+    Unlike the detector's ``on_delay`` (the index above its limit on
+    consecutive rows), this counts the rows of the alarm *event*, which the
+    detector's hysteresis already holds until the index falls back to a
+    typical normal value. Causal: an event shorter than ``rows`` is never
+    shown, a longer one is shown ``rows - 1`` rows late.
+
+    Parameters
+    ----------
+    alarm : ndarray of bool
+    rows : int
+        Rows an event must last before it is shown (1: all shown).
+    run : int
+        Length of the event in progress at the start of this chunk (the
+        previous call's second output).
+
+    Returns
+    -------
+    (ndarray of bool, int)
+        The confirmed alarm and the carried run length.
+    """
+    raw = np.asarray(alarm, dtype=bool)
+    out = np.zeros(len(raw), dtype=bool)
+    for i, on in enumerate(raw):
+        run = run + 1 if on else 0
+        out[i] = run >= rows
+    return out, run
+
+
+def hold_alarm(
+    alarm: np.ndarray, hold: int, since: int | None = None
+) -> tuple[np.ndarray, int | None]:
+    """Keep an alarm on for ``hold`` rows after it clears (hysteresis in time).
+
+    A re-alarm less than ``hold`` rows after the last alarmed row continues
+    the same alarm instead of raising a new one. Causal.
+
+    Parameters
+    ----------
+    alarm : ndarray of bool
+    hold : int
+        Rows the alarm stays on after its last alarmed row.
+    since : int or None
+        Rows since the last alarmed row at the start of this chunk (the
+        previous call's second output); None: no alarm yet.
+
+    Returns
+    -------
+    (ndarray of bool, int or None)
+        The held alarm and the carried ``since``.
+    """
+    out = np.asarray(alarm, dtype=bool).copy()
+    for i in range(len(out)):
+        if out[i]:
+            since = 0
+        elif since is not None:
+            since += 1
+            out[i] = since <= hold
+    return out, since
 
 
 @dataclass(frozen=True)
@@ -428,6 +758,15 @@ class Candidate:
         Parameters of :class:`NewSteadyState` around it; None: the bare detector.
     note : str
         What the setting is.
+    frozen : dict or None
+        Parameters of :class:`FrozenTagCheck` OR-ed with the alarm; None: off.
+    hold : int
+        Rows the final alarm is held after it clears (:func:`hold_alarm`).
+    confirm : int
+        Rows an alarm event must last before it is shown
+        (:func:`confirm_alarm`, applied before ``hold``); 0: off.
+    residual_cusum : dict or None
+        Parameters of :class:`ResidualCusum` OR-ed with the alarm; None: off.
     """
 
     name: str
@@ -435,6 +774,10 @@ class Candidate:
     params: Mapping[str, Any] = field(default_factory=dict)
     new_state: Mapping[str, Any] | None = None
     note: str = ""
+    frozen: Mapping[str, Any] | None = None
+    hold: int = 0
+    confirm: int = 0
+    residual_cusum: Mapping[str, Any] | None = None
 
     def fit(self, train: pd.DataFrame) -> _FittedCandidate:
         """Fit the setting on normal training rows.
@@ -455,28 +798,60 @@ class Candidate:
                 f"unknown method {self.method!r}; expected one of {list(methods)}."
             )
         detector = methods[self.method](**dict(self.params))
-        if self.new_state is None:
-            return _FittedCandidate(detector.fit(train), None)
-        return _FittedCandidate(
-            None, NewSteadyState(detector, **dict(self.new_state)).fit(train)
+        frozen = (
+            None if self.frozen is None else FrozenTagCheck(**self.frozen).fit(train)
         )
+        sums = (
+            None
+            if self.residual_cusum is None
+            else ResidualCusum(**self.residual_cusum).fit(train)
+        )
+        extra = {"hold": self.hold, "confirm": self.confirm, "residual_cusum": sums}
+        if self.new_state is None:
+            return _FittedCandidate(detector.fit(train), None, frozen, **extra)
+        wrapped = NewSteadyState(detector, **dict(self.new_state)).fit(train)
+        return _FittedCandidate(None, wrapped, frozen, **extra)
 
 
 class _FittedCandidate:
     """A fitted candidate: a bare detector or a :class:`NewSteadyState`."""
 
-    def __init__(self, detector: Any, wrapped: NewSteadyState | None) -> None:
+    def __init__(
+        self,
+        detector: Any,
+        wrapped: NewSteadyState | None,
+        frozen: FrozenTagCheck | None = None,
+        hold: int = 0,
+        confirm: int = 0,
+        residual_cusum: ResidualCusum | None = None,
+    ) -> None:
         self.detector = detector
+        self.residual_cusum = residual_cusum
         self.wrapped = wrapped
+        self.frozen = frozen
+        self.hold = int(hold)
+        self.confirm = int(confirm)
         self.last_events: list[dict[str, Any]] = []
+        self.last_frozen: list[str] = []
 
     def alarm(self, frame: pd.DataFrame) -> np.ndarray:
         """The alarm on every row of ``frame`` (one causal stream)."""
         if self.wrapped is None:
-            return np.asarray(self.detector.evaluate(frame).alarm, dtype=bool)
-        result = self.wrapped.evaluate(frame)
-        self.last_events = result.events
-        return result.alarm
+            alarm = np.asarray(self.detector.evaluate(frame).alarm, dtype=bool)
+        else:
+            result = self.wrapped.evaluate(frame)
+            self.last_events = result.events
+            alarm = result.alarm
+        if self.frozen is not None:
+            stuck, self.last_frozen, _ = self.frozen.evaluate(frame)
+            alarm = alarm | stuck
+        if self.residual_cusum is not None:
+            alarm = alarm | self.residual_cusum.evaluate(frame)[0]
+        if self.confirm > 1:
+            alarm, _ = confirm_alarm(alarm, self.confirm)
+        if self.hold > 0:
+            alarm, _ = hold_alarm(alarm, self.hold)
+        return alarm
 
 
 def _new_state(
@@ -541,4 +916,76 @@ def candidate_grid(quick: bool = False) -> list[Candidate]:
             remember=True,
         ),
     ]
-    return grid + more
+    return grid + more + round_two_grid()[1:]
+
+
+def round_two_grid() -> list[Candidate]:
+    """Round 2 of issue 24, the default first (its table is ``--round2``).
+
+    The frozen-tag check (:class:`FrozenTagCheck`) on every one; guarded
+    adaptation; the new-steady-state rule with and without the residual
+    guard; a minimum event duration (``confirm``) and time hysteresis
+    (``hold``); the detector's own on-delay; a per-tag residual CUSUM
+    (:class:`ResidualCusum`); the residual statistic alone. Settings tried on
+    the quick sources and dropped are named in ``docs/selection.md``.
+
+    Returns
+    -------
+    list of Candidate
+    """
+    guarded = {"relearn_rate": 1.0 / 300.0, "relearn_hold": 60}
+    frozen = {"window": 30, "ratio": 0.1}
+    rule = {"window": 60, "recede": 0.5, "remember": True}
+    guard = {**rule, "residual_guard": True}
+
+    def named(name, params, note, new_state=None, **extra):
+        return Candidate(name, "drift", params, new_state, note, frozen, **extra)
+
+    return [
+        Candidate("drift", "drift", {}, None, "the default, DriftAwareMonitor()"),
+        named("drift-frozen", {}, "the default with the frozen-tag check"),
+        named(
+            "drift-residual-frozen",
+            {"level_factor": None},
+            "no level backstop (residual statistic only), frozen check",
+        ),
+        named(
+            "drift-frozen-cusum2",
+            {},
+            "the default, frozen check, per-tag residual CUSUM (drift 2, margin 2)",
+            residual_cusum={"drift": 2.0, "margin": 2.0},
+        ),
+        named("drift-guarded-frozen", guarded, "guarded adaptation, frozen check"),
+        named(
+            "drift-guarded-od10-frozen",
+            {**guarded, "on_delay": 10},
+            "guarded, the detector's on-delay 10, frozen check",
+        ),
+        named(
+            "drift-guarded-ns-frozen",
+            guarded,
+            "guarded, new-steady-state rule (remembering), frozen check",
+            rule,
+        ),
+        named(
+            "drift-guarded-ns-res-frozen",
+            guarded,
+            "guarded, new-steady-state rule with the residual guard, frozen",
+            guard,
+        ),
+        named(
+            "drift-guarded-ns-res-frozen-c40",
+            guarded,
+            "guarded, rule with residual guard, frozen, events shown from row 40",
+            guard,
+            confirm=40,
+        ),
+        named(
+            "drift-guarded-ns-frozen-c40-hold120",
+            guarded,
+            "guarded, rule, frozen, events shown from row 40, held 120 rows",
+            rule,
+            confirm=40,
+            hold=120,
+        ),
+    ]

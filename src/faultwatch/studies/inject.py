@@ -41,6 +41,14 @@ deviation ``sd_j`` (``ddof=1``, training rows only), size ``k`` in units of
     ``m + k sd``, and it beats at :data:`VIBRATION_BEAT` of its value with the
     oscillation period (two close tones).
 
+Held-out kinds (:data:`HELD_OUT_KINDS`, never in the development grid):
+
+``gain``
+    A miscalibrated span: ``m + (1 + k / 4) (x - m)`` with ``m`` the training
+    mean (1.75 times the deviation at 3 sd, 2.5 times at 6 sd).
+``quantised``
+    A resolution loss: ``x`` rounded to a step of ``k / 2`` training sd.
+
 Endings (:data:`ENDINGS`): ``return`` (after ``end`` the tag is the recording
 again) and ``settle`` (the fault ends and the plant settles at a new level:
 from ``end`` on the tag stays offset by :data:`SETTLE_FRACTION` ``k sd``, a new
@@ -69,9 +77,11 @@ from ..exceptions import DataError
 from .skab import read_skab
 
 __all__ = [
+    "ALL_KINDS",
     "BURST_ROWS",
     "ENDINGS",
     "FAULT_KINDS",
+    "HELD_OUT_KINDS",
     "SETTLE_FRACTION",
     "SIZES_SD",
     "SKAB_LAYOUT",
@@ -96,6 +106,13 @@ FAULT_KINDS = (
     "intermittent",
     "vibration",
 )
+
+#: Kinds kept for the held-out set only: :func:`fault_cases` injects them when
+#: asked (``kinds=``), the development grid never does.
+HELD_OUT_KINDS = ("gain", "quantised")
+
+#: Every kind :func:`inject_fault` knows.
+ALL_KINDS = FAULT_KINDS + HELD_OUT_KINDS
 
 #: How a fault ends: back to the recording, or at a new steady level.
 ENDINGS = ("return", "settle")
@@ -217,12 +234,17 @@ def _fault_effect(
         return x + size * sd * np.sin(2.0 * math.pi * steps / period)
     if kind == "intermittent":
         return x + size * sd * _bursts(n, rng)
+    if kind == "gain":
+        return mean + (1.0 + size / 4.0) * (x - mean)
+    if kind == "quantised":
+        step = size * sd / 2.0
+        return np.round(x / step) * step
     if kind == "vibration":
         power = (mean + size * sd) ** 2 - mean**2
         growth = np.minimum(1.0, (steps + 1.0) / max(1.0, n / 2.0))
         beat = 1.0 + VIBRATION_BEAT * np.sin(2.0 * math.pi * steps / period)
         return np.sqrt(np.maximum(x, 0.0) ** 2 + power * growth * beat)
-    raise DataError(f"unknown fault kind {kind!r}; expected one of {FAULT_KINDS}.")
+    raise DataError(f"unknown fault kind {kind!r}; expected one of {ALL_KINDS}.")
 
 
 def inject_fault(
@@ -246,7 +268,7 @@ def inject_fault(
     frame : DataFrame
         The normal recording, numeric columns only, training rows first.
     kind : str
-        One of :data:`FAULT_KINDS` (module docstring).
+        One of :data:`ALL_KINDS` (module docstring).
     tag : str
         The column to corrupt.
     size_sd : float
@@ -278,8 +300,8 @@ def inject_fault(
         the training rows, a vibration fault on a tag that is not a vibration
         tag, or a tag constant in training.
     """
-    if kind not in FAULT_KINDS:
-        raise DataError(f"unknown fault kind {kind!r}; expected one of {FAULT_KINDS}.")
+    if kind not in ALL_KINDS:
+        raise DataError(f"unknown fault kind {kind!r}; expected one of {ALL_KINDS}.")
     if ending not in ENDINGS:
         raise DataError(f"unknown ending {ending!r}; expected one of {ENDINGS}.")
     if tag not in frame.columns:

@@ -51,10 +51,13 @@ import pandas as pd
 
 from ..exceptions import DataError
 from . import inject
-from .candidates import Candidate, candidate_grid
+from .candidates import Candidate, candidate_grid, round_two_grid
 from .skab import TRAIN_ROWS, discover_skab, score_predictions
 
 __all__ = [
+    "HELD_OUT_SEED",
+    "HELD_OUT_SIZES_SD",
+    "HELD_OUT_TARGETS",
     "MERGE_GAP_ROWS",
     "SEED",
     "SELECTION_RULE",
@@ -97,6 +100,19 @@ MERGE_GAP_ROWS = 60
 
 #: Seed of the injected faults.
 SEED = 24
+
+#: The held-out set (docs/selection.md, fixed before round 2 ran): a fresh
+#: seed, sizes not in the grid and the kinds the grid never injects.
+HELD_OUT_SEED = 2407
+
+#: Fault sizes of the held-out set (sd).
+HELD_OUT_SIZES_SD = (3.0, 6.0)
+
+#: Held-out sources and their targets (those of the injected sources).
+HELD_OUT_TARGETS: dict[str, dict[str, tuple[str, float]]] = {
+    "held-out-skab": dict(TARGETS["injected-skab"]),
+    "held-out-tep": dict(TARGETS["injected-tep"]),
+}
 
 #: The data folder used when ``--skab`` is not given (the repository's sibling).
 DEFAULT_SKAB = Path(__file__).resolve().parents[4] / "shared" / "skab"
@@ -370,12 +386,41 @@ def _sources(skab_dir: Path, quick: bool) -> dict[str, Any]:
     }
 
 
+def _held_out_sources(skab_dir: Path) -> dict[str, Any]:
+    """The held-out injected cases (:data:`HELD_OUT_SEED`, sizes, kinds)."""
+    normal = inject.skab_normal_recording(
+        skab_dir / "anomaly-free" / "anomaly-free.csv"
+    )
+    tep = inject.tep_normal_recording()
+    kinds = inject.ALL_KINDS
+    sizes = HELD_OUT_SIZES_SD
+    return {
+        "held-out-skab": inject.fault_cases(
+            normal,
+            inject.SKAB_LAYOUT,
+            kinds=kinds,
+            sizes=sizes,
+            seed=HELD_OUT_SEED,
+            source="skab",
+        ),
+        "held-out-tep": inject.fault_cases(
+            tep,
+            inject.TEP_LAYOUT,
+            kinds=kinds,
+            sizes=sizes,
+            seed=HELD_OUT_SEED,
+            source="tep",
+        ),
+    }
+
+
 def run_selection(
     skab_dir: str | Path = DEFAULT_SKAB,
     *,
     quick: bool = False,
     candidates: Sequence[Candidate] | None = None,
     progress: Any = None,
+    held_out: bool = False,
 ) -> dict[str, Any]:
     """Evaluate the grid on every source and apply the worst-source rule.
 
@@ -389,6 +434,9 @@ def run_selection(
         Default :func:`candidate_grid` (``quick``).
     progress : file-like, optional
         Where to print one line per candidate and source.
+    held_out : bool, default False
+        Score the held-out sources (:data:`HELD_OUT_TARGETS`) instead of the
+        development ones; report once, at the end.
 
     Returns
     -------
@@ -400,11 +448,12 @@ def run_selection(
     started = time.perf_counter()
     skab_dir = Path(skab_dir)
     grid = list(candidate_grid(quick) if candidates is None else candidates)
-    data = _sources(skab_dir, quick)
+    targets = HELD_OUT_TARGETS if held_out else TARGETS
+    data = _held_out_sources(skab_dir) if held_out else _sources(skab_dir, quick)
     table: dict[str, dict[str, Any]] = {}
     for candidate in grid:
         table[candidate.name] = {}
-        for source in SOURCES:
+        for source in targets:
             t0 = time.perf_counter()
             if source.startswith("skab-valve"):
                 metrics = evaluate_skab_files(candidate, data[source])
@@ -415,7 +464,7 @@ def run_selection(
             metrics["seconds"] = time.perf_counter() - t0
             table[candidate.name][source] = metrics
             if progress is not None:
-                shown = {k: metrics.get(k) for k in TARGETS[source]}
+                shown = {k: metrics.get(k) for k in targets[source]}
                 print(
                     f"{candidate.name:32s} {source:18s} "
                     + " ".join(f"{k}={_fmt(v)}" for k, v in shown.items())
@@ -424,19 +473,23 @@ def run_selection(
                     flush=True,
                 )
     described = {
-        "skab-valve1": f"{len(data['skab-valve1'])} files, leaderboard protocol",
-        "skab-valve2": f"{len(data['skab-valve2'])} files, leaderboard protocol",
-        "skab-anomaly-free": f"{len(data['skab-anomaly-free']) - TRAIN_ROWS} test rows",
-        "injected-skab": f"{len(data['injected-skab'])} cases on anomaly-free.csv",
-        "injected-tep": f"{len(data['injected-tep'])} cases on TEP d00",
+        source: (
+            f"{len(value)} files, leaderboard protocol"
+            if source.startswith("skab-valve")
+            else f"{len(value) - TRAIN_ROWS} test rows"
+            if source == "skab-anomaly-free"
+            else f"{len(value)} cases on "
+            + ("anomaly-free.csv" if source.endswith("skab") else "TEP d00")
+        )
+        for source, value in data.items()
     }
     return _clean(
         {
             "table": table,
-            "selection": select_by_worst_source(table),
+            "selection": select_by_worst_source(table, targets),
             "targets": {
                 s: {k: {"sign": g, "bar": b} for k, (g, b) in t.items()}
-                for s, t in TARGETS.items()
+                for s, t in targets.items()
             },
             "candidates": [
                 {
@@ -449,7 +502,8 @@ def run_selection(
                 for c in grid
             ],
             "sources": described,
-            "seed": SEED,
+            "seed": HELD_OUT_SEED if held_out else SEED,
+            "held_out": held_out,
             "quick": quick,
             "seconds": time.perf_counter() - started,
         }
@@ -470,6 +524,8 @@ _COLUMNS: dict[str, tuple[str, ...]] = {
     ),
     "injected-skab": ("cases", "missed", "missed_share", "far", "mean_delay_rows"),
     "injected-tep": ("cases", "missed", "missed_share", "far", "mean_delay_rows"),
+    "held-out-skab": ("cases", "missed", "missed_share", "far", "mean_delay_rows"),
+    "held-out-tep": ("cases", "missed", "missed_share", "far", "mean_delay_rows"),
 }
 
 
@@ -524,10 +580,14 @@ def markdown_tables(result: Mapping[str, Any]) -> dict[str, str]:
         ``source -> table`` and ``final``.
     """
     selection = result["selection"]["candidates"]
+    sources = list(result["targets"])
     out = {}
-    for source in SOURCES:
+    for source in sources:
         columns = _COLUMNS[source]
-        targets = ", ".join(f"{k} {s} {b:g}" for k, (s, b) in TARGETS[source].items())
+        targets = ", ".join(
+            f"{k} {t['sign']} {t['bar']:g}"
+            for k, t in result["targets"][source].items()
+        )
         rows = [
             [
                 name,
@@ -543,7 +603,7 @@ def markdown_tables(result: Mapping[str, Any]) -> dict[str, str]:
     rows = [
         [
             name,
-            *(row["margins"][s] for s in SOURCES),
+            *(row["margins"][s] for s in sources),
             row["sources_met"],
             row["worst_source"],
             row["worst_margin"],
@@ -563,7 +623,7 @@ def markdown_tables(result: Mapping[str, Any]) -> dict[str, str]:
         + _markdown(
             [
                 "candidate",
-                *SOURCES,
+                *sources,
                 "sources met",
                 "worst source",
                 "worst margin",
@@ -585,10 +645,39 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="write tables here")
     parser.add_argument("--quick", action="store_true", help="smaller grid and data")
     parser.add_argument("--skab", type=Path, default=DEFAULT_SKAB, help="SKAB folder")
+    parser.add_argument(
+        "--candidates",
+        default=None,
+        help="comma-separated candidate names (default: the whole grid)",
+    )
+    parser.add_argument(
+        "--round2",
+        action="store_true",
+        help="only the default and the round-2 candidates (round_two_grid)",
+    )
+    parser.add_argument(
+        "--held-out",
+        action="store_true",
+        help="score the held-out injected sources (report once, at the end)",
+    )
     args = parser.parse_args(argv)
-    result = run_selection(args.skab, quick=args.quick, progress=sys.stderr)
+    grid = round_two_grid() if args.round2 else candidate_grid(args.quick)
+    if args.candidates:
+        names = args.candidates.split(",")
+        known = {c.name: c for c in candidate_grid(False)}
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            parser.error(f"unknown candidate(s) {unknown}; known: {list(known)}")
+        grid = [known[n] for n in names]
+    result = run_selection(
+        args.skab,
+        quick=args.quick,
+        candidates=grid,
+        progress=sys.stderr,
+        held_out=args.held_out,
+    )
     tables = markdown_tables(result)
-    text = "\n\n".join(tables[s] for s in (*SOURCES, "final")) + "\n"
+    text = "\n\n".join(tables[s] for s in (*result["targets"], "final")) + "\n"
     print(text)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
