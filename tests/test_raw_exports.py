@@ -530,3 +530,17 @@ def test_out_of_core_drops_the_incomplete_rows_by_default(tmp_path):
         == 0
     )
     assert load_model(model).monitor.n_samples_ == 298
+
+
+def test_denoised_pca_is_split_too_and_offline_wavelets_need_long_runs(well, capsys):
+    train, model = well
+    assert (
+        main(["fit", str(train), "--method", "pca", "--denoise", "-o", str(model)]) == 0
+    )
+    assert "the rest split there into 34 run(s)" in capsys.readouterr().err
+    fit = ["fit", str(train), "--denoise", "offline", "-o", str(model)]
+    assert main(fit) == 1
+    assert (
+        "36 stretch(es) of complete rows between them are shorter than 112 rows; "
+        "0 row(s) remain" in capsys.readouterr().err
+    )

@@ -86,7 +86,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     quality_runs = list(runs)
     complete = None
     if args.nan_policy == "auto":
-        complete = _complete_runs(tables, runs, cls)
+        complete = _complete_runs(args, tables, runs, cls)
         runs = complete.runs
     if args.denoise:
         from ..wavelets import CausalWaveletDenoiser, WaveletDenoiser
@@ -281,19 +281,28 @@ SHORTEST_RUN_ROWS = 20
 SHORTEST_COMMANDED_RUN_ROWS = 50
 
 
-def _complete_runs(tables: list, runs: list, cls: type) -> Any:
+def _complete_runs(
+    args: argparse.Namespace, tables: list, runs: list, cls: type
+) -> Any:
     """``--nan-policy auto``: the rows of ``runs`` (the tables' live tags) with an
     empty cell left out, the rest split into runs there unless the detector
-    treats each row on its own (:func:`faultwatch.io.complete_runs`)."""
+    treats each row on its own and is not de-noised (the wavelets have memory
+    too) (:func:`faultwatch.io.complete_runs`); with ``--denoise offline`` a run
+    is at least as long as the wavelet decomposition of a run needs."""
     from ..io import complete_runs
 
+    shortest = SHORTEST_COMMANDED_RUN_ROWS if cls.needs_commands else SHORTEST_RUN_ROWS
+    if args.denoise == "offline":
+        from ..wavelets import min_samples_for_level
+
+        shortest = max(
+            shortest, min_samples_for_level(args.wavelet, args.wavelet_level)
+        )
     complete = complete_runs(
         runs,
         sources=[t.source for t in tables],
-        split=not cls.rows_independent,
-        min_rows=SHORTEST_COMMANDED_RUN_ROWS
-        if cls.needs_commands
-        else SHORTEST_RUN_ROWS,
+        split=not cls.rows_independent or bool(args.denoise),
+        min_rows=shortest,
     )
     if not complete.runs:
         raise _too_little_left(complete, [t.source for t in tables])
