@@ -544,3 +544,14 @@ def test_denoised_pca_is_split_too_and_offline_wavelets_need_long_runs(well, cap
         "36 stretch(es) of complete rows between them are shorter than 112 rows; "
         "0 row(s) remain" in capsys.readouterr().err
     )
+
+
+def test_a_3w_class_column_is_a_label(tmp_path, capsys):
+    frame = _well_export(600, 4, (300, 330))
+    frame["class"] = 0
+    path = tmp_path / "labelled.csv"
+    frame.to_csv(path, index=False)
+    model = tmp_path / "m.json"
+    assert main(["fit", str(path), "-o", str(model)]) == 0
+    assert "left out label column(s) class" in capsys.readouterr().out
+    assert list(load_model(model).monitor.feature_names_in_) == LIVE

@@ -1012,8 +1012,8 @@ def add_parser(commands: Any) -> None:
     fit.add_argument(
         "--keep-labels",
         action="store_true",
-        help="use columns named anomaly, changepoint, label(s) or is_anomaly "
-        "as variables (by default they are labels and left out)",
+        help="use columns named anomaly, changepoint, label(s), is_anomaly or "
+        "class as variables (by default they are labels and left out)",
     )
     fit.add_argument(
         "--drop-constant",

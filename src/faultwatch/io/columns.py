@@ -26,8 +26,15 @@ __all__ = [
 
 #: Column names that hold labels (a fault flag or change point), not measurements:
 #: ``faultwatch fit`` leaves them out unless told otherwise (SKAB's files carry
-#: ``anomaly`` and ``changepoint``).
-LABEL_COLUMN_CANDIDATES = ("anomaly", "changepoint", "label", "labels", "is_anomaly")
+#: ``anomaly`` and ``changepoint``; the 3W oil-well exports ``class``).
+LABEL_COLUMN_CANDIDATES = (
+    "anomaly",
+    "changepoint",
+    "label",
+    "labels",
+    "is_anomaly",
+    "class",
+)
 
 
 @dataclass(frozen=True)
