@@ -1023,11 +1023,7 @@ class FleetWatcher(LineWatcher):
 
     def _resume(self) -> dict[str, Any] | None:
         """Load the stored state; None for a fresh start."""
-        from . import alarmfile
-
-        if self.reset:
-            alarmfile.reset(self.db)
-        row = alarmfile.load_checkpoint(self.db)
+        row = self._load_checkpoint()
         if row is None:
             return None
         try:

@@ -23,8 +23,8 @@ interface (``read(n)``, ``closed``, ``poll``, ``regular``; ``live = True``:
 never re-read on resume); they are opened by the caller and handed to the
 watcher, since ``live`` sits above this module.
 
-May import: the standard library, pandas, :mod:`faultwatch.exceptions` and
-:mod:`faultwatch.io`.
+May import: the standard library, pandas, :mod:`faultwatch.exceptions`,
+:mod:`faultwatch.io` and :mod:`faultwatch.alarmfile` (inside a method).
 """
 
 from __future__ import annotations
@@ -339,8 +339,9 @@ class LineWatcher:
     hand them over, commit on a cadence, record bad rows, and take the read
     position back from a checkpoint.
 
-    A subclass sets ``batch_rows``, ``checkpoint_every``,
-    ``checkpoint_seconds``, ``poll``, ``input_name``, ``source`` and ``_log``
+    A subclass sets ``db`` (:func:`faultwatch.alarmfile.connect`), ``reset``,
+    ``batch_rows``, ``checkpoint_every``, ``checkpoint_seconds``, ``poll``,
+    ``input_name``, ``source`` and ``_log``
     and gives :meth:`_take` (score a batch of lines), :meth:`_commit` (one
     transaction, :func:`faultwatch.alarmfile.write_checkpoint`; it calls
     :meth:`_committed`) and, for inputs of several files, :meth:`_input_ended`
@@ -357,6 +358,16 @@ class LineWatcher:
         self.last_commit = _time.monotonic()
         self.n_events = 0
         self.n_bad = 0
+
+    def _load_checkpoint(self) -> dict[str, Any] | None:
+        """The stored checkpoint (:func:`faultwatch.alarmfile.load_checkpoint`)
+        of ``db``, after forgetting everything with ``reset``; None for a fresh
+        start."""
+        from .alarmfile import load_checkpoint, reset
+
+        if self.reset:
+            reset(self.db)
+        return load_checkpoint(self.db)
 
     def _position(self, header: bytes, resume: dict[str, Any] | None) -> None:
         """The read position: just after the header, or the checkpoint's."""

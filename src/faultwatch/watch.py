@@ -68,9 +68,7 @@ from .alarmfile import (
     Checkpoint,
     connect,
     event_row,
-    load_checkpoint,
     load_quality_state,
-    reset,
     write_checkpoint,
     write_checkpoint_json,
 )
@@ -951,9 +949,7 @@ class Watcher(LineWatcher):
         int
             0 (the exit code of the command).
         """
-        if self.reset:
-            reset(self.db)
-        resume = load_checkpoint(self.db)
+        resume = self._load_checkpoint()
         stream = self.stream
         stream.last_time = None if resume is None else resume["last_time"]
         stream.last_token = "" if stream.last_time is None else repr(stream.last_time)
