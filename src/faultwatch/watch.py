@@ -29,9 +29,16 @@ Rows are read and checked as every table is (:func:`faultwatch.io.check_block`);
 a bad row (wrong field count, non-numeric, missing or infinite value, a time that
 is not a time or goes backwards) is recorded with its reason and skipped. The
 field separator is sniffed from the header (``,``, ``;`` or tab) unless ``sep``
-gives it. Rows with missing values and the data-quality checks are scored by
-one piece (:class:`_ChunkScoring`), to be replaced by the library's scoring
-pipeline.
+gives it.
+
+One machine, two configurations: :class:`Watcher` and
+:class:`faultwatch.fleet.FleetWatcher` are :class:`faultwatch.lines.LineWatcher`
+(the read loop, when to commit, bad rows, the read position from a
+checkpoint); each asset's rows go through an :class:`AssetStream` (its model
+and :class:`~faultwatch.streaming.OnlineMonitor`, the last good row's time,
+missing-value scoring, the data-quality checks and their events, ``out``, the
+dashboard's samples, the tags fit left out). :class:`Watcher` runs one;
+``fleet watch`` one per asset.
 
 Live sources and the dashboard. An input ``opc.tcp://...`` or ``mqtt://...`` is
 opened by the injected ``open_live`` (the command passes
