@@ -363,6 +363,24 @@ def test_a_model_saved_with_the_old_name_release_still_loads(fitted):
     )
 
 
+def test_a_model_file_saved_with_the_old_name_release_loads_through_the_loader(
+    fitted, tmp_path
+):
+    """The model loader checks the saved parameters against today's names
+    (``Detector.renamed_params``), so an old file is not refused as corrupt."""
+    from faultwatch.io import load_model, save_model, save_model_file
+
+    detector = fitted["default"]
+    path = tmp_path / "old.json"
+    save_model(path, detector)
+    document = json.loads(path.read_text())
+    params = document["monitor"]["params"]
+    params["release"] = params.pop("release_quantile")  # as saved before the rename
+    save_model_file(path, document["kind"], document)
+    loaded = load_model(path).monitor
+    assert loaded.fingerprint() == detector.fingerprint()
+
+
 def test_a_step_is_held_and_a_wandering_variable_is_accepted(fitted):
     detector = fitted["default"]
     result = detector.evaluate(_faulty())

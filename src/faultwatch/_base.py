@@ -361,6 +361,9 @@ class Detector(ParamsMixin, ABC):
         :meth:`fit_run_moments`), by cross-validation folds (:meth:`fold_plan`,
         :meth:`fit_folds`), or not at all (``""``: its fit needs the data in one
         place).
+    renamed_params : dict of str to str
+        Constructor parameters renamed since a model could be saved, old name
+        -> today's; :meth:`current_params` applies them, so old model files load.
     """
 
     method: ClassVar[str] = ""
@@ -371,6 +374,7 @@ class Detector(ParamsMixin, ABC):
     supports_missing: ClassVar[bool] = False
     rows_independent: ClassVar[bool] = False
     partitioned_fit: ClassVar[str] = ""
+    renamed_params: ClassVar[Mapping[str, str]] = {}
 
     @abstractmethod
     def fit(self, X: object, y: object = None) -> Detector:
@@ -390,6 +394,17 @@ class Detector(ParamsMixin, ABC):
         """Rebuild a fitted detector from :meth:`to_dict` output."""
 
     # -- shared behaviour ---------------------------------------------------------
+    @classmethod
+    def current_params(cls, params: Any) -> Any:
+        """A saved model's parameters under today's names (``renamed_params``).
+
+        Anything but a mapping is returned as it is (the constructor or the
+        model loader refuses it).
+        """
+        if not isinstance(params, Mapping):
+            return params
+        return {cls.renamed_params.get(name, name): v for name, v in params.items()}
+
     @property
     def kind(self) -> str:
         """The name a saved model records (the class name)."""

@@ -85,7 +85,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -534,18 +534,6 @@ def _array(data: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
         ) from None
 
 
-#: Parameters renamed since a model could be saved: old name -> today's.
-_RENAMED_PARAMS = {"release": "release_quantile"}
-
-
-def _renamed_params(params: Any) -> Any:
-    """A saved model's parameters under today's names (a model saved when
-    ``release_quantile`` was ``release`` still loads)."""
-    if not isinstance(params, dict):
-        return params  # refused by the constructor, as before
-    return {_RENAMED_PARAMS.get(name, name): value for name, value in params.items()}
-
-
 @dataclass
 class DriftAwareState:
     """What a :class:`DriftAwareMonitor` stream carries between chunks.
@@ -724,6 +712,7 @@ class DriftAwareMonitor(Detector):
     """
 
     method = "drift"
+    renamed_params: ClassVar[dict[str, str]] = {"release": "release_quantile"}
     state_type = DriftAwareState
     fitted_attribute = "residual_limit_"
 
@@ -1317,7 +1306,7 @@ class DriftAwareMonitor(Detector):
         """Rebuild a fitted detector from :meth:`to_dict` output (also of a model
         saved when ``release_quantile`` was named ``release``)."""
         try:
-            detector = cls(**_renamed_params(data["params"]))
+            detector = cls(**cls.current_params(data["params"]))
             params = detector._checked()
             names = [str(v) for v in data["variables"]]
             m, p = len(names), params["order"]

@@ -50,7 +50,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -263,6 +263,7 @@ class ResidualMonitor(Detector):
         self.cross_outputs = cross_outputs
 
     method = "residual"
+    renamed_params: ClassVar[dict[str, str]] = {"ewma": "lam"}
     state_type = ResidualState
     fitted_attribute = "weights_"
     needs_commands = True
@@ -921,9 +922,7 @@ class ResidualMonitor(Detector):
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ResidualMonitor:
         """Rebuild a fitted detector from :meth:`to_dict` output."""
-        params = dict(data["params"])
-        if "ewma" in params:  # a model saved before λ was named lam
-            params["lam"] = params.pop("ewma")
+        params = dict(cls.current_params(data["params"]))
         monitor = cls(**params)
         monitor.inputs_ = list(data["inputs"])
         monitor.outputs_ = list(data["outputs"])

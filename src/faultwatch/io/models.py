@@ -223,7 +223,7 @@ def _check_params(path: Path, cls: type, params: object) -> None:
     if not isinstance(params, dict):
         raise ModelFileError(f"{path}: corrupt model file (params is not a mapping).")
     signature = inspect.signature(cls.__init__).parameters
-    for name, value in params.items():
+    for name, value in cls.current_params(params).items():
         if name not in signature:
             raise ModelFileError(
                 f"{path}: corrupt model file (unknown parameter {name!r} of "

@@ -155,6 +155,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
     """
 
     method: ClassVar[str] = "kalman"
+    renamed_params: ClassVar[dict[str, str]] = {"ewma": "lam"}
     state_type: ClassVar[type] = KalmanState
     needs_commands: ClassVar[bool] = True
     supports_missing: ClassVar[bool] = True
@@ -707,10 +708,8 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
                 "smooth_protect": None,
                 "step_hold": None,
                 "cusum_hold": False,
-                **data["params"],
+                **cls.current_params(data["params"]),
             }
-            if "ewma" in params:  # a model saved before λ was named lam
-                params["lam"] = params.pop("ewma")
             monitor = cls(**params)
             monitor.inputs_ = list(data["inputs"])
             monitor.outputs_ = list(data["outputs"])
