@@ -555,3 +555,17 @@ def test_a_3w_class_column_is_a_label(tmp_path, capsys):
     assert main(["fit", str(path), "-o", str(model)]) == 0
     assert "left out label column(s) class" in capsys.readouterr().out
     assert list(load_model(model).monitor.feature_names_in_) == LIVE
+
+
+def test_monitor_says_when_a_mostly_empty_tag_fills_up_again(well, tmp_path, capsys):
+    train, model = well
+    assert main(["fit", str(train), "-o", str(model)]) == 0
+    later = _well_export(600, 2, (100, 130))
+    later["P-PDG"] = 1.5 * later["P-TPT"].fillna(150.0)  # the gauge is back
+    data = tmp_path / "later.csv"
+    later.to_csv(data, index=False)
+    capsys.readouterr()
+    assert main(["monitor", str(model), str(data), "-o", str(tmp_path / "o.csv")]) == 0
+    alive = [line for line in capsys.readouterr().err.splitlines() if "alive" in line]
+    assert len(alive) == 1 and "'P-PDG'" in alive[0]
+    assert "T-JUS-CKGL" not in alive[0]  # still empty

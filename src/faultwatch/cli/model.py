@@ -634,7 +634,7 @@ def _say_if_silent_tags_revive(
         return
     wanted = [*saved.monitor.feature_names_in_, *saved.monitor.optional_variables_]
     try:
-        observed = read_table(
+        report = read_table(
             args.data,
             time_column=args.time_column,
             exclude=split_names(args.exclude),
@@ -648,10 +648,10 @@ def _say_if_silent_tags_revive(
             ignore=ignore,
             keep=wanted,
             observe=silent.names,
-        ).report.observed
+        ).report
     except DataError:
         return
-    revived = silent.revived(observed)
+    revived = silent.revived(report.observed, rows=report.rows)
     if revived:
         print(
             f"faultwatch monitor: {len(revived)} tag(s) left out at fit have come "
