@@ -548,3 +548,92 @@ def test_a_tag_left_out_at_fit_that_comes_alive_is_said_once(tmp_path):
         model, str(tmp_path / "quiet.csv"), tmp_path / "b.sqlite", log=logs.append
     ).run()
     assert not [line for line in logs if "come alive" in line]
+
+
+@pytest.fixture(scope="module")
+def motor(tmp_path_factory):
+    """``faultwatch simulate motor`` data: PCA, drift and Kalman models fitted on
+    a fault-free run, and a test run with a sensor fault, a missing cell (row
+    300), a status word (row 500) and a 1 s gap in time before row 1000."""
+    root = tmp_path_factory.mktemp("motor")
+    train, test = root / "train.csv", root / "test.csv"
+    steady = ["--setpoint", "1112", "--initial", "steady"]
+    simulate = ["simulate", "motor", *steady, "-o"]
+    assert cli_main([*simulate, str(train), "--duration", "20", "--seed", "1"]) == 0
+    fault = ["--fault", "sensor-bias:speed@6+2=50"]
+    assert (
+        cli_main([*simulate, str(test), "--duration", "10", "--seed", "5", *fault]) == 0
+    )
+    frame = pd.read_csv(test, dtype=str)
+    frame.loc[300, "speed"] = ""
+    frame.loc[500, "current"] = "Bad"
+    time_ = frame["time"].astype(float)
+    time_[1000:] += 1.0
+    frame["time"] = [repr(round(v, 6)) for v in time_]
+    frame.to_csv(test, index=False)
+    models = {}
+    for name, how in (
+        ("pca", ["--method", "pca"]),
+        ("drift", ["--method", "drift"]),
+        ("kalman", ["--commands", "u_cmd"]),
+    ):
+        models[name] = root / f"{name}.json"
+        argv = ["fit", str(train), *how, "--exclude", "setpoint"]
+        assert cli_main([*argv, "-o", str(models[name])]) == 0
+    return models, test
+
+
+def _watch_out(model: Path, data: Path, root: Path, *extra: str) -> Path:
+    db, out = root / "alarms.sqlite", root / "watch.csv"
+    argv = [str(model), "--input", str(data), "--alarms", str(db), "--out", str(out)]
+    assert watch_main([*argv, *extra]) == 0
+    return out
+
+
+@pytest.mark.parametrize("kind", ["pca", "drift", "kalman"])
+def test_watch_writes_the_rows_of_monitor(motor, kind, tmp_path):
+    """The same file through ``watch --out`` and ``monitor -o``: the same rows,
+    exactly (alarm, statistics and limits, ``n_missing``, ``status``, ``dq_*``,
+    ``quality``), the missing cell, the status word and the detector's restart
+    after the gap included, whatever the batches."""
+    models, data = motor
+    monitored = tmp_path / "monitor.csv"
+    assert (
+        cli_main(["monitor", str(models[kind]), str(data), "-o", str(monitored)]) == 0
+    )
+    expected = pd.read_csv(monitored, keep_default_na=False)
+    out = _watch_out(models[kind], data, tmp_path, "--batch-rows", "97")
+    watched = pd.read_csv(out, keep_default_na=False)
+    assert {"n_missing", "status", "dq_gap", "quality"} <= set(watched.columns)
+    common = [c for c in expected.columns if c in watched.columns]
+    assert set(watched.columns) <= set(common)
+    assert watched["dq_gap"].astype(str).tolist()[1000] not in ("", "0")
+    assert watched["status"][300] != "ok" and watched["status"][500] != "ok"
+    for column in common:  # the same text (floats as repr): tolerance 0
+        mine = watched[column].astype(str).replace("nan", "")  # monitor: empty
+        assert mine.tolist() == expected[column].astype(str).tolist(), column
+
+
+def test_an_older_checkpoint_without_the_scoring_state_resumes(motor, tmp_path):
+    """A checkpoint written before the ``scoring`` entry still resumes, to the
+    rows of an uninterrupted run."""
+    models, data = motor
+    lines = data.read_text().splitlines(keepends=True)
+    (tmp_path / "whole").mkdir()
+    whole = _watch_out(models["kalman"], data, tmp_path / "whole").read_text()
+    part = tmp_path / "part"
+    part.mkdir()
+    growing = part / "data.csv"
+    growing.write_text("".join(lines[:1200]))
+    _watch_out(models["kalman"], growing, part)
+    db = part / "alarms.sqlite"
+    with sqlite3.connect(db) as con:
+        state = json.loads(
+            con.execute("SELECT monitor_state FROM watch_state").fetchone()[0]
+        )
+        assert "scoring" in state
+        del state["scoring"]  # as an earlier faultwatch wrote it
+        con.execute("UPDATE watch_state SET monitor_state = ?", (json.dumps(state),))
+    with open(growing, "a") as handle:
+        handle.write("".join(lines[1200:]))
+    assert _watch_out(models["kalman"], growing, part).read_text() == whole

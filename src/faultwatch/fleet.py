@@ -845,7 +845,7 @@ class _AssetStream(AssetStream):
     def state(self) -> dict[str, Any]:
         """The JSON-able state (``fleet_assets.state``)."""
         return {
-            "monitor": self.monitor.state_dict(),
+            "monitor": self.state_dict(),
             "last_time": None if self.time_mark is None else list(self.time_mark),
         }
 
@@ -854,14 +854,14 @@ class _AssetStream(AssetStream):
         from .io import TimeMark
 
         state = json.loads(row["state"])
+        last = state.get("last_time")
+        self.time_mark = None if last is None else TimeMark(float(last[0]), last[1])
         try:
-            self.monitor.load_state_dict(state["monitor"])
+            self.load_state_dict(state["monitor"])
         except DataError as exc:
             raise DataError(
                 f"asset {self.asset!r}: {exc} Start over with --reset."
             ) from None
-        last = state.get("last_time")
-        self.time_mark = None if last is None else TimeMark(float(last[0]), last[1])
         self.alarm_rows = int(row["alarm_rows"])
         self.events = int(row["events"])
         self.first_alarm_row = row["first_alarm_row"]
@@ -1403,12 +1403,16 @@ class FleetWatcher(LineWatcher):
         times: list[str] | None,
         stamps: np.ndarray,
     ) -> None:
-        """One asset's good rows through its online monitor; summary counters."""
+        """One asset's good rows through its stream (as ``fleet monitor`` scores
+        them, the detector restarted after a gap in time; no data-quality
+        flags); summary counters."""
         asset = stream.asset
         if self.stream_start is None:
             self.stream_start = float(stamps[0])
         self._silences(stream, times, stamps)
-        online = stream.monitor.update(X, time=times)
+        online, _, _ = stream.score_chunk(
+            X, times, stamps=None if times is None else stamps, quality=False
+        )
         alarm = np.asarray(online.alarm, dtype=bool)
         if alarm.any():
             if stream.first_alarm_row is None:

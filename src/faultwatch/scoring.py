@@ -19,8 +19,9 @@ This module holds
   the model's, else a fallback) and :func:`default_max_gap`, the fallback
   ``monitor`` takes (5 x the median sampling step).
 
-``faultwatch monitor``, ``faultwatch fleet monitor`` and ``faultwatch monitor
---engine dask`` (each partition) score through :func:`score_table`.
+``faultwatch monitor``, ``faultwatch fleet monitor``, ``faultwatch monitor
+--engine dask`` (each partition) and ``faultwatch watch`` (each batch of lines,
+the state in its checkpoint) score through :func:`score_table`.
 
 May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch.exceptions`,
 :mod:`faultwatch.io`, :mod:`faultwatch.quality`.
@@ -131,8 +132,9 @@ class ScoredTable:
 
     Attributes
     ----------
-    frame : DataFrame
-        One row per input row, the columns ``faultwatch monitor`` writes: the
+    frame : DataFrame or None
+        One row per input row (None when :func:`score_table` was asked for
+        none), the columns ``faultwatch monitor`` writes: the
         time column (if given), each statistic and its limit, ``alarm_<name>``,
         ``alarm``, the detector's further columns, ``n_missing``, ``status``,
         then (with a reference) ``dq_frozen``, ``dq_range``, ``dq_status``,
@@ -147,7 +149,7 @@ class ScoredTable:
         To pass with the next chunk.
     """
 
-    frame: pd.DataFrame
+    frame: pd.DataFrame | None
     result: Result
     check: QualityCheck | None
     breaks: list[int]
@@ -233,6 +235,9 @@ def score_table(
     reference: QualityReference | None = None,
     max_gap: float | None = None,
     state: ScoringState | None = None,
+    stamps: np.ndarray | None = None,
+    raw: pd.DataFrame | None = None,
+    frame: bool = True,
 ) -> ScoredTable:
     """Score a table with a fitted detector, as ``faultwatch monitor`` does.
 
@@ -264,36 +269,48 @@ def score_table(
     state : ScoringState, optional
         From the previous chunk (:attr:`ScoredTable.state`): chunks scored one
         after the other give the rows of one call on their concatenation.
+    stamps : ndarray of float, shape (n,), optional
+        The time as numbers (:func:`faultwatch.io.time_stamps`), when the
+        caller has them (a watcher's checked lines) and gives no ``time``.
+    raw : DataFrame, optional
+        The rows before a de-noiser, aligned with ``data``: the data-quality
+        checks look at these (default ``data``).
+    frame : bool, default True
+        Build :attr:`ScoredTable.frame`; False leaves it None (a caller that
+        writes the rows from ``result`` and ``check`` itself).
 
     Returns
     -------
     ScoredTable
     """
     state = ScoringState() if state is None else state
-    stamps = None if time is None else time_stamps(time)
+    if time is not None:
+        stamps = time_stamps(time)
     breaks = _chunk_breaks(stamps, max_gap, state.last_time)
     detector_state = None if 0 in breaks else state.detector
     result = score_rows(model, data, state=detector_state, breaks=breaks)
-    out = result.to_frame().reset_index(drop=True)
+    out = result.to_frame().reset_index(drop=True) if frame else None
     check: QualityCheck | None = None
     quality_state = state.quality
+    checked = data if raw is None else raw
     if reference is not None and all(c in data.columns for c in reference.names):
         flags = None
         if status is not None:
             positions = [list(data.columns).index(c) for c in reference.names]
             flags = np.asarray(status)[:, positions]
         check = check_quality(
-            data[reference.names].to_numpy(dtype=np.float64),
+            checked[reference.names].to_numpy(dtype=np.float64),
             reference,
             status=flags,
             stamps=stamps,
             state=quality_state,
             first_row=state.rows,
         )
-        for name, values in check.columns().items():
-            out[name] = values
+        if out is not None:
+            for name, values in check.columns().items():
+                out[name] = values
         quality_state = check.state
-    if time is not None:
+    if time is not None and out is not None:
         out.insert(0, time_name or "time", time.reset_index(drop=True))
     last_time = state.last_time
     if stamps is not None:

@@ -11,7 +11,10 @@ of any sizes gives the batch result ``detector.evaluate(X)`` (to rounding,
 It works against the detector protocol of :mod:`faultwatch._base` only: a
 detector may offer a single-row fast path through
 :meth:`~faultwatch._base.Detector.row_scorer` (PCA does), which must give the
-same numbers as :meth:`~faultwatch._base.Detector.evaluate`.
+same numbers as :meth:`~faultwatch._base.Detector.evaluate`. A caller that
+scores the rows itself (``faultwatch watch``, through
+:func:`faultwatch.scoring.score_table`) hands the result to
+:meth:`OnlineMonitor.track` for the alarm delays and the events.
 
 May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch.alarms`,
 :mod:`faultwatch._validation`. Out-of-core fitting is in
@@ -433,7 +436,6 @@ class OnlineMonitor:
         holes = self.scores_missing and bool(np.isnan(X).any())
         if self.denoiser is not None:
             X = np.asarray(self.denoiser.update(X))
-        first = self._n_rows
         if holes:  # the detector scores them with the variables present
             result = self.model.evaluate(
                 X, state=self._detector_state(), missing="score"
@@ -450,6 +452,53 @@ class OnlineMonitor:
         else:
             result = self.model.evaluate(X, state=self._detector_state())
             self._state = result.state
+        return self._follow(result, X, time)
+
+    def track(
+        self,
+        result: Result,
+        rows: np.ndarray,
+        *,
+        time: Sequence[Any] | None = None,
+    ) -> OnlineResult:
+        """Carry on the stream with rows scored elsewhere: their alarm delays
+        and fault events, from an already computed result.
+
+        :meth:`update` is the detector's ``evaluate`` (or its row scorer) and
+        then this; a caller that scores the rows itself (e.g. with
+        :func:`faultwatch.scoring.score_table`, gap restarts and missing values
+        included) passes the result here. The de-noiser is not run (the caller
+        de-noised the rows it scored).
+
+        Parameters
+        ----------
+        result : Result
+            The detector's result for these rows; its ``state`` becomes the
+            monitor's detector state (:meth:`state_dict`). Rows it did not
+            score (``Result.scored``) have no alarm.
+        rows : ndarray of shape (n, m)
+            The rows scored (for the events' blame of a static detector); NaN
+            marks a missing value (left out of the blame).
+        time : sequence, optional
+            One time stamp per row, stored with the events.
+
+        Returns
+        -------
+        OnlineResult
+        """
+        X = np.asarray(rows, dtype=np.float64)
+        if time is not None and len(time) != X.shape[0]:
+            raise DataError(f"time has {len(time)} value(s) for {X.shape[0]} row(s).")
+        self._state = result.state
+        self._fast = False
+        return self._follow(result, X, time)
+
+    def _follow(
+        self, result: Result, X: np.ndarray, time: Sequence[Any] | None
+    ) -> OnlineResult:
+        """Alarm delays, row count and events after scoring ``X``."""
+        n = X.shape[0]
+        first = self._n_rows
         alarm = result.alarm
         if self.on_delay or self.off_delay:
             active, run_e, run_n = self._delay
@@ -471,8 +520,15 @@ class OnlineMonitor:
         """Summed |blame| of rows ``start:stop`` of this chunk, per variable."""
         if result.blame is not None:
             values = result.blame.to_numpy()[start:stop]
-        else:  # a static detector computes blame from the rows alone
-            values = self.model.blame(X[start:stop]).to_numpy()
+            return np.nansum(np.abs(values), axis=0)  # rows not scored: NaN
+        # a static detector computes blame from the rows alone (complete ones)
+        rows = X[start:stop]
+        complete = ~np.isnan(rows).any(axis=1)
+        if not complete.all():
+            rows = rows[complete]
+            if not rows.shape[0]:
+                return np.zeros(len(self._blame_names))
+        values = self.model.blame(rows).to_numpy()
         return np.abs(values).sum(axis=0)
 
     def _close(self, event: dict[str, Any]) -> dict[str, Any]:

@@ -1,13 +1,18 @@
 """``faultwatch watch``: monitor a growing CSV (or standard input) as rows arrive.
 
-Rows are scored with :class:`faultwatch.streaming.OnlineMonitor`. Alarm events
+Each batch of rows is scored by :func:`faultwatch.scoring.score_table` (the
+rows ``faultwatch monitor`` writes: missing values, status words, the detector
+restarted after a gap in time, the data-quality flags; its
+:class:`~faultwatch.scoring.ScoringState` carried in the checkpoint), after
+the causal de-noiser, and :class:`faultwatch.streaming.OnlineMonitor` applies
+the alarm delays and tracks the events (:meth:`OnlineMonitor.track`). Alarm events
 (with the top variables by reconstruction-based contribution) and rejected rows
 go to the SQLite alarms file (:mod:`faultwatch.alarmfile`); per-row results
 optionally to a CSV file (the columns of ``faultwatch monitor``).
 
 Crash safety. The alarms file is the authority: the monitor's checkpoint (rows
 scored, the byte offset reached in the input, the lines consumed, the length of
-the ``out`` file, the detector state and the open event) is written in the
+the ``out`` file, the scoring state and the open event) is written in the
 **same transaction** as the events and bad rows found since the previous
 checkpoint (:func:`faultwatch.alarmfile.write_checkpoint`). The ``out`` file is
 flushed and fsynced before that transaction. After ``kill -9`` a restart with
@@ -36,7 +41,7 @@ One machine, two configurations: :class:`Watcher` and
 (the read loop, when to commit, bad rows, the read position from a
 checkpoint); each asset's rows go through an :class:`AssetStream` (its model
 and :class:`~faultwatch.streaming.OnlineMonitor`, the last good row's time,
-missing-value scoring, the data-quality checks and their events, ``out``, the
+the scoring state, the data-quality events, ``out``, the
 dashboard's samples, the tags fit left out). :class:`Watcher` runs one;
 ``fleet watch`` one per asset.
 
@@ -55,8 +60,8 @@ still not scored.
 May import: the standard library, NumPy, pandas (inside a method),
 :mod:`faultwatch.exceptions`, :mod:`faultwatch.alarmfile`,
 :mod:`faultwatch.lines`, :mod:`faultwatch.io` (and :mod:`faultwatch.io.checks`),
-:mod:`faultwatch.streaming`, :mod:`faultwatch.wavelets` and
-:mod:`faultwatch.quality` (inside the methods for rows with missing values).
+:mod:`faultwatch.streaming`, :mod:`faultwatch.scoring`, :mod:`faultwatch.wavelets`
+and :mod:`faultwatch.quality` (the last four inside methods).
 """
 
 from __future__ import annotations
@@ -121,8 +126,9 @@ def _default_log(message: str) -> None:
 
 class AssetStream:
     """One asset's model and everything that goes with its rows: the online
-    monitor (detector state, alarm delays, open event, de-noiser), the last
-    good row's time, missing-value scoring, the data-quality checks and their
+    monitor (alarm delays, open event, de-noiser), the scoring state of
+    :func:`faultwatch.scoring.score_table` (detector, data-quality checks,
+    last time; :attr:`scoring`), the last good row's time, the data-quality
     events, the ``--out`` rows, the dashboard's samples and the tags fit left
     out (:class:`Watcher` runs one; ``fleet watch`` one per asset).
 
@@ -206,14 +212,18 @@ class AssetStream:
         self.out_path = None if out is None else Path(out)
         self.out: Any = None
         self.out_header_pending = False
-        self.rows_apart = 0  # rows with missing values scored outside the monitor
-        self._init_quality(nan_policy, decimal, max_gap)
+        self._init_quality(saved, nan_policy, decimal, max_gap)
 
     def _init_quality(
-        self, nan_policy: str | None, decimal: str | None, max_gap: float | None
+        self,
+        saved: Any,
+        nan_policy: str | None,
+        decimal: str | None,
+        max_gap: float | None,
     ) -> None:
-        """Missing-value scoring and the data-quality reference of the model."""
-        from .quality import QualityReference
+        """Missing-value scoring, the data-quality reference of the model and
+        the gap limit (:func:`faultwatch.scoring.gap_limit`)."""
+        from .scoring import ScoringState, gap_limit, model_reference
 
         self.nan_policy = nan_policy or "score"
         self.decimal = self.reading.get("decimal") or "."
@@ -224,17 +234,17 @@ class AssetStream:
         self._parsed_stamps: np.ndarray | None = None
         self.pending_quality: list[dict[str, Any]] = []
         self.quality_counts: dict[tuple[str, str | None], int] = {}
-        self.quality_reference = None
-        self.quality_positions: list[int] = []
-        stored = self.reading.get("quality")
-        if stored:
-            reference = QualityReference.from_dict(stored)
-            if max_gap is not None:
-                reference.max_gap = max_gap
-            if all(name in self.names for name in reference.names):
-                self.quality_reference = reference
-                self.quality_positions = [self.names.index(n) for n in reference.names]
-        self.quality_state = None
+        reference = model_reference(saved, max_gap=max_gap)
+        if reference is not None and not all(n in self.names for n in reference.names):
+            reference = None
+        self.quality_reference = reference
+        self.max_gap = gap_limit(reference, max_gap)
+        self.scoring = ScoringState()
+
+    @property
+    def quality_state(self) -> Any:
+        """The data-quality checks' state (:class:`faultwatch.quality.QualityState`)."""
+        return self.scoring.quality
 
     @property
     def time_mark(self) -> TimeMark | None:
@@ -252,7 +262,37 @@ class AssetStream:
         from .quality import QualityState
 
         if state is not None:
-            self.quality_state = QualityState.from_dict(state)
+            self.scoring.quality = QualityState.from_dict(state)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The JSON-able stream state of a checkpoint: the online monitor's
+        (:meth:`~faultwatch.streaming.OnlineMonitor.state_dict`) plus
+        ``scoring``, the :class:`~faultwatch.scoring.ScoringState` (detector
+        state, data-quality state, last time, rows)."""
+        return {**self.monitor.state_dict(), "scoring": self.scoring.to_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state_dict` output. A checkpoint written before
+        the ``scoring`` entry resumes from the monitor's detector state, the
+        stored data-quality state and the last good row's time."""
+        from .scoring import ScoringState
+
+        self.monitor.load_state_dict(state)
+        model = self.monitor.model
+        stored = state.get("scoring")
+        if stored is None:  # an older checkpoint
+            stored = {
+                "detector": state.get("detector_state"),
+                "quality": None
+                if self.scoring.quality is None
+                else self.scoring.quality.to_dict(),
+                "last_time": self.last_time,
+                "rows": self.monitor.n_rows,
+            }
+        try:
+            self.scoring = ScoringState.from_dict(stored, model=model)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DataError(f"Corrupt checkpoint ({exc!r}).") from None
 
     def watch_columns(self, columns: list[str], time_name: str | None) -> None:
         """The input's columns are known: where its time and the tags fit left
@@ -280,25 +320,18 @@ class AssetStream:
         self._parsed_stamps = stamps
         self._score_batch(X, times)
 
-    def _quality_columns(self, X: np.ndarray) -> dict[str, list] | None:
-        """Data-quality flags of the parsed rows; their events are kept for the
-        next commit (``kind`` ``'data-quality'``, rows as input line numbers)."""
-        from .quality import check_quality, quality_events
-
-        if self.quality_reference is None:
+    def _quality_columns(self, scored: Any, first: int) -> dict[str, list] | None:
+        """The data-quality flags of a scored batch (``first``: its first
+        stream row) as ``--out`` cells (None without ``--out``); their events
+        are kept for the next commit (``kind`` ``'data-quality'``, rows as
+        input line numbers)."""
+        check = scored.check
+        if check is None:
             return None
-        status = self._parsed_status
-        check = check_quality(
-            X[:, self.quality_positions],
-            self.quality_reference,
-            status=None if status is None else status[:, self.quality_positions],
-            stamps=self._parsed_stamps,
-            state=self.quality_state,
-        )
-        self.quality_state = check.state
         lines = self._parsed_lines
-        for event in quality_events(check):
-            start, end = lines[event["start"]], lines[event["end"] - 1] + 1
+        for event in scored.quality_events():
+            start = lines[event["start"] - first]
+            end = lines[event["end"] - 1 - first] + 1
             previous = next(
                 (
                     e
@@ -320,6 +353,8 @@ class AssetStream:
                     + (f" '{event['tag']}'" if event["tag"] else "")
                     + " (further ones go to the events table only)"
                 )
+        if self.out is None:
+            return None
         return {
             name: [_Cell(v) if v else _EMPTY for v in values]
             if values.dtype == object
@@ -327,84 +362,93 @@ class AssetStream:
             for name, values in check.columns().items()
         }
 
-    def _score_batch(self, X: np.ndarray, times: list[str]) -> None:
-        """Score parsed rows: complete runs through the online monitor, rows with
-        missing values with the variables present (:func:`~faultwatch.quality.
-        score_rows`), in input order; every row goes to ``--out``."""
-        quality = self._quality_columns(X)
-        absent = np.isnan(X).any(axis=1)
-        cuts = np.flatnonzero(np.diff(absent.astype(np.int8))) + 1
-        for rows in np.split(np.arange(X.shape[0]), cuts):
-            part_times = [times[i] for i in rows] if times else []
-            part_quality = (
-                None
-                if quality is None
-                else {k: [v[i] for i in rows] for k, v in quality.items()}
-            )
-            if absent[rows[0]]:
-                self._score_incomplete(X[rows], part_times, part_quality)
-            else:
-                self._score_complete(X[rows], part_times, part_quality)
+    def score_chunk(
+        self,
+        X: np.ndarray,
+        times: list[str] | None,
+        *,
+        stamps: np.ndarray | None,
+        status: np.ndarray | None = None,
+        quality: bool = True,
+    ) -> tuple[Any, Any, np.ndarray]:
+        """Score rows as ``faultwatch monitor`` does
+        (:func:`faultwatch.scoring.score_table`: rows with missing values, gap
+        restarts, with ``quality`` the data-quality flags; the state carried
+        from the last chunk), after the causal de-noiser (complete rows only: a
+        missing value would spoil its memory), then the online monitor's alarm
+        delays and events.
 
-    def _score_complete(
-        self, X: np.ndarray, times: list[str], quality: dict[str, list] | None
-    ) -> None:
-        result = self.monitor.update(
-            X, time=times if self.time_index is not None else None
+        Parameters
+        ----------
+        X : ndarray of shape (n, m)
+            The model's variables as read (NaN: missing).
+        times : list of str, optional
+            The rows' time tokens (stored with the events).
+        stamps : ndarray of float, optional
+            The rows' times as numbers (gap restarts, ``dq_gap``).
+        status : ndarray of bool, shape (n, m), optional
+            Cells that held a status word.
+        quality : bool, default True
+            Run the data-quality checks of the model's reference.
+
+        Returns
+        -------
+        online : OnlineResult
+        scored : ScoredTable
+        values : ndarray
+            The rows the detector scored (after the de-noiser).
+        """
+        import pandas as pd
+
+        from .scoring import score_table
+
+        values = X
+        denoiser = self.monitor.denoiser
+        if denoiser is not None:
+            complete = ~np.isnan(X).any(axis=1)
+            values = X.copy()
+            if complete.any():
+                values[complete] = np.asarray(denoiser.update(X[complete]))
+        names = self.monitor.model.variables_
+        scored = score_table(
+            self.monitor.model,
+            pd.DataFrame(values, columns=names, copy=False),
+            stamps=stamps,
+            status=status,
+            reference=self.quality_reference if quality else None,
+            max_gap=self.max_gap,
+            state=self.scoring,
+            raw=None
+            if denoiser is None
+            else pd.DataFrame(X, columns=names, copy=False),
+            frame=False,
         )
-        self.pending_events.extend(result.closed_events)
-        self._keep_samples(result, X, times)
-        if self.out is not None:
-            n = X.shape[0]
-            extra = {"n_missing": [0] * n, "status": [_Cell("ok")] * n}
-            self._write_out(result, times, {**extra, **(quality or {})})
+        self.scoring = scored.state
+        online = self.monitor.track(scored.result, values, time=times)
+        return online, scored, values
 
-    def _score_incomplete(
-        self, X: np.ndarray, times: list[str], quality: dict[str, list] | None
-    ) -> None:
-        """Rows with a missing value: a stateful detector that supports them
-        (Kalman) scores them through the online monitor, state and events
-        included; a PCA model with its missing-value method and fixed limits (PCA
-        is static); other detectors' scores depend on the stream's state, so
-        these rows get an empty alarm and do not enter the online monitor's
-        state or its fault events."""
-        from .quality import score_rows, status_texts
-
-        if self.monitor.scores_missing and not self.model.rows_independent:
-            # a stateful detector that scores missing values (Kalman: predict
-            # only): through the online monitor, so its state and events go on
-            online = self.monitor.update(
-                X, time=times if self.time_index is not None else None
-            )
-            self.pending_events.extend(online.closed_events)
-            if self.out is not None:
-                absent = np.isnan(X)
-                scored = online.result.scored
-                scored = np.ones(X.shape[0], bool) if scored is None else scored
-                status = status_texts(
-                    scored, absent, self.model.variables_, "too few variables present"
-                )
-                extra = {
-                    "n_missing": absent.sum(axis=1).tolist(),
-                    "status": [_Cell(v) for v in status],
-                }
-                self._write_out(
-                    online, times, {**extra, **(quality or {})}, scored=scored
-                )
-            return
-        if self.model.rows_independent:
-            result = score_rows(self.model, X, threshold="fixed")
-        else:
-            result = score_rows(self.model, X, missing=False)
+    def _score_batch(self, X: np.ndarray, times: list[str]) -> None:
+        """Score parsed rows (:meth:`score_chunk`); every row goes to
+        ``--out``, the data-quality events to the next commit."""
+        first = self.scoring.rows
+        online, scored, values = self.score_chunk(
+            X,
+            times if self.time_index is not None else None,
+            stamps=self._parsed_stamps,
+            status=self._parsed_status,
+        )
+        self.pending_events.extend(online.closed_events)
+        self._keep_samples(online, values, times)
+        quality = self._quality_columns(scored, first)
         if self.out is not None:
+            columns = scored.result.columns
             extra = {
-                "n_missing": result.columns["n_missing"].tolist(),
-                "status": [_Cell(v) for v in result.columns["status"]],
+                "n_missing": np.asarray(columns["n_missing"]).tolist(),
+                "status": [_Cell(v) for v in columns["status"]],
             }
             self._write_out(
-                result, times, {**extra, **(quality or {})}, scored=result.scored
+                online, times, {**extra, **(quality or {})}, scored=scored.result.scored
             )
-        self.rows_apart += X.shape[0]
 
     def quality_rows(self) -> list[tuple]:
         """The pending data-quality events as ``events`` rows."""
@@ -598,8 +642,9 @@ class Watcher(LineWatcher):
     decimal : str, optional
         Decimal mark (default: as fitted, else ``.``).
     max_gap : float, optional
-        A longer step in time is a data-quality gap event (default: the model's
-        data-quality reference).
+        A longer step in time is a data-quality gap event and restarts the
+        detector, as in ``faultwatch monitor`` (default: the model's
+        data-quality reference; without one, no restarts).
     ignore_extra : bool, default False
         Ignore columns that are not in the model.
     ignore_denoiser : bool, default False
@@ -737,7 +782,7 @@ class Watcher(LineWatcher):
             out_offset = stream.out.tell()
         else:
             out_offset = 0
-        state = stream.monitor.state_dict()
+        state = stream.state_dict()
         events = [event_row(event) for event in stream.pending_events]
         events += self._outage_rows()
         events += stream.quality_rows()
@@ -961,7 +1006,7 @@ class Watcher(LineWatcher):
         stream.last_time = None if resume is None else resume["last_time"]
         stream.last_token = "" if stream.last_time is None else repr(stream.last_time)
         if resume is not None:
-            stream.monitor.load_state_dict(json.loads(resume["monitor_state"]))
+            stream.load_state_dict(json.loads(resume["monitor_state"]))
             self._log(
                 f"resuming after {resume['rows_scored']} scored row(s) "
                 f"({resume['lines_consumed']} line(s) read)"
@@ -982,11 +1027,6 @@ class Watcher(LineWatcher):
         self._log(
             f"{'stopped' if self.stop_requested else 'end of input'} after "
             f"{stream.monitor.n_rows} scored row(s)"
-            + (
-                f" (+{stream.rows_apart} with missing values, scored apart)"
-                if stream.rows_apart
-                else ""
-            )
             + f"; {self.n_events} event(s) and "
             f"{self.n_bad} bad row(s) recorded this run"
             + (
