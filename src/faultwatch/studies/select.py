@@ -30,6 +30,13 @@ sources. The choice is the eligible candidate with the largest worst-source
 margin; with no eligible candidate nothing is chosen, and the best worst-source
 margin is reported as such. A pooled average plays no part.
 
+``--held-out`` scores the given candidates once on the held-out set
+(:data:`HELD_OUT_SEED`, :data:`HELD_OUT_SIZES_SD` and
+:data:`faultwatch.studies.inject.HELD_OUT_KINDS` on both recordings), which
+no decision saw; ``--round2`` runs only
+:func:`faultwatch.studies.candidates.round_two_grid`; ``--candidates a,b``
+names the settings to run.
+
 May import: NumPy, pandas, :mod:`faultwatch.exceptions`,
 :mod:`faultwatch.studies.skab`, :mod:`faultwatch.studies.inject`,
 :mod:`faultwatch.studies.candidates`.
