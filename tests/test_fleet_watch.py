@@ -354,3 +354,23 @@ def test_the_dashboard_lists_the_fleet_events_with_their_asset(plant, tmp_path):
     wanted = expected.summary.set_index("asset")["events"].to_dict()
     assert all(counts[a] in (wanted[a], wanted[a] - 1) for a in SETPOINTS)
     assert client.get("/api/status").json()["card"]["kind"] == "fleet"
+
+
+def test_an_asset_restarts_after_a_gap_in_time_as_in_fleet_monitor(plant, tmp_path):
+    """A 1 s gap in one asset's rows (during its fault): ``fleet watch``
+    restarts that asset's detector after it, as ``fleet monitor`` does, so the
+    events and the summary are still ``fleet monitor``'s."""
+    root, _ = plant
+    live = pd.read_csv(root / "live.csv")
+    later = (live["asset"] == "M2") & (live["time"] >= 5.0)
+    live.loc[later, "time"] += 1.0
+    live = live.sort_values(["time", "asset"], kind="stable")
+    live.to_csv(tmp_path / "gap.csv", index=False)
+    expected = monitor_fleet(
+        root / "models", tmp_path / "gap.csv", tmp_path / "out", engine="local"
+    )
+    watcher = FleetWatcher(
+        root / "models", tmp_path / "gap.csv", tmp_path / "a.sqlite", log=print
+    )
+    report = watcher.run()
+    _assert_equal_to_monitor(expected, tmp_path / "a.sqlite", report.summary)

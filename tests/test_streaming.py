@@ -355,3 +355,31 @@ def test_benchmark_quick_mode_writes_its_files(tmp_path):
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["quick"] is True and results["sections"]
     assert "| " in (tmp_path / "results.md").read_text()
+
+
+def test_track_takes_a_result_computed_elsewhere():
+    """``update`` is ``evaluate`` then ``track``: the same alarms after delays,
+    the same events and the same checkpoint, chunk by chunk."""
+    model = PCAMonitor(n_components=2, threshold="combined", window=40).fit(TRAIN)
+    settings = {"on_delay": 2, "off_delay": 3, "contributions": True}
+    updated, tracked = (
+        OnlineMonitor(model, **settings),
+        OnlineMonitor(model, **settings),
+    )
+    state = None
+    for lo, hi in ((0, 1), (1, 310), (310, 311), (311, 700)):
+        rows = TEST[lo:hi]
+        expected = updated.update(rows, time=list(range(lo, hi)))
+        result = model.evaluate(rows, state=state)
+        state = result.state
+        got = tracked.track(result, rows, time=list(range(lo, hi)))
+        np.testing.assert_array_equal(got.alarm, expected.alarm)
+        assert got.closed_events == expected.closed_events
+        assert got.first_row == expected.first_row == lo
+    assert tracked.state_dict() == updated.state_dict()
+    holes = TEST[300:320].copy()
+    holes[3, 1] = np.nan  # a row with a missing value is left out of the blame
+    result = model.evaluate(holes, state=state, missing="score")
+    assert tracked.track(result, holes).alarm.shape == (20,)
+    with pytest.raises(DataError, match="time"):
+        tracked.track(result, holes, time=[0])

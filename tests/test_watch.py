@@ -565,6 +565,7 @@ def motor(tmp_path_factory):
         cli_main([*simulate, str(test), "--duration", "10", "--seed", "5", *fault]) == 0
     )
     frame = pd.read_csv(test, dtype=str)
+    frame.to_csv(root / "clean.csv", index=False)  # as simulated
     frame.loc[300, "speed"] = ""
     frame.loc[500, "current"] = "Bad"
     time_ = frame["time"].astype(float)
@@ -576,6 +577,7 @@ def motor(tmp_path_factory):
         ("pca", ["--method", "pca"]),
         ("drift", ["--method", "drift"]),
         ("kalman", ["--commands", "u_cmd"]),
+        ("denoised", ["--method", "pca", "--denoise", "causal"]),
     ):
         models[name] = root / f"{name}.json"
         argv = ["fit", str(train), *how, "--exclude", "setpoint"]
@@ -637,3 +639,25 @@ def test_an_older_checkpoint_without_the_scoring_state_resumes(motor, tmp_path):
     with open(growing, "a") as handle:
         handle.write("".join(lines[1200:]))
     assert _watch_out(models["kalman"], growing, part).read_text() == whole
+
+
+def test_the_causal_denoiser_runs_before_the_detector(motor, tmp_path):
+    """A model fitted with ``--denoise causal``: ``watch`` de-noises the rows
+    (batch by batch) before scoring them, as ``monitor`` does (the whole file
+    at once; equal to rounding)."""
+    models, data = motor
+    clean = data.with_name("clean.csv")
+    monitored = tmp_path / "monitor.csv"
+    argv = ["monitor", str(models["denoised"]), str(clean), "-o", str(monitored)]
+    assert cli_main(argv) == 0
+    expected = pd.read_csv(monitored)
+    out = _watch_out(models["denoised"], clean, tmp_path, "--batch-rows", "97")
+    watched = pd.read_csv(out)
+    for column in ("t2", "q", "t2_limit", "q_limit"):
+        np.testing.assert_allclose(watched[column], expected[column], rtol=1e-9)
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    undenoised = pd.read_csv(
+        _watch_out(models["denoised"], clean, raw, "--ignore-denoiser")
+    )
+    assert not np.allclose(undenoised["q"], watched["q"])
