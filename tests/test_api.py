@@ -72,3 +72,24 @@ def test_every_registered_detector_is_exported():
         if cls.__module__.startswith("faultwatch."):
             assert cls in exported, cls.__name__
             assert issubclass(cls, Detector)
+
+
+def test_frame_to_array_of_numeric_columns_equals_the_column_wise_conversion():
+    """The all-numeric fast path gives what converting each column gives."""
+    import numpy as np
+    import pandas as pd
+
+    from faultwatch._validation import frame_to_array
+
+    frame = pd.DataFrame(
+        {
+            "a": [1.5, np.nan, -2.0],
+            "b": [1, 2, 3],
+            "c": [True, False, True],
+            "d": pd.array([1, None, 3], dtype="Int64"),
+        }
+    )
+    expected = frame.apply(pd.to_numeric, errors="coerce").to_numpy(
+        dtype=np.float64, na_value=np.nan
+    )
+    np.testing.assert_array_equal(frame_to_array(frame), expected)

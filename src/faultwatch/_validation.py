@@ -154,6 +154,10 @@ def frame_to_array(frame: object, *, name: str = "X") -> np.ndarray:
         raise TypeError(
             f"{name} must be a pandas DataFrame; got {type(frame).__name__}."
         )
+    types = pd.api.types
+    if all(types.is_bool_dtype(d) or types.is_numeric_dtype(d) for d in frame.dtypes):
+        # nothing to convert: the same values as the column-wise conversion below
+        return frame.to_numpy(dtype=np.float64, na_value=np.nan)
     for column in frame.columns:
         series = frame[column]
         if pd.api.types.is_bool_dtype(series) or pd.api.types.is_numeric_dtype(series):
