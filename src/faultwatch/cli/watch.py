@@ -121,7 +121,8 @@ def _configure(parser: argparse.ArgumentParser) -> None:
         type=parse_gap,
         default=None,
         help="a step in time longer than this (15min, 2h, or a number) is a "
-        "data-quality gap event (default 5 x the training's sampling step)",
+        "data-quality gap event and dynamic detectors restart after it, as in "
+        "monitor (default 5 x the training's sampling step)",
     )
     parser.add_argument(
         "--ignore-denoiser",
