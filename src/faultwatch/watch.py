@@ -531,8 +531,12 @@ class AssetStream:
                 )
                 stats[name] = number(values[k])
                 lims[name] = number(limits[name][k])
-            with np.errstate(invalid="ignore"):
-                means = np.nanmean(X[rows], axis=0) if rows.size else []
+            block = X[rows]
+            present = np.isfinite(block)
+            counts = present.sum(axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                # the mean of each variable's values present (NaN: none present)
+                means = np.where(present, block, 0.0).sum(axis=0) / counts
             self.pending_samples.append(
                 (
                     first + int(rows[-1]),
