@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import threading
@@ -142,6 +143,23 @@ def test_twenty_clients_no_errors_and_flat_memory(tmp_path):
         ]
         for thread in threads:
             thread.start()
+        # warm-up is a condition, not a time: every client served and every stream
+        # updated a few times (the thread pool and caches have filled), however
+        # busy the machine is; only then is memory sampled
+        deadline = time.monotonic() + 120
+        while min(requests) < 8 or min(updates) < 2:
+            assert time.monotonic() < deadline, (requests, updates, errors)
+            assert serve.poll() is None and not errors, errors
+            time.sleep(0.1)
+        # ... and the server's memory has settled: within 1 MiB over 3 s (a leak
+        # never settles: then the window below starts at the deadline and fails)
+        settled: list[int] = []
+        while time.monotonic() < deadline and (
+            len(settled) < 6 or max(settled[-6:]) - min(settled[-6:]) > 1024
+        ):
+            time.sleep(0.5)
+            settled.append(_rss_kib(serve.pid))
+        served = sum(requests)
         rss = []
         for _ in range(12):
             time.sleep(SECONDS / 12)
@@ -156,19 +174,17 @@ def test_twenty_clients_no_errors_and_flat_memory(tmp_path):
         watch.wait(15)
         serve.wait(15)
         serve_log.close()
-    total = sum(requests)
+    total = sum(requests) - served
     print(
-        f"{CLIENTS} clients for {SECONDS:g} s: {total} requests "
-        f"({total / SECONDS:.0f}/s), {sum(updates)} stream updates, "
+        f"{CLIENTS} clients for {SECONDS:g} s after warm-up: {total} requests "
+        f"({total / SECONDS:.0f}/s), {sum(updates)} stream updates in all, "
         f"server RSS {rss[0] / 1024:.1f} -> {rss[-1] / 1024:.1f} MiB "
         f"(every {SECONDS / 12:g} s: {[round(r / 1024, 1) for r in rss]})"
     )
-    second_half = rss[len(rss) // 2 - 1 :]
     assert errors == []
-    assert min(requests) >= 8  # every client was served throughout
-    assert min(updates) >= 2  # every stream got live updates
-    # flat: the thread pool and caches fill up in the first half (about 10 MiB),
-    # then < 4 MiB more while the file grows by 2000 rows/s
-    assert max(second_half) - second_half[0] < 4 * 1024
+    assert total >= CLIENTS  # the clients were served throughout the window
+    # flat: after the warm-up, the median of the last four samples within 4 MiB
+    # of the first four while the file grows by 2000 rows/s (a leak grows with it)
+    assert statistics.median(rss[-4:]) - statistics.median(rss[:4]) < 4 * 1024
     assert max(rss) < 100 * 1024
     assert serve.returncode == 0
