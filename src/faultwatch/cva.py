@@ -56,7 +56,13 @@ from ._base import (
 )
 from ._validation import as_named_array, check_int, check_is_fitted
 from .alarms import combine_alarms
-from .dynamic import LagExpander, LaggedState, LagState, select_lags_ku
+from .dynamic import (
+    LagExpander,
+    LaggedState,
+    LagState,
+    explicit_lags,
+    select_lags_ku,
+)
 from .exceptions import DataError
 from .moments import (
     RunMoments,
@@ -394,13 +400,7 @@ class CVAMonitor(Detector):
         s_pp = P.T @ P / (n_pairs - 1)
         s_ff = F.T @ F / (n_pairs - 1)
         s_fp = F.T @ P / (n_pairs - 1)
-        w_p = inverse_sqrt(s_pp)
-        w_f = inverse_sqrt(s_ff)
-        _, correlations, vt = np.linalg.svd(w_f @ s_fp @ w_p)
-        v = vt.T
-        k = self._choose_states(correlations, dim)
-        J = v[:, :k].T @ w_p
-        L = v[:, k:].T @ w_p
+        correlations, k, J, L = self._canonical_directions(s_pp, s_ff, s_fp, dim)
         states = P @ J.T
         current = F[:, :m]
         C, *_ = np.linalg.lstsq(states, current, rcond=None)
@@ -435,15 +435,7 @@ class CVAMonitor(Detector):
         DataError
             ``lags="ku"`` (chosen from the data in one place) or bad horizons.
         """
-        lags = self.lags
-        if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
-            raise DataError(
-                f"lags={lags!r} chooses the lags from the data in one place; give an "
-                "explicit number to fit from moments (e.g. --param lags=2)."
-            )
-        lags = int(lags)
-        if lags < 1:
-            raise DataError(f"lags must be at least 1 for CVA; got {lags}.")
+        lags = explicit_lags(self.lags, minimum=1, fit="moments", example=2)
         future = lags if self.future_lags is None else int(self.future_lags)
         if future < 1:
             raise DataError(f"future_lags must be at least 1; got {future}.")
@@ -495,13 +487,7 @@ class CVAMonitor(Detector):
         s_pp = covariance[:dim, :dim]
         s_ff = covariance[dim:, dim:]
         s_fp = covariance[dim:, :dim]
-        w_p = inverse_sqrt(s_pp)
-        w_f = inverse_sqrt(s_ff)
-        _, correlations, vt = np.linalg.svd(w_f @ s_fp @ w_p)
-        v = vt.T
-        k = self._choose_states(correlations, dim)
-        J = v[:, :k].T @ w_p
-        L = v[:, k:].T @ w_p
+        correlations, k, J, L = self._canonical_directions(s_pp, s_ff, s_fp, dim)
         gram = J @ s_pp @ J.T  # covariance of the states
         cross = J @ s_fp[:m].T  # states x current sample
         C = np.linalg.solve(gram, cross)
@@ -525,6 +511,22 @@ class CVAMonitor(Detector):
         self.t2_residual_limit_ = t2_limit(dim - k, n_pairs, self.confidence)
         self.q_limit_ = spe_limit(error_eigenvalues[::-1], self.confidence)
         return self
+
+    def _canonical_directions(
+        self, s_pp: np.ndarray, s_ff: np.ndarray, s_fp: np.ndarray, dim: int
+    ) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+        """Canonical correlations of future on past and the state projections.
+
+        The SVD of ``S_ff^-1/2 S_fp S_pp^-1/2`` (Russell et al. 2000): returns the
+        correlations, the number of states ``k``, ``J`` (the first ``k`` past
+        directions) and ``L`` (the rest), both applied after ``S_pp^-1/2``.
+        """
+        w_p = inverse_sqrt(s_pp)
+        w_f = inverse_sqrt(s_ff)
+        _, correlations, vt = np.linalg.svd(w_f @ s_fp @ w_p)
+        v = vt.T
+        k = self._choose_states(correlations, dim)
+        return correlations, k, v[:, :k].T @ w_p, v[:, k:].T @ w_p
 
     def _choose_states(self, correlations: np.ndarray, dim: int) -> int:
         rule = self.n_states
@@ -1039,16 +1041,8 @@ class CalibratedCVAMonitor(Detector):
         DataError
             ``lags="ku"`` (chosen from the data in one place) or a bad parameter.
         """
-        lags = self.lags
-        if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
-            raise DataError(
-                f"lags={lags!r} chooses the lags from the data in one place; give an "
-                "explicit number to fit from partitions (e.g. --param lags=3)."
-            )
-        if lags < 1:
-            raise DataError(f"lags must be at least 1 for CVA; got {lags}.")
+        past = explicit_lags(self.lags, minimum=1, fit="partitions", example=3)
         window, folds, _ = self._check_params()
-        past = int(lags)
         return {
             "past": past,
             "window": window,

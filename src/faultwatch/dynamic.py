@@ -54,6 +54,7 @@ __all__ = [
     "LagSelection",
     "LagState",
     "LaggedState",
+    "explicit_lags",
     "lag_matrix",
     "lag_names",
     "select_lags_ku",
@@ -374,6 +375,40 @@ class LagSelection:
         )
 
 
+def explicit_lags(lags: object, *, minimum: int, fit: str, example: int) -> int:
+    """The number of lags of a fit where the runs live apart, or raise.
+
+    ``lags="ku"`` chooses the lags from the data, which needs the data in one
+    place, so a partitioned fit (from moments or by folds) needs a number.
+
+    Parameters
+    ----------
+    lags : object
+        The detector's ``lags`` parameter.
+    minimum : int
+        The fewest lags the detector accepts (0 for DPCA, 1 for CVA).
+    fit : str
+        What the fit is from, for the message (``"moments"``, ``"partitions"``).
+    example : int
+        The ``--param lags=`` value the message suggests.
+
+    Raises
+    ------
+    DataError
+        If ``lags`` is not an integer, or below ``minimum``.
+    """
+    if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
+        raise DataError(
+            f"lags={lags!r} chooses the lags from the data in one place; give an "
+            f"explicit number to fit from {fit} (e.g. --param lags={example})."
+        )
+    if lags < minimum:
+        expected = "a non-negative integer" if minimum == 0 else f"at least {minimum}"
+        detector = "" if minimum == 0 else " for CVA"
+        raise DataError(f"lags must be {expected}{detector}; got {int(lags)}.")
+    return int(lags)
+
+
 def select_lags_ku(
     X: object, *, max_lags: int = 10, relation_tol: float = 0.01
 ) -> LagSelection:
@@ -606,15 +641,7 @@ class DynamicPCAMonitor(Detector):
         DataError
             ``lags="ku"`` (chosen from the data in one place) or a bad number.
         """
-        lags = self.lags
-        if isinstance(lags, bool) or not isinstance(lags, int | np.integer):
-            raise DataError(
-                f"lags={lags!r} chooses the lags from the data in one place; give an "
-                "explicit number to fit from moments (e.g. --param lags=2)."
-            )
-        if lags < 0:
-            raise DataError(f"lags must be a non-negative integer; got {int(lags)}.")
-        return "lags", int(lags), 0
+        return "lags", explicit_lags(self.lags, minimum=0, fit="moments", example=2), 0
 
     def fit_run_moments(self, moments: Any) -> DynamicPCAMonitor:
         """Fit from merged :class:`~faultwatch.moments.RunMoments` of kind
