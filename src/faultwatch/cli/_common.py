@@ -305,11 +305,12 @@ def read_with_options(
     *,
     ignore: Sequence[str] = (),
     keep: Sequence[str] | None = None,
+    observe: Sequence[str] = (),
 ) -> Table:
     """:func:`faultwatch.io.read_table` of ``path`` with the table options of
-    ``args`` (:func:`add_table_options`); ``exclude``, ``ignore`` and ``keep``
-    are passed through. ``--nan-policy auto`` (``fit``) reads empty cells as NaN,
-    as ``score`` does: ``fit`` leaves their rows out itself."""
+    ``args`` (:func:`add_table_options`); ``exclude``, ``ignore``, ``keep`` and
+    ``observe`` are passed through. ``--nan-policy auto`` (``fit``) reads empty
+    cells as NaN, as ``score`` does: ``fit`` leaves their rows out itself."""
     from ..io import read_table
 
     sheet = getattr(args, "sheet", None)
@@ -329,6 +330,7 @@ def read_with_options(
         max_gap=getattr(args, "max_gap", None),
         ignore=ignore,
         keep=keep,
+        observe=observe,
     )
 
 

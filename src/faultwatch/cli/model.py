@@ -596,8 +596,12 @@ def _left_out_at_fit(saved: Any) -> set[str]:
 
 def _read_for_model(args: argparse.Namespace, saved: Any):
     """Read data to score: the model's left-out columns are not read; with
-    ``--ignore-extra`` only the model's variables are."""
-    from ..io import LABEL_COLUMN_CANDIDATES
+    ``--ignore-extra`` only the model's variables are. The tags left out as
+    dead, frozen or mostly empty at ``fit`` are observed in the same read, and
+    one note on stderr names those that have come alive (they are not scored)."""
+    import sys
+
+    from ..io import LABEL_COLUMN_CANDIDATES, SilentTags
 
     wanted = [*saved.monitor.feature_names_in_, *saved.monitor.optional_variables_]
     keep = wanted if args.ignore_extra else None
@@ -609,55 +613,23 @@ def _read_for_model(args: argparse.Namespace, saved: Any):
         for variant in (name, name.title(), name.upper())
     }
     ignore = (_left_out_at_fit(saved) | labels) - set(wanted)
+    silent = SilentTags.from_reading(saved.reading)
     table = read_with_options(
         args.data,
         args,
         exclude=split_names(args.exclude),
         ignore=sorted(ignore),
         keep=keep,
+        observe=silent.names,
     )
-    _say_if_silent_tags_revive(args, saved, sorted(ignore))
-    return table
-
-
-def _say_if_silent_tags_revive(
-    args: argparse.Namespace, saved: Any, ignore: list[str]
-) -> None:
-    """One note on stderr naming the tags dead or frozen at ``fit`` that have
-    values, or vary, in the data scored (they are not scored)."""
-    import sys
-
-    from ..io import SilentTags, read_table
-
-    silent = SilentTags.from_reading(saved.reading)
-    if not silent:
-        return
-    wanted = [*saved.monitor.feature_names_in_, *saved.monitor.optional_variables_]
-    try:
-        report = read_table(
-            args.data,
-            time_column=args.time_column,
-            exclude=split_names(args.exclude),
-            non_numeric="missing",
-            nan_policy="score",
-            sep=getattr(args, "sep", None),
-            decimal=getattr(args, "decimal", None),
-            time_format=getattr(args, "time_format", None),
-            layout=getattr(args, "layout", None) or "auto",
-            sheet=_sheet(args),
-            ignore=ignore,
-            keep=wanted,
-            observe=silent.names,
-        ).report
-    except DataError:
-        return
-    revived = silent.revived(report.observed, rows=report.rows)
+    revived = silent.revived(table.report.observed, rows=table.report.rows)
     if revived:
         print(
             f"faultwatch monitor: {len(revived)} tag(s) left out at fit have come "
             f"alive (not scored; fit again to use them): {', '.join(revived)}",
             file=sys.stderr,
         )
+    return table
 
 
 def _scoring_defaults(args: argparse.Namespace, saved: Any) -> list[str]:
