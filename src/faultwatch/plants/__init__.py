@@ -2,8 +2,9 @@
 
 * :class:`DCMotor` — the electromechanical plant of thesis 4.1 (eq. 4.1-4.7);
 * :class:`TankProcess` — the pump / vessel level process of thesis 4.2;
-* :func:`simulate` — open or closed loop (:class:`PIDController`), measurement
-  noise, 16-bit DAQ quantisation and any combination of faults;
+* :func:`simulate` — open or closed loop (:class:`PIDController`), white or
+  coloured (AR(1)) measurement and process noise, DAQ quantisation (16 bits or
+  another resolution), any sample time and any combination of faults;
 * :mod:`faultwatch.plants.thesis` — the runs of the thesis' chapter 5.
 
 Parameter choices are documented in ``docs/plants.md``.
@@ -29,8 +30,24 @@ from ._faults import (
     SensorPulses,
 )
 from ._motor import DCMotor, DCMotorParams, friction_torque
-from ._profiles import Profile, as_profile, breakpoints, constant, square_wave, step
-from ._simulate import DAQ_BITS, DAQ_RANGE, SimulationResult, quantize, simulate
+from ._profiles import (
+    Profile,
+    as_profile,
+    breakpoints,
+    chirp,
+    constant,
+    square_wave,
+    staircase,
+    step,
+)
+from ._simulate import (
+    DAQ_BITS,
+    DAQ_RANGE,
+    SimulationResult,
+    ar1_noise,
+    quantize,
+    simulate,
+)
 from ._tank import TankParams, TankProcess
 
 __all__ = [
@@ -54,12 +71,15 @@ __all__ = [
     "SimulationResult",
     "TankParams",
     "TankProcess",
+    "ar1_noise",
     "as_profile",
     "breakpoints",
+    "chirp",
     "constant",
     "friction_torque",
     "quantize",
     "simulate",
     "square_wave",
+    "staircase",
     "step",
 ]

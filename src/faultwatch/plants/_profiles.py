@@ -1,4 +1,5 @@
-"""Input and set-point profiles: constant, step, square wave, breakpoints, callables.
+"""Input and set-point profiles: constant, step, square wave, breakpoints, callables,
+frequency sweeps (chirps) and operator staircases with overshooting moves.
 
 A profile maps sample times to values. Every profile used by :func:`simulate` is
 sampled once at the sample instants ``t_k = k * ts`` and held constant between
@@ -9,6 +10,7 @@ May import: NumPy, :mod:`faultwatch.exceptions`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -21,8 +23,10 @@ __all__ = [
     "Profile",
     "as_profile",
     "breakpoints",
+    "chirp",
     "constant",
     "square_wave",
+    "staircase",
     "step",
 ]
 
@@ -41,14 +45,15 @@ def _finite(value: object, name: str) -> float:
 class Profile:
     """A signal of time, evaluated at sample instants.
 
-    Build one with :func:`constant`, :func:`step`, :func:`square_wave` or
-    :func:`breakpoints`, or wrap a callable with :func:`as_profile`.
+    Build one with :func:`constant`, :func:`step`, :func:`square_wave`,
+    :func:`breakpoints`, :func:`chirp` or :func:`staircase`, or wrap a callable
+    with :func:`as_profile`.
 
     Attributes
     ----------
     kind : str
-        ``"constant"``, ``"step"``, ``"square_wave"``, ``"breakpoints"`` or
-        ``"callable"``.
+        ``"constant"``, ``"step"``, ``"square_wave"``, ``"breakpoints"``,
+        ``"chirp"``, ``"staircase"`` or ``"callable"``.
     function : callable
         Maps an array of times [s] to an array of values of the same shape.
     description : dict
@@ -232,6 +237,165 @@ def breakpoints(points: object) -> Profile:
         "breakpoints",
         evaluate,
         {"kind": "breakpoints", "points": table.tolist()},
+    )
+
+
+def chirp(
+    low: float,
+    high: float,
+    period_start: float,
+    period_end: float,
+    sweep: float,
+    *,
+    phase: float = 0.0,
+) -> Profile:
+    """Return a sinusoid between ``low`` and ``high`` whose frequency sweeps.
+
+    The frequency moves geometrically from ``1 / period_start`` at ``t = 0`` to
+    ``1 / period_end`` at ``t = sweep`` and stays there afterwards; the phase is
+    continuous. The value is ``mid + amp * sin(phi(t) + phase)`` with
+    ``mid, amp`` the centre and half-range of ``[low, high]``.
+
+    Parameters
+    ----------
+    low, high : float
+        The range swept, ``low < high``.
+    period_start, period_end : float
+        Periods [s] at the start and at the end of the sweep, ``> 0``.
+    sweep : float
+        Length of the sweep [s], ``> 0``.
+    phase : float
+        Phase at ``t = 0`` [rad].
+
+    Returns
+    -------
+    Profile
+    """
+    lo = _finite(low, "low")
+    hi = _finite(high, "high")
+    p0 = _finite(period_start, "period_start")
+    p1 = _finite(period_end, "period_end")
+    length = _finite(sweep, "sweep")
+    phi0 = _finite(phase, "phase")
+    if not lo < hi:
+        raise DataError(f"chirp needs low < high; got low={lo}, high={hi}.")
+    if p0 <= 0 or p1 <= 0 or length <= 0:
+        raise DataError(
+            "chirp periods and sweep length must be > 0 s; got "
+            f"period_start={p0}, period_end={p1}, sweep={length}."
+        )
+    mid, amp = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    f0, f1 = 1.0 / p0, 1.0 / p1
+    ratio = f1 / f0
+
+    def cycles(t: np.ndarray) -> np.ndarray:
+        """Cycles completed by time ``t`` (the integral of the frequency)."""
+        inside = np.clip(t, 0.0, length)
+        if abs(ratio - 1.0) < 1e-12:
+            swept = f0 * inside
+            at_end = f0 * length
+        else:
+            k = math.log(ratio) / length
+            swept = f0 * np.expm1(k * inside) / k
+            at_end = f0 * math.expm1(k * length) / k
+        return np.where(t > length, at_end + f1 * (t - length), swept)
+
+    def evaluate(t: np.ndarray) -> np.ndarray:
+        return mid + amp * np.sin(2.0 * np.pi * cycles(t) + phi0)
+
+    return Profile(
+        "chirp",
+        evaluate,
+        {
+            "kind": "chirp",
+            "low": lo,
+            "high": hi,
+            "period_start": p0,
+            "period_end": p1,
+            "sweep": length,
+            "phase": phi0,
+        },
+    )
+
+
+def staircase(
+    initial: float,
+    moves: object,
+    *,
+    overshoot: object = 0.0,
+    hold: object = 0.0,
+) -> Profile:
+    """Return the set-point an operator dials in: level moves that overshoot.
+
+    Each move to a new level first goes past it by ``overshoot`` times the step
+    (``level + overshoot * (level - previous)``), stays there ``hold`` seconds,
+    then settles on the level, as a hand on a dial does. With ``overshoot = 0``
+    this is a plain staircase (piecewise constant).
+
+    Parameters
+    ----------
+    initial : float
+        The level before the first move.
+    moves : array-like of shape (n_moves, 2)
+        Rows of ``(time [s], level)`` with strictly increasing times ``>= 0``.
+    overshoot : float or array-like of shape (n_moves,)
+        Overshoot of each move as a fraction of its step, ``>= 0``.
+    hold : float or array-like of shape (n_moves,)
+        Seconds each overshoot lasts, ``>= 0`` and shorter than the time to the
+        next move.
+
+    Returns
+    -------
+    Profile
+    """
+    start = _finite(initial, "initial")
+    try:
+        table = np.asarray(moves, dtype=np.float64).reshape(-1, 2)
+        over = np.broadcast_to(
+            np.asarray(overshoot, dtype=np.float64), (table.shape[0],)
+        )
+        held = np.broadcast_to(np.asarray(hold, dtype=np.float64), (table.shape[0],))
+    except (TypeError, ValueError):
+        raise DataError(
+            "staircase needs moves as (time, level) rows and one overshoot and "
+            "hold per move (or one for all)."
+        ) from None
+    if not (
+        np.isfinite(table).all() and np.isfinite(over).all() and np.isfinite(held).all()
+    ):
+        raise DataError("staircase moves, overshoot and hold must be finite.")
+    times, levels = table[:, 0], table[:, 1]
+    if times.size and (times[0] < 0 or np.any(np.diff(times) <= 0)):
+        raise DataError(
+            "staircase move times must be >= 0 and strictly increasing; sort them."
+        )
+    if np.any(over < 0) or np.any(held < 0):
+        raise DataError("staircase overshoot and hold must be >= 0.")
+    if np.any(held[:-1] >= np.diff(times)):
+        raise DataError(
+            "each staircase overshoot must end (hold) before the next move."
+        )
+    points = [(0.0, start)] if not times.size or times[0] > 0 else []
+    previous = start
+    for when, level, fraction, seconds in zip(times, levels, over, held, strict=True):
+        peak = level + fraction * (level - previous)
+        if seconds > 0 and peak != level:
+            points.append((float(when), float(peak)))
+            points.append((float(when + seconds), float(level)))
+        else:
+            points.append((float(when), float(level)))
+        previous = level
+    inner = breakpoints(points)
+    return Profile(
+        "staircase",
+        inner.function,
+        {
+            "kind": "staircase",
+            "initial": start,
+            "moves": table.tolist(),
+            "overshoot": over.tolist(),
+            "hold": held.tolist(),
+        },
     )
 
 

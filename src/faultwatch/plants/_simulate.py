@@ -1,5 +1,9 @@
 """Run a plant in open or closed loop with noise, DAQ quantisation and faults.
 
+Besides the thesis' setting (white noise, a 16-bit card, Ts = 5 ms) the simulator
+takes a card of another resolution (``daq_bits``), coloured (first-order
+autoregressive) noise on any channel (``noise_correlation``) and any sample time.
+
 May import: NumPy, pandas, :mod:`faultwatch.exceptions`,
 :mod:`faultwatch.plants._base`, :mod:`faultwatch.plants._control`,
 :mod:`faultwatch.plants._faults`, :mod:`faultwatch.plants._profiles`.
@@ -24,7 +28,14 @@ from ._control import PIDController
 from ._faults import Fault, build_effects
 from ._profiles import Profile, as_profile
 
-__all__ = ["DAQ_BITS", "DAQ_RANGE", "SimulationResult", "quantize", "simulate"]
+__all__ = [
+    "DAQ_BITS",
+    "DAQ_RANGE",
+    "SimulationResult",
+    "ar1_noise",
+    "quantize",
+    "simulate",
+]
 
 #: The NI PCI-6229 analogue input: 16 bits over ±10 V (thesis Table 4.4).
 DAQ_BITS = 16
@@ -33,32 +44,85 @@ _LSB = (DAQ_RANGE[1] - DAQ_RANGE[0]) / 2**DAQ_BITS  # 20 V / 65536, exact in bin
 _MAX_CODE = 2**DAQ_BITS - 1
 
 
-def quantize(volts: np.ndarray) -> np.ndarray:
-    """Return DAQ readings of ``volts``: clipped to ±10 V, 16-bit quantised.
+def _check_bits(bits: object) -> int:
+    if isinstance(bits, bool) or not isinstance(bits, int | np.integer):
+        raise TypeError(f"daq_bits must be an integer; got {bits!r}.")
+    if not 2 <= int(bits) <= 24:
+        raise DataError(f"daq_bits must lie in [2, 24]; got {bits}.")
+    return int(bits)
+
+
+def _grid(bits: int) -> tuple[float, int]:
+    """The LSB [V] and the largest code of a ``bits``-bit card over ±10 V."""
+    if bits == DAQ_BITS:
+        return _LSB, _MAX_CODE
+    return (DAQ_RANGE[1] - DAQ_RANGE[0]) / 2**bits, 2**bits - 1
+
+
+def quantize(volts: np.ndarray, bits: int = DAQ_BITS) -> np.ndarray:
+    """Return DAQ readings of ``volts``: clipped to ±10 V, ``bits``-bit quantised.
 
     Parameters
     ----------
     volts : ndarray
         Sensor voltages [V].
+    bits : int
+        Resolution of the card; 16 (the thesis' card) by default.
 
     Returns
     -------
     ndarray
-        ``LSB * code - 10`` with ``code = clip(round((v + 10) / LSB), 0, 65535)`` and
-        ``LSB = 20/65536`` V; 0 V reads exactly 0.
+        ``LSB * code - 10`` with ``code = clip(round((v + 10) / LSB), 0,
+        2**bits - 1)`` and ``LSB = 20 / 2**bits`` V (20/65536 V at 16 bits); 0 V
+        reads exactly 0.
     """
+    lsb, max_code = _grid(_check_bits(bits))
     codes = np.clip(
-        np.round((np.asarray(volts, dtype=np.float64) - DAQ_RANGE[0]) / _LSB),
+        np.round((np.asarray(volts, dtype=np.float64) - DAQ_RANGE[0]) / lsb),
         0,
-        _MAX_CODE,
+        max_code,
     )
-    return codes * _LSB + DAQ_RANGE[0]
+    return codes * lsb + DAQ_RANGE[0]
 
 
-def _quantize_scalar(volts: float) -> float:
-    code = round((volts - DAQ_RANGE[0]) / _LSB)
-    code = min(max(code, 0), _MAX_CODE)
-    return code * _LSB + DAQ_RANGE[0]
+def _quantize_scalar(
+    volts: float, lsb: float = _LSB, max_code: int = _MAX_CODE
+) -> float:
+    code = round((volts - DAQ_RANGE[0]) / lsb)
+    code = min(max(code, 0), max_code)
+    return code * lsb + DAQ_RANGE[0]
+
+
+def ar1_noise(normals: np.ndarray, correlation: float) -> np.ndarray:
+    """Filter unit white noise into first-order autoregressive (AR(1)) noise.
+
+    ``x_0 = e_0``, ``x_k = a x_{k-1} + sqrt(1 - a^2) e_k``: the output keeps unit
+    variance (it starts stationary) and its lag-``j`` autocorrelation is ``a**j``.
+    A correlation time ``tau`` [s] at sample time ``ts`` is ``a = exp(-ts / tau)``.
+
+    Parameters
+    ----------
+    normals : ndarray of shape (n,)
+        Standard-normal draws ``e_k``.
+    correlation : float
+        The lag-one autocorrelation ``a``, in (-1, 1); 0 returns ``normals``.
+
+    Returns
+    -------
+    ndarray of shape (n,)
+    """
+    a = float(correlation)
+    if a == 0.0:
+        return np.asarray(normals, dtype=np.float64)
+    gain = math.sqrt(1.0 - a * a)
+    draws = np.asarray(normals, dtype=np.float64).tolist()
+    out = [0.0] * len(draws)
+    if draws:
+        x = out[0] = draws[0]
+        for k in range(1, len(draws)):
+            x = a * x + gain * draws[k]
+            out[k] = x
+    return np.asarray(out, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -76,6 +140,8 @@ class _RunSpec:
     initial: str | tuple[float, ...]
     substeps: int
     seed: int | None
+    daq_bits: int = DAQ_BITS
+    noise_correlation: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -214,6 +280,35 @@ def _noise_std(plant: Plant, noise: object) -> dict[str, float]:
     return std
 
 
+def _noise_correlation(plant: Plant, correlation: object) -> dict[str, float]:
+    if correlation is None:
+        return {}
+    if not isinstance(correlation, Mapping):
+        raise TypeError(
+            "noise_correlation must be a mapping {channel: lag-one autocorrelation}; "
+            f"got {correlation!r}."
+        )
+    unknown = sorted(set(correlation) - set(plant.noise_channels))
+    if unknown:
+        raise DataError(
+            f"unknown noise channel(s) {unknown} for the {plant.name} plant; valid "
+            f"channels are {list(plant.noise_channels)}."
+        )
+    out: dict[str, float] = {}
+    for key in plant.noise_channels:
+        if key not in correlation:
+            continue
+        value = correlation[key]
+        number = float(value)
+        if not (math.isfinite(number) and -1.0 < number < 1.0):
+            raise DataError(
+                f"noise_correlation[{key!r}] must lie in (-1, 1); got {value!r}."
+            )
+        if number != 0.0:
+            out[key] = number
+    return out
+
+
 def _rng(rng: object) -> tuple[np.random.Generator, int | None]:
     if isinstance(rng, np.random.Generator):
         return rng, None
@@ -240,15 +335,17 @@ def simulate(
     rng: np.random.Generator | int | None = None,
     ts: float = 0.005,
     substeps: int | None = None,
+    daq_bits: int = DAQ_BITS,
+    noise_correlation: Mapping[str, float] | None = None,
 ) -> SimulationResult:
     """Simulate ``plant`` for ``duration`` seconds, sampled every ``ts`` seconds.
 
     Give exactly one of ``u`` (open loop) and ``setpoint`` (closed loop). Each
     sample ``k`` (``t_k = k ts``): the sensors are read (true value + noise, sensor
-    faults, 16-bit ±10 V quantisation of the sensor voltage, conversion back to
-    engineering units); the controller (closed loop) computes the command from the
-    reading; the command, after actuator faults, is held over ``[t_k, t_{k+1})``
-    while the plant is integrated with fixed-step RK4.
+    faults, ``daq_bits``-bit ±10 V quantisation of the sensor voltage, conversion
+    back to engineering units); the controller (closed loop) computes the command
+    from the reading; the command, after actuator faults, is held over
+    ``[t_k, t_{k+1})`` while the plant is integrated with fixed-step RK4.
 
     Parameters
     ----------
@@ -272,7 +369,7 @@ def simulate(
         ``plant.disturbance_name``, held per sample). A mapping overrides the
         plant's defaults (``plant.default_noise``) for the channels it names.
     quantize : bool
-        Apply the DAQ card's 16-bit ±10 V quantisation (and clipping).
+        Apply the DAQ card's ±10 V quantisation (and clipping).
     initial : {"rest", "steady"} or sequence of float
         Initial state: at rest (motor stopped / vessel empty), at the equilibrium
         for the first input or set-point (the controller's integrator is loaded so
@@ -282,10 +379,22 @@ def simulate(
         ``(n_samples, n_channels)`` standard-normal array, before and independent
         of the faults, so a run and its fault-free twin share the noise exactly.
     ts : float
-        Sample time [s]; 5 ms as in the thesis.
+        Sample time [s]; 5 ms as in the thesis. Profiles, faults and the
+        controller are in seconds, so any sample time works.
     substeps : int, optional
         RK4 steps per sample; default ``plant.default_substeps`` (10 for the
-        motor, 1 for the tank).
+        motor, 1 for the tank). Keep ``ts / substeps`` near 0.5 ms for the motor
+        (its electrical time constant is 0.7 ms) when changing ``ts``.
+    daq_bits : int
+        Resolution of the card over ±10 V: 16 bits as in the thesis (LSB 0.3 mV);
+        12 bits gives an LSB of 4.9 mV (1.4 rpm, 4.9 mA, 0.012 cm, 4.9 mL/min).
+    noise_correlation : mapping, optional
+        Lag-one autocorrelation per sample, in (-1, 1), of the noise of the
+        channels it names (measurement signals or ``plant.disturbance_name``):
+        each channel's standard normals are filtered into AR(1) noise of the same
+        standard deviation (:func:`ar1_noise`). On the disturbance channel this
+        is a load that wanders (motor load torque, tank outflow/inflow) instead of
+        a ripple held per sample. Default: white noise on every channel.
 
     Returns
     -------
@@ -382,6 +491,8 @@ def simulate(
         initial_spec = tuple(float(v) for v in values)
     checked = _check_faults(plant, faults, n_samples * float(ts))
     std = _noise_std(plant, noise)
+    bits = _check_bits(daq_bits)
+    correlation = _noise_correlation(plant, noise_correlation)
     generator, seed = _rng(rng)
     normals = generator.standard_normal((n_samples, len(plant.noise_channels)))
     spec = _RunSpec(
@@ -398,6 +509,8 @@ def simulate(
         initial=initial_spec,
         substeps=int(substeps),
         seed=seed,
+        daq_bits=bits,
+        noise_correlation=correlation,
     )
     return _run(spec)
 
@@ -428,9 +541,16 @@ def _run(spec: _RunSpec) -> SimulationResult:
                 f"{plant.input_unit}; keep it inside (the DAQ cannot deliver more)."
             )
     effects = build_effects(spec.faults, t, plant.signals)
-    noise = spec.standard_normals * np.array(
-        [spec.noise_std[c] for c in plant.noise_channels]
-    )
+    normals = spec.standard_normals
+    if spec.noise_correlation:
+        normals = normals.copy()
+        for j, channel in enumerate(plant.noise_channels):
+            if channel in spec.noise_correlation:
+                normals[:, j] = ar1_noise(
+                    normals[:, j], spec.noise_correlation[channel]
+                )
+    noise = normals * np.array([spec.noise_std[c] for c in plant.noise_channels])
+    lsb, max_code = _grid(spec.daq_bits)
     disturbance = effects.disturbance + noise[:, -1]
 
     # ----------------------------------------------------------- initial state
@@ -485,7 +605,7 @@ def _run(spec: _RunSpec) -> SimulationResult:
             rows.append(x)
             y = 0.0 if cut[k] else gain_s[k] * (read(x) + noise_s[k]) + offset_s[k]
             if quantized:
-                y = _quantize_scalar(y * volts) / volts
+                y = _quantize_scalar(y * volts, lsb, max_code) / volts
             feedback[k] = y
             command = step(setpoints[k], y)
             commands[k] = command
@@ -515,7 +635,7 @@ def _run(spec: _RunSpec) -> SimulationResult:
         reading[effects.sensor_disconnected[signal]] = 0.0
         if spec.quantize:
             volts = plant.sensor_gains[signal]
-            reading = quantize(reading * volts) / volts
+            reading = quantize(reading * volts, spec.daq_bits) / volts
         measured[signal] = reading
     if feedback is not None:
         measured[plant.controlled_signal] = np.asarray(feedback)
@@ -558,6 +678,12 @@ def _run(spec: _RunSpec) -> SimulationResult:
         else list(spec.initial),
         "noise": dict(spec.noise_std),
         "quantize": spec.quantize,
+        **({"daq_bits": spec.daq_bits} if spec.daq_bits != DAQ_BITS else {}),
+        **(
+            {"noise_correlation": dict(spec.noise_correlation)}
+            if spec.noise_correlation
+            else {}
+        ),
         "seed": spec.seed,
         "faults": fault_labels,
         "operating_changes": _operating_changes(
