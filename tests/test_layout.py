@@ -117,6 +117,7 @@ MODULES: dict[str, str] = {
     "studies": "studies",
     "studies.candidates": "studies",
     "studies.families": "studies",
+    "studies.fresh": "studies",
     "studies.gaps": "studies",
     "studies.inject": "studies",
     "studies.scenarios": "studies",

@@ -15,6 +15,10 @@ family has
   noise scale (every level, step sizes in both directions), one open-loop range
   run, one start-up from rest; optionally also a steady run at the nominal point.
 
+A family may also change the simulator's settings for all its runs
+(``Family.simulation``: sample time, DAQ resolution, coloured noise); the families
+here keep the thesis' rig, the fresh ones of :mod:`faultwatch.studies.fresh` do not.
+
 Methods, parameters and defaults are chosen on the ``development`` family only; the
 others are held out. :func:`run_families` fits every detector on each family's own
 training runs (so the method, not one fitted model, must generalise), scores each
@@ -48,6 +52,8 @@ from .scenarios import (
     Scenario,
     ScenarioRun,
     fault_catalogue,
+    fault_regions,
+    observable_mask,
     plant_noise,
     pooled_scores,
     run_scenario,
@@ -58,6 +64,7 @@ __all__ = [
     "FAMILIES",
     "Family",
     "family_plant",
+    "family_run",
     "family_scenarios",
     "family_training",
     "run_families",
@@ -74,7 +81,7 @@ class Family:
     name: str
     motor: dict[str, float]  # factors on DCMotorParams fields
     tank: dict[str, float]  # factors on TankParams fields
-    profile: str  # "steps", "ramps", "sines", "warm"
+    profile: str  # "steps", "ramps", "sines", "warm", "chirp", "staircase"
     noise: tuple[float, ...]  # noise scales (training covers all)
     speed_levels: tuple[float, ...]  # rpm, closed loop
     volt_levels: tuple[float, ...]  # V, open loop motor
@@ -83,6 +90,10 @@ class Family:
     fault_scale: float  # fault sizes relative to the suite's
     seed: int
     description: str = ""
+    #: extra keyword arguments of ``plants.simulate`` for every run of the family,
+    #: per plant ("motor", "tank"): e.g. ``ts``, ``substeps``, ``daq_bits``,
+    #: ``noise_correlation``; empty: the simulator's defaults (5 ms, 16 bits, white)
+    simulation: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 FAMILIES: tuple[Family, ...] = (
@@ -248,6 +259,43 @@ def _sine(low: float, high: float, period: float, phase: float) -> P.Profile:
     return P.as_profile(profile)
 
 
+def _chirp(
+    levels: Sequence[float], plant: str, duration: float, rng: np.random.Generator
+) -> P.Profile:
+    """A frequency sweep over the levels' range, slow to fast (random start phase)."""
+    slow, fast = (6.0, 0.8) if plant == "motor" else (500.0, 80.0)
+    return P.chirp(
+        min(levels),
+        max(levels),
+        slow,
+        fast,
+        duration,
+        phase=float(rng.uniform(0, 2 * np.pi)),
+    )
+
+
+def _staircase(
+    levels: Sequence[float],
+    plant: str,
+    duration: float,
+    rng: np.random.Generator,
+    first: float,
+) -> P.Profile:
+    """Operator moves between random levels, each overshooting by 15-40 % of its
+    step for a short while (random dwell times)."""
+    dwell = (1.2, 3.5) if plant == "motor" else (50.0, 130.0)
+    hold = (0.15, 0.6) if plant == "motor" else (8.0, 25.0)
+    current, moves, overshoot, held = float(first), [], [], []
+    t = float(rng.uniform(*dwell))
+    while t < duration:
+        current = float(rng.choice([v for v in levels if v != current]))
+        moves.append((t, current))
+        overshoot.append(float(rng.uniform(0.15, 0.4)))
+        held.append(float(rng.uniform(*hold)))
+        t += float(rng.uniform(*dwell))
+    return P.staircase(first, moves, overshoot=overshoot, hold=held)
+
+
 def _profile(
     family: Family,
     plant: str,
@@ -273,6 +321,10 @@ def _profile(
     if family.profile == "sines":
         period = 4.0 if plant == "motor" else 240.0
         return _sine(min(levels), max(levels), period, float(rng.uniform(0, 2 * np.pi)))
+    if family.profile == "chirp":
+        return _chirp(levels, plant, duration, rng)
+    if family.profile == "staircase":
+        return _staircase(levels, plant, duration, rng, level)
     return _steps(levels, dwell, duration, rng, level)
 
 
@@ -300,6 +352,7 @@ def family_training(
     rest. ``nominal``: one steady run at the middle level.
     """
     instance = family_plant(family, plant)
+    options = family.simulation.get(plant, {})
     rng = np.random.default_rng(family.seed * 7 + (0 if plant == "motor" else 1))
     long = (120.0 if plant == "motor" else 1200.0) * scale
     dwell = (1.0, 4.0) if plant == "motor" else (40.0, 120.0)
@@ -316,6 +369,7 @@ def family_training(
                 noise=plant_noise(instance, noise),
                 initial="steady",
                 rng=family.seed * 100 + k,
+                **options,
             )
         )
     envelope.append(
@@ -326,6 +380,7 @@ def family_training(
             noise=plant_noise(instance, 1.0),
             initial="steady",
             rng=family.seed * 100 + 10,
+            **options,
         )
     )
     envelope.append(
@@ -336,6 +391,7 @@ def family_training(
             initial="rest",
             noise=plant_noise(instance, 1.0),
             rng=family.seed * 100 + 11,
+            **options,
         )
     )
     steady = [
@@ -346,6 +402,7 @@ def family_training(
             initial="steady",
             noise=plant_noise(instance, 1.0),
             rng=family.seed * 100 + 12,
+            **options,
         )
     ]
     return {"envelope": envelope, "nominal": steady}
@@ -407,7 +464,7 @@ def family_scenarios(
             )
         )
 
-    moving_faults = family.profile in ("warm", "ramps")
+    moving_faults = family.profile in ("warm", "ramps", "staircase")
     for name, make, loops in _fault_makers(plant, instance, family):
         for loop in ("open", "closed"):
             if loops not in ("both", loop):
@@ -463,6 +520,40 @@ def family_scenarios(
         keep = {5, len(out) - 5, len(out) - 2}
         out = [s for i, s in enumerate(out) if i in keep]
     return out
+
+
+def family_run(family: Family, scenario: Scenario, instance: P.Plant) -> ScenarioRun:
+    """Simulate a family's scenario on its plant instance with the family's
+    simulator settings (:attr:`Family.simulation`), and its fault-free twin.
+
+    Without settings this is :func:`~faultwatch.studies.scenarios.run_scenario`;
+    with them, the same recipe with the settings passed to ``plants.simulate``.
+    """
+    options = family.simulation.get(scenario.plant, {})
+    if not options:
+        return run_scenario(scenario, instance)
+    noise = plant_noise(instance, scenario.noise_scale)
+    loop = (
+        {"setpoint": scenario.profile}
+        if scenario.loop == "closed"
+        else {"u": scenario.profile}
+    )
+    run = P.simulate(
+        instance,
+        scenario.duration,
+        faults=scenario.faults,
+        noise=noise,
+        initial=scenario.initial,
+        rng=scenario.seed,
+        **loop,
+        **options,
+    )
+    if not scenario.faults:
+        return ScenarioRun(scenario, run, None, np.zeros(len(run.data), dtype=bool))
+    twin = run.fault_free()
+    observable = observable_mask(run, twin, noise)
+    regions = fault_regions(run, observable, scenario.plant)
+    return ScenarioRun(scenario, run, twin, observable, regions)
 
 
 # ---------------------------------------------------------------------------
@@ -575,7 +666,11 @@ def _meets(row: pd.Series) -> bool:
     )
 
 
-def _chart(table: pd.DataFrame, path: Path) -> None:
+def _chart(
+    table: pd.DataFrame,
+    path: Path,
+    title: str = "development family vs held-out families",
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -604,9 +699,7 @@ def _chart(table: pd.DataFrame, path: Path) -> None:
         ax.set_xticks(np.arange(len(labels)), labels, fontsize=7)
         ax.set_title(title, fontsize=9)
     axes[0].legend(fontsize=8)
-    fig.suptitle(
-        "development family vs held-out families (dashed: target)", fontsize=10
-    )
+    fig.suptitle(f"{title} (dashed: target)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -622,6 +715,7 @@ def run_families(
     params: dict[str, dict[str, Any]] | None = None,
     quick: bool = False,
     progress: Callable[[str], None] = print,
+    stem: str = "families",
 ) -> dict[str, Any]:
     """Fit each detector on each family's own training runs and score its runs.
 
@@ -630,7 +724,7 @@ def run_families(
     out : path
         Output folder: ``families.csv`` / ``families.json`` (the development vs
         held-out table with the gap), ``families_runs.csv`` (per-run scores),
-        ``families.png`` (chart).
+        ``families.png`` (chart); ``stem`` replaces ``families`` in the names.
     detectors : sequence of {"kalman", "residual"}
     trainings : sequence of {"envelope", "envelope+nominal"}
         The operating-range runs alone, or with a steady nominal run as well.
@@ -641,6 +735,8 @@ def run_families(
     quick : bool
         Short training runs and a few scenarios per family (tests).
     progress : callable
+    stem : str
+        Start of the output file names.
 
     Returns
     -------
@@ -671,7 +767,7 @@ def run_families(
                 progress(
                     f"[{family.name}/{plant}] [{i}/{len(scenarios)}] {scenario.name}"
                 )
-                run = run_scenario(scenario, instance)
+                run = family_run(family, scenario, instance)
                 for (detector, setting), model in models.items():
                     score = score_run(run, _alarm(model, run.data))
                     rows.append(
@@ -693,9 +789,9 @@ def run_families(
     runs_frame.assign(
         fragments=runs_frame.fragments.map(str),
         delays=runs_frame.delays.map(lambda d: ";".join(f"{x:g}" for x in d)),
-    ).to_csv(out / "families_runs.csv", index=False)
-    table.to_csv(out / "families.csv", index=False)
-    (out / "families.json").write_text(
+    ).to_csv(out / f"{stem}_runs.csv", index=False)
+    table.to_csv(out / f"{stem}.csv", index=False)
+    (out / f"{stem}.json").write_text(
         json.dumps(
             {
                 "families": [
@@ -707,6 +803,7 @@ def run_families(
                         "motor": f.motor,
                         "tank": f.tank,
                         "description": f.description,
+                        **({"simulation": f.simulation} if f.simulation else {}),
                     }
                     for f in families
                 ],
@@ -717,14 +814,17 @@ def run_families(
         )
         + "\n"
     )
-    _chart(table, out / "families.png")
+    if stem == "families":
+        _chart(table, out / f"{stem}.png")
+    else:
+        _chart(table, out / f"{stem}.png", f"{stem}: the families pooled")
     return {
         "table": table,
         "rows": rows,
-        "csv": out / "families.csv",
-        "json": out / "families.json",
-        "chart": out / "families.png",
-        "runs": out / "families_runs.csv",
+        "csv": out / f"{stem}.csv",
+        "json": out / f"{stem}.json",
+        "chart": out / f"{stem}.png",
+        "runs": out / f"{stem}_runs.csv",
     }
 
 
