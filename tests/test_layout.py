@@ -46,6 +46,7 @@ MODULES: dict[str, str] = {
     "components": "protocol & maths",
     "thresholds": "protocol & maths",
     "sequential": "protocol & maths",
+    "frozen": "protocol & maths",
     "wavelets": "protocol & maths",
     "contributions": "protocol & maths",
     "alarms": "protocol & maths",

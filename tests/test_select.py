@@ -275,9 +275,10 @@ def test_residual_cusum_catches_a_small_bias_on_one_tag_and_is_chunkable():
 def test_a_candidate_ors_its_checks_then_confirms_then_holds():
     frame = _stream(step_at=10_000)
     frame.iloc[700:900, 1] = frame.iloc[699, 1]
-    plain = candidates.Candidate("d", "drift").fit(frame.iloc[:400]).alarm(frame)
+    off = {"frozen_window": None}  # the detector without its own frozen check
+    plain = candidates.Candidate("d", "drift", off).fit(frame.iloc[:400]).alarm(frame)
     checked = candidates.Candidate(
-        "d", "drift", frozen={"window": 30, "ratio": 0.1}, confirm=5, hold=20
+        "d", "drift", off, frozen={"window": 30, "ratio": 0.1}, confirm=5, hold=20
     ).fit(frame.iloc[:400])
     alarm = checked.alarm(frame)
     assert alarm[740:900].all() and not plain[740:900].all()

@@ -57,6 +57,21 @@ recent past** predicts:
    default: on SKAB's development files it cut false alarms (FAR 10.2 to 6.7 %
    at ``1/300``) but missed more fault rows (MAR 22.4 to 28.6 %); it is what
    keeps a long normal run from latching the alarm (``docs/benchmarks/skab.md``).
+9. **Frozen-tag check** (``frozen_window``, on by default): the test of
+   :mod:`faultwatch.frozen` on the raw values. Per tag, ``s_j(t)``, the
+   standard deviation of the first differences over the last
+   ``frozen_window`` rows, against ``σ_j``, its value over the training runs;
+   the statistic ``F(t) = max_j min(σ_j / s_j(t), 2 / ρ)`` over the checked
+   tags (``ρ = frozen_ratio``) has the limit ``1 / ρ``: a tag is frozen when
+   its increments vary less than ``ρ`` times as much as in training. On such a
+   row the alarm index is ``max(index, ρ F(t))`` (between 1 and 2, so the
+   alarm is raised through the same hysteresis and clears once the tag moves
+   again and the index falls below the release level), and each frozen tag's
+   blame gains its ``ρ σ_j / s_j(t)``. Tags whose own training windows fall
+   below ``2 ρ σ_j`` (quantised, mostly constant) are not checked. A stuck
+   sensor keeps a plausible level, which the statistics above may accept; in
+   the selection study (``docs/selection.md``) the check caught 37 of the 38
+   stuck TEP tags the detector missed without it.
 
 Every step uses samples ``<= t`` only; a stream evaluated chunk by chunk with
 the carried :class:`DriftAwareState` gives exactly the batch result (the moving
@@ -76,8 +91,8 @@ partitioned-fit hook of :class:`~faultwatch._base.Detector`,
 of every piece's training data.
 
 May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch._validation`,
-:mod:`faultwatch.alarms`, :mod:`faultwatch.exceptions`, :mod:`faultwatch.moments`,
-:mod:`faultwatch.sequential`.
+:mod:`faultwatch.alarms`, :mod:`faultwatch.exceptions`, :mod:`faultwatch.frozen`,
+:mod:`faultwatch.moments`, :mod:`faultwatch.sequential`.
 """
 
 from __future__ import annotations
@@ -94,6 +109,17 @@ from ._base import Detector, Result, as_runs, register_detector
 from ._validation import as_named_array, check_int, check_is_fitted
 from .alarms import hysteresis
 from .exceptions import DataError
+from .frozen import (
+    FrozenTraining,
+    TrainingAccumulator,
+    collapse,
+    empty_frozen_training,
+    frozen_scale,
+    frozen_training,
+    increment_spread,
+    merge_frozen_training,
+    tail_after,
+)
 from .moments import (
     Moments,
     RunSource,
@@ -412,7 +438,8 @@ def _run_fold_moments(
     order: int,
     window: int,
     pieces: Sequence[tuple[int, int]],
-) -> tuple[DriftMoments, list[DriftMoments]]:
+    frozen_window: int | None = None,
+) -> tuple[DriftMoments, list[DriftMoments], FrozenTraining]:
     """One run's share of the cross-validation, in one pass over the run.
 
     The model of a held-out piece of this run (:func:`_fold_pieces`) is fitted
@@ -426,6 +453,9 @@ def _run_fold_moments(
         The whole run.
     training : list of DriftMoments
         Per piece, the run's part of that piece's training data.
+    frozen : FrozenTraining
+        The frozen-tag test's summary of the whole run (of no rows when
+        ``frozen_window`` is None).
     """
     gap = order + window
     short = order + window  # a segment of this many rows or fewer is dropped
@@ -453,7 +483,15 @@ def _run_fold_moments(
             lambda z: lag_stack(z, lags).reshape(z.shape[0] - lags, -1),
         ),
     }
-    feed_run(batches, n, list(accumulators.values()))
+    frozen = TrainingAccumulator(len(names), frozen_window or 3)
+
+    def observed(source: Iterable[np.ndarray]) -> Iterable[np.ndarray]:
+        for batch in source:
+            if frozen_window is not None:
+                frozen.update(batch)
+            yield batch
+
+    feed_run(observed(batches), n, list(accumulators.values()))
     names = tuple(str(v) for v in names)
 
     def part(ranges: dict[str, list[tuple[int, int]]]) -> DriftMoments:
@@ -461,7 +499,7 @@ def _run_fold_moments(
         return DriftMoments(rows, ar, windows, names)
 
     total = part({k: [(0, n)] for k in widths})
-    return total, [part(ranges) for ranges in specs]
+    return total, [part(ranges) for ranges in specs], frozen.summary
 
 
 def _core_of(moments: DriftMoments, params: dict[str, Any]) -> _Core:
@@ -482,6 +520,10 @@ def _fold_leaf(result: tuple, keep: bool, names: tuple[str, ...]) -> DriftMoment
 
 def _fold_training(result: tuple, k: int) -> DriftMoments:
     return result[1][k]
+
+
+def _fold_frozen(result: tuple) -> FrozenTraining:
+    return result[2]
 
 
 def _fit_piece(
@@ -556,6 +598,10 @@ class DriftAwareState:
         Re-learnt offsets (zeros unless ``relearn_rate > 0``).
     since_alarm : int
         Samples since the alarm was last on.
+    frozen_tail : ndarray of shape (k, m)
+        The last ``k <= frozen_window - 1`` raw rows, for the frozen-tag check
+        (empty when it is off; a state saved without it starts the check
+        afresh).
     """
 
     n_seen: int
@@ -568,10 +614,12 @@ class DriftAwareState:
     offset_residual: np.ndarray = field(default_factory=lambda: np.zeros(0))
     offset_level: np.ndarray = field(default_factory=lambda: np.zeros(0))
     since_alarm: int = 0
+    frozen_tail: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able form (floats round-trip exactly through ``json``)."""
-        return {
+        """JSON-able form (floats round-trip exactly through ``json``; the
+        frozen-tag tail only when it holds rows)."""
+        data = {
             "n_seen": int(self.n_seen),
             "history": self.history.tolist(),
             "residuals": self.residuals.tolist(),
@@ -583,6 +631,9 @@ class DriftAwareState:
             "offset_level": self.offset_level.tolist(),
             "since_alarm": int(self.since_alarm),
         }
+        if self.frozen_tail.shape[0]:
+            data["frozen_tail"] = self.frozen_tail.tolist()
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DriftAwareState:
@@ -592,6 +643,7 @@ class DriftAwareState:
             offset = np.asarray(data["offset_residual"], dtype=np.float64).ravel()
             m = offset.size
             history = np.asarray(data["history"], dtype=np.float64)
+            tail = np.asarray(data.get("frozen_tail", []), dtype=np.float64)
             return cls(
                 n_seen=int(data["n_seen"]),
                 history=history.reshape(-1, m) if m else history,
@@ -605,6 +657,7 @@ class DriftAwareState:
                 offset_residual=offset,
                 offset_level=np.asarray(data["offset_level"], dtype=np.float64).ravel(),
                 since_alarm=int(data["since_alarm"]),
+                frozen_tail=tail.reshape(-1, m) if m else tail.reshape(0, 0),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"Corrupt drift-aware state: {exc!r}.") from None
@@ -625,6 +678,113 @@ class _Scored:
     u: np.ndarray
     warming: np.ndarray
     state: DriftAwareState
+    frozen: np.ndarray | None = None  # F(t), the frozen-tag statistic
+    frozen_terms: np.ndarray | None = None  # each frozen tag's part of the index
+
+
+def _check_params(detector: DriftAwareMonitor) -> dict[str, Any]:
+    """The parameters of ``detector``, checked and converted."""
+    out: dict[str, Any] = {
+        "order": check_int(detector.order, "order", 1),
+        "window": check_int(detector.window, "window", 1),
+        "n_folds": check_int(detector.n_folds, "n_folds", 2),
+        "on_delay": check_int(detector.on_delay, "on_delay", 0),
+        "off_delay": check_int(detector.off_delay, "off_delay", 0),
+        "relearn_hold": check_int(detector.relearn_hold, "relearn_hold", 0),
+    }
+    if detector.combine not in COMBINE_RULES:
+        raise DataError(
+            f"combine must be one of {COMBINE_RULES}; got {detector.combine!r}."
+        )
+    out["combine"] = detector.combine
+    floats = {
+        "quantile": detector.quantile,
+        "release_quantile": detector.release_quantile,
+        "relearn_rate": detector.relearn_rate,
+        "ridge": detector.ridge,
+        "frozen_ratio": detector.frozen_ratio,
+    }
+    for name, value in floats.items():
+        try:
+            out[name] = float(value)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise DataError(f"{name} must be a number; got {value!r}.") from None
+        if not math.isfinite(out[name]):
+            raise DataError(f"{name} must be finite; got {value!r}.")
+    if not 0.0 < out["quantile"] <= 1.0:
+        raise DataError(f"quantile must lie in (0, 1]; got {detector.quantile}.")
+    if not 0.0 <= out["release_quantile"] <= 1.0:
+        raise DataError(
+            f"release_quantile must lie in [0, 1]; got {detector.release_quantile}."
+        )
+    if not 0.0 <= out["relearn_rate"] < 1.0:
+        raise DataError(
+            f"relearn_rate must lie in [0, 1); got {detector.relearn_rate}."
+        )
+    if out["ridge"] < 0.0:
+        raise DataError(f"ridge must be non-negative; got {detector.ridge}.")
+    if not 0.0 < out["frozen_ratio"] < 0.5:
+        raise DataError(
+            f"frozen_ratio must lie in (0, 0.5); got {detector.frozen_ratio}."
+        )
+    out["frozen_window"] = (
+        None
+        if detector.frozen_window is None
+        else check_int(detector.frozen_window, "frozen_window", 3)
+    )
+    out["level_factor"] = None
+    if detector.level_factor is not None:
+        message = (
+            "level_factor must be a positive number or None; "
+            f"got {detector.level_factor!r}."
+        )
+        try:
+            factor = float(detector.level_factor)
+        except (TypeError, ValueError):
+            raise DataError(message) from None
+        if not (math.isfinite(factor) and factor > 0.0):
+            raise DataError(message)
+        out["level_factor"] = factor
+    return out
+
+
+def _frozen_part(
+    detector: DriftAwareMonitor,
+    array: np.ndarray,
+    tail: np.ndarray,
+    scored: _Scored,
+    params: dict[str, Any],
+) -> None:
+    """The frozen-tag statistic ``F(t)`` and each frozen tag's part of the
+    index (``ρ σ_j / s_j(t)`` where it exceeds 1, else 0) into ``scored``;
+    the carried tail into its state."""
+    n, m = array.shape
+    window, ratio = params["frozen_window"], params["frozen_ratio"]
+    statistic, terms = np.zeros(n), np.zeros((n, m))
+    checked = detector.frozen_checked_
+    if checked.any() and n:
+        spread, _ = increment_spread(array[:, checked], window, tail[:, checked])
+        values = collapse(spread, detector.frozen_scale_[checked], ratio)
+        statistic = values.max(axis=1)
+        terms[:, checked] = np.where(values > 1.0 / ratio, ratio * values, 0.0)
+    scored.frozen, scored.frozen_terms = statistic, terms
+    scored.state.frozen_tail = tail_after(tail, array, window)
+
+
+def _with_frozen(
+    index: np.ndarray, blame: np.ndarray, scored: _Scored, rows: slice
+) -> tuple[np.ndarray, np.ndarray]:
+    """The index and blame with the frozen tags' parts (rows ``rows``)."""
+    if scored.frozen_terms is None:
+        return index, blame
+    terms = scored.frozen_terms[rows]
+    frozen = terms.any(axis=1)
+    if not frozen.any():  # rows with no frozen tag keep their floats
+        return index, blame
+    index, blame = index.copy(), blame.copy()
+    index[frozen] = np.maximum(index[frozen], terms[frozen].max(axis=1))
+    blame[frozen] += terms[frozen]
+    return index, blame
 
 
 @register_detector
@@ -634,8 +794,9 @@ class DriftAwareMonitor(Detector):
     Per-variable autoregressive prediction residuals and autoscaled levels,
     both smoothed by a moving average, combined into two statistics with limits
     from block cross-validation inside the training data, an alarm index with
-    a level backstop, and on/off hysteresis (the module docstring has the
-    equations). faultwatch's default for data without commands.
+    a level backstop, a frozen-tag check, and on/off hysteresis (the module
+    docstring has the equations). faultwatch's default for data without
+    commands.
 
     Parameters
     ----------
@@ -670,6 +831,15 @@ class DriftAwareMonitor(Detector):
         Samples the alarm must have been off before re-learning resumes.
     ridge : float, default 1e-3
         Ridge penalty of the autoregressions (per training row).
+    frozen_window : int or None, default 30
+        Rows per window of the frozen-tag check (at least 3; each window has
+        ``frozen_window - 1`` first differences); None switches it off. A
+        model saved before the check existed loads with it off.
+    frozen_ratio : float, default 0.1
+        A checked tag is frozen while the standard deviation of its first
+        differences over the window is below this share of its training value;
+        tags whose own training windows fall below twice the share are not
+        checked. In ``(0, 0.5)``.
 
     Attributes
     ----------
@@ -692,6 +862,12 @@ class DriftAwareMonitor(Detector):
         The held-out statistics the limits were taken from.
     n_warmup_ : int
         ``order + window - 1``: rows at a stream's start that never alarm.
+    frozen_scale_ : ndarray of shape (m,)
+        ``σ_j``: the ``ddof=1`` standard deviation of each variable's first
+        differences over the training runs (within each run; zeros when the
+        frozen-tag check is off).
+    frozen_checked_ : ndarray of bool, shape (m,)
+        The variables the frozen-tag check watches (all False when it is off).
     feature_names_in_ : ndarray of str
     n_features_in_ : int
     n_samples_ : int
@@ -731,6 +907,8 @@ class DriftAwareMonitor(Detector):
         relearn_rate: float = 0.0,
         relearn_hold: int = 60,
         ridge: float = 1e-3,
+        frozen_window: int | None = 30,
+        frozen_ratio: float = 0.1,
     ) -> None:
         self.order = order
         self.window = window
@@ -744,61 +922,12 @@ class DriftAwareMonitor(Detector):
         self.relearn_rate = relearn_rate
         self.relearn_hold = relearn_hold
         self.ridge = ridge
+        self.frozen_window = frozen_window
+        self.frozen_ratio = frozen_ratio
 
     # -- parameters -------------------------------------------------------------
     def _checked(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "order": check_int(self.order, "order", 1),
-            "window": check_int(self.window, "window", 1),
-            "n_folds": check_int(self.n_folds, "n_folds", 2),
-            "on_delay": check_int(self.on_delay, "on_delay", 0),
-            "off_delay": check_int(self.off_delay, "off_delay", 0),
-            "relearn_hold": check_int(self.relearn_hold, "relearn_hold", 0),
-        }
-        if self.combine not in COMBINE_RULES:
-            raise DataError(
-                f"combine must be one of {COMBINE_RULES}; got {self.combine!r}."
-            )
-        out["combine"] = self.combine
-        floats = {
-            "quantile": self.quantile,
-            "release_quantile": self.release_quantile,
-            "relearn_rate": self.relearn_rate,
-            "ridge": self.ridge,
-        }
-        for name, value in floats.items():
-            try:
-                out[name] = float(value)  # type: ignore[arg-type]
-            except (TypeError, ValueError):
-                raise DataError(f"{name} must be a number; got {value!r}.") from None
-            if not math.isfinite(out[name]):
-                raise DataError(f"{name} must be finite; got {value!r}.")
-        if not 0.0 < out["quantile"] <= 1.0:
-            raise DataError(f"quantile must lie in (0, 1]; got {self.quantile}.")
-        if not 0.0 <= out["release_quantile"] <= 1.0:
-            raise DataError(
-                f"release_quantile must lie in [0, 1]; got {self.release_quantile}."
-            )
-        if not 0.0 <= out["relearn_rate"] < 1.0:
-            raise DataError(
-                f"relearn_rate must lie in [0, 1); got {self.relearn_rate}."
-            )
-        if out["ridge"] < 0.0:
-            raise DataError(f"ridge must be non-negative; got {self.ridge}.")
-        out["level_factor"] = None
-        if self.level_factor is not None:
-            message = (
-                "level_factor must be a positive number or None; "
-                f"got {self.level_factor!r}."
-            )
-            try:
-                factor = float(self.level_factor)
-            except (TypeError, ValueError):
-                raise DataError(message) from None
-            if not (math.isfinite(factor) and factor > 0.0):
-                raise DataError(message)
-            out["level_factor"] = factor
-        return out
+        return _check_params(self)
 
     # -- fitting ----------------------------------------------------------------
     def fit(self, X: object, y: object = None) -> DriftAwareMonitor:
@@ -834,7 +963,12 @@ class DriftAwareMonitor(Detector):
         long_runs = [r for r in runs if r.shape[0] > order + window + 1]
         core = _fit_core(long_runs, order, window, params["ridge"], names)
         held = self._cross_validate(runs, params, names)
-        return self._finish(core, held, names, sum(lengths), params)
+        frozen = (
+            None
+            if params["frozen_window"] is None
+            else frozen_training(runs, params["frozen_window"])
+        )
+        return self._finish(core, held, names, sum(lengths), params, frozen)
 
     # -- the partitioned-fit hook (Detector.partitioned_fit) -------------------------
     partitioned_fit = "folds"
@@ -874,9 +1008,13 @@ class DriftAwareMonitor(Detector):
         local: list[list[tuple[int, int]]] = [[] for _ in counts]
         for i, lo, hi in pieces:
             local[i].append((lo, hi))
+        frozen_window = params["frozen_window"]
         results = runs.map(
             _run_fold_moments,
-            [(names, n, order, window, local[i]) for i, n in enumerate(counts)],
+            [
+                (names, n, order, window, local[i], frozen_window)
+                for i, n in enumerate(counts)
+            ],
         )
 
         def merge(a: Any, b: Any) -> Any:
@@ -901,6 +1039,10 @@ class DriftAwareMonitor(Detector):
                 merge,
             )
         final = runs.call(_core_of, final_total, params)
+        frozen_total = tree_reduce(
+            [runs.call(_fold_frozen, r) for r in results],
+            lambda a, b: runs.call(merge_frozen_training, a, b),
+        )
         cores = []
         seen = [0] * len(counts)
         for i, _, _ in pieces:
@@ -910,7 +1052,7 @@ class DriftAwareMonitor(Detector):
             cores.append(
                 runs.call(_fit_piece, params, training, *tree_complement(levels, i))
             )
-        core, *piece_cores = runs.compute(final, *cores)
+        core, frozen, *piece_cores = runs.compute(final, frozen_total, *cores)
         per_run: list[list[tuple[int, int, Any]]] = [[] for _ in counts]
         for (i, lo, hi), piece_core in zip(pieces, piece_cores, strict=True):
             per_run[i].append((lo, hi, piece_core))
@@ -933,7 +1075,9 @@ class DriftAwareMonitor(Detector):
             stats = tuple(np.concatenate(p, axis=0) for p in parts_out)
             if params["combine"] != "max":
                 stats = (stats[0], None, stats[2], None)
-        return self._finish(core, stats, list(names), sum(counts), params)
+        if frozen_window is None:
+            frozen = None
+        return self._finish(core, stats, list(names), sum(counts), params, frozen)
 
     def _finish(
         self,
@@ -942,11 +1086,14 @@ class DriftAwareMonitor(Detector):
         names: list[str],
         total: int,
         params: dict[str, Any],
+        frozen: FrozenTraining | None = None,
     ) -> DriftAwareMonitor:
         """Set the model and the limits from the held-out statistics.
 
         ``held`` is ``(D_r, s² / var, D_l, u² / var)`` of every fold in fold
         order; the per-variable arrays may be None unless ``combine="max"``.
+        ``frozen`` is the frozen-tag summary of the training runs (None: the
+        check is off).
         """
         q = params["quantile"]
         if held[0] is None or held[0].shape[0] < 10:
@@ -986,6 +1133,10 @@ class DriftAwareMonitor(Detector):
             limits[1]
         )
         self.n_warmup_ = order + window - 1
+        self.frozen_scale_, self.frozen_checked_ = frozen_scale(
+            empty_frozen_training(m) if frozen is None else frozen,
+            params["frozen_ratio"],
+        )
         self.residual_limit_ = residual_limit
         held_index = self._index(
             self.calibration_residual_, self.calibration_level_, params
@@ -1148,7 +1299,12 @@ class DriftAwareMonitor(Detector):
             return self._alarms_relearning(scored, params)
         d_r, t_r = self._statistic(scored.s - o_r, "residual", params)
         d_l, t_l = self._statistic(scored.u - o_l, "level", params)
-        index = self._index(d_r, d_l, params)
+        index, blame = _with_frozen(
+            self._index(d_r, d_l, params),
+            self._blame(t_r, t_l, params),
+            scored,
+            slice(None),
+        )
         alarm, new.active, new.run_exceed, new.run_release = hysteresis(
             (index > 1.0) & ~warming,
             (index < self.release_level_) | warming,
@@ -1162,7 +1318,7 @@ class DriftAwareMonitor(Detector):
         new.since_alarm = (
             (alarm.size - 1 - int(on[-1])) if on.size else new.since_alarm + alarm.size
         )
-        return d_r, d_l, index, alarm, self._blame(t_r, t_l, params)
+        return d_r, d_l, index, alarm, blame
 
     def _alarms_relearning(
         self, scored: _Scored, params: dict[str, Any]
@@ -1172,14 +1328,20 @@ class DriftAwareMonitor(Detector):
         n, m = scored.s.shape
         rate, hold = params["relearn_rate"], params["relearn_hold"]
         d_r, d_l, index = np.empty(n), np.empty(n), np.empty(n)
-        t_r, t_l = np.empty((n, m)), np.empty((n, m))
+        t_r, t_l, blame = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
         alarm = np.zeros(n, dtype=bool)
         for t in range(n):
-            sr = scored.s[t : t + 1] - new.offset_residual
-            su = scored.u[t : t + 1] - new.offset_level
-            d_r[t : t + 1], t_r[t : t + 1] = self._statistic(sr, "residual", params)
-            d_l[t : t + 1], t_l[t : t + 1] = self._statistic(su, "level", params)
-            index[t : t + 1] = self._index(d_r[t : t + 1], d_l[t : t + 1], params)
+            row = slice(t, t + 1)
+            sr = scored.s[row] - new.offset_residual
+            su = scored.u[row] - new.offset_level
+            d_r[row], t_r[row] = self._statistic(sr, "residual", params)
+            d_l[row], t_l[row] = self._statistic(su, "level", params)
+            index[row], blame[row] = _with_frozen(
+                self._index(d_r[row], d_l[row], params),
+                self._blame(t_r[row], t_l[row], params),
+                scored,
+                row,
+            )
             one, new.active, new.run_exceed, new.run_release = hysteresis(
                 np.array([index[t] > 1.0 and not warming[t]]),
                 np.array([index[t] < self.release_level_ or warming[t]]),
@@ -1194,7 +1356,7 @@ class DriftAwareMonitor(Detector):
             if not alarm[t] and not warming[t] and new.since_alarm > hold:
                 new.offset_residual = new.offset_residual + rate * sr[0]
                 new.offset_level = new.offset_level + rate * su[0]
-        return d_r, d_l, index, alarm, self._blame(t_r, t_l, params)
+        return d_r, d_l, index, alarm, blame
 
     def evaluate(self, X: object, *, state: DriftAwareState | None = None) -> Result:
         """Statistics, limits, alarm index and alarms of each sample.
@@ -1209,11 +1371,12 @@ class DriftAwareMonitor(Detector):
         Returns
         -------
         Result
-            ``statistics``: ``residual`` and ``level``; ``limits``: the residual
-            limit and ``level_factor`` times the level limit; ``columns``:
-            ``index`` (the alarm index) and ``warming_up``; ``blame``: each
-            variable's share of the index; ``rule`` ``"either"`` (with
-            hysteresis).
+            ``statistics``: ``residual`` and ``level``, and ``frozen`` (the
+            frozen-tag statistic ``F``, limit ``1 / frozen_ratio``) when the
+            check is on; ``limits``: the residual limit and ``level_factor``
+            times the level limit; ``columns``: ``index`` (the alarm index)
+            and ``warming_up``; ``blame``: each variable's share of the index;
+            ``rule`` ``"either"`` (with hysteresis).
 
         Raises
         ------
@@ -1235,7 +1398,18 @@ class DriftAwareMonitor(Detector):
                 raise DataError(
                     "The state does not belong to this model (its shapes differ)."
                 )
+        tail = np.zeros((0, m))
+        if state is not None and state.frozen_tail.shape[0]:
+            tail = state.frozen_tail
+            window = params["frozen_window"]
+            if tail.shape[1] != m or window is None or tail.shape[0] >= window:
+                raise DataError(
+                    "The state does not belong to this model (its frozen-tag "
+                    "tail differs)."
+                )
         scored = self._smooth(self._core(), array, state, params)
+        if params["frozen_window"] is not None:
+            _frozen_part(self, array, tail, scored, params)
         d_r, d_l, alarm_index, alarm, blame = self._alarms(scored, state, params)
         warming = scored.warming
         factor = params["level_factor"]
@@ -1243,13 +1417,21 @@ class DriftAwareMonitor(Detector):
         level_limit = (
             np.finfo(np.float64).max if factor is None else factor * self.level_limit_
         )
+        statistics = {"residual": d_r, "level": d_l}
+        limits = {"residual": self.residual_limit_, "level": level_limit}
+        exceed = {
+            "residual": (d_r > self.residual_limit_) & ~warming,
+            "level": (d_l > level_limit) & ~warming,
+        }
+        if scored.frozen is not None:
+            frozen_limit = 1.0 / params["frozen_ratio"]
+            statistics["frozen"] = scored.frozen
+            limits["frozen"] = frozen_limit
+            exceed["frozen"] = (scored.frozen > frozen_limit) & ~warming
         return Result(
-            statistics={"residual": d_r, "level": d_l},
-            limits={"residual": self.residual_limit_, "level": level_limit},
-            exceed={
-                "residual": (d_r > self.residual_limit_) & ~warming,
-                "level": (d_l > level_limit) & ~warming,
-            },
+            statistics=statistics,
+            limits=limits,
+            exceed=exceed,
             alarm=alarm,
             rule="either",
             state=scored.state,
@@ -1287,10 +1469,19 @@ class DriftAwareMonitor(Detector):
     )
 
     def to_dict(self) -> dict[str, Any]:
-        """Parameters and fitted arrays as JSON-able data."""
+        """Parameters and fitted arrays as JSON-able data.
+
+        With the frozen-tag check off, its parameters and arrays are left out,
+        so the model reads as one saved before the check existed (same file,
+        same fingerprint).
+        """
         check_is_fitted(self, "residual_limit_")
+        params = self.get_params()
+        frozen = params["frozen_window"] is not None
+        if not frozen:
+            del params["frozen_window"], params["frozen_ratio"]
         data: dict[str, Any] = {
-            "params": self.get_params(),
+            "params": params,
             "variables": [str(v) for v in self.feature_names_in_],
             "n_samples": int(self.n_samples_),
             "residual_limit": float(self.residual_limit_),
@@ -1299,14 +1490,21 @@ class DriftAwareMonitor(Detector):
         }
         for name in self._ARRAYS:
             data[name] = getattr(self, name + "_").tolist()
+        if frozen:
+            data["frozen_scale"] = self.frozen_scale_.tolist()
+            data["frozen_checked"] = [bool(v) for v in self.frozen_checked_]
         return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DriftAwareMonitor:
         """Rebuild a fitted detector from :meth:`to_dict` output (also of a model
-        saved when ``release_quantile`` was named ``release``)."""
+        saved when ``release_quantile`` was named ``release``, and of one saved
+        before the frozen-tag check existed: it loads with the check off)."""
         try:
-            detector = cls(**cls.current_params(data["params"]))
+            saved = cls.current_params(data["params"])
+            if isinstance(saved, dict) and "frozen_window" not in saved:
+                saved = {**saved, "frozen_window": None}
+            detector = cls(**saved)
             params = detector._checked()
             names = [str(v) for v in data["variables"]]
             m, p = len(names), params["order"]
@@ -1327,6 +1525,18 @@ class DriftAwareMonitor(Detector):
             detector.level_limit_ = float(data["level_limit"])
             detector.release_level_ = float(data["release_level"])
             detector.n_warmup_ = p + params["window"] - 1
+            if params["frozen_window"] is None:
+                detector.frozen_scale_ = np.zeros(m)
+                detector.frozen_checked_ = np.zeros(m, dtype=bool)
+            else:
+                detector.frozen_scale_ = _array(data["frozen_scale"], (m,), "scale")
+                checked = np.asarray(data["frozen_checked"], dtype=bool).ravel()
+                if checked.shape != (m,):
+                    raise DataError(
+                        f"Corrupt drift-aware model: frozen_checked has "
+                        f"{checked.size} entries for {m} variables."
+                    )
+                detector.frozen_checked_ = checked
             detector.residual_limit_ = float(data["residual_limit"])
         except (KeyError, TypeError) as exc:
             raise DataError(f"Corrupt drift-aware model: {exc!r}.") from None
@@ -1341,11 +1551,25 @@ class DriftAwareMonitor(Detector):
             for n, s in zip(self.feature_names_in_, persistence, strict=True)
             if s > 0.9
         ]
+        frozen = ""  # a model without the check reads as before
+        if self.frozen_window is not None:
+            unchecked = [
+                str(n)
+                for n, k in zip(
+                    self.feature_names_in_, self.frozen_checked_, strict=True
+                )
+                if not k
+            ]
+            frozen = (
+                f"; frozen-tag check over {self.frozen_window} rows at "
+                f"{self.frozen_ratio:g} on {int(self.frozen_checked_.sum())} "
+                f"variable(s) (not checked: {', '.join(unchecked) or 'none'})"
+            )
         return (
             f"DriftAwareMonitor on {self.n_features_in_} variable(s), "
             f"AR order {self.order}, "
             f"window {self.window}, combine {self.combine}; residual limit "
             f"{self.residual_limit_:.3g}, level limit {self.level_limit_:.3g} "
             f"(x{self.level_factor}); judged mainly by innovations (Σφ > 0.9): "
-            f"{', '.join(wandering) or 'none'}"
+            f"{', '.join(wandering) or 'none'}{frozen}"
         )

@@ -48,7 +48,8 @@ alarm, frozen during and after alarms, the rate bounding how fast the reference
 moves.
 
 May import: NumPy, pandas, :mod:`faultwatch` (public names),
-:mod:`faultwatch.exceptions`, :mod:`faultwatch.sequential`.
+:mod:`faultwatch.exceptions`, :mod:`faultwatch.frozen`,
+:mod:`faultwatch.sequential`.
 """
 
 from __future__ import annotations
@@ -63,6 +64,13 @@ import pandas as pd
 import faultwatch
 
 from ..exceptions import DataError
+from ..frozen import (
+    collapse,
+    frozen_scale,
+    frozen_training,
+    increment_spread,
+    tail_after,
+)
 from ..sequential import cusum
 
 __all__ = [
@@ -468,11 +476,13 @@ class FrozenTagState:
 class FrozenTagCheck:
     """Alarm on a tag whose variation collapses: a stuck or frozen sensor.
 
-    Per tag, the standard deviation of the first differences over the last
-    ``window`` rows is compared with its training value; the row alarms when
-    it is below ``ratio`` times that value on some tag. Tags that are constant
-    in training, or whose own training windows already fall below
-    ``2 * ratio`` (quantised or mostly constant tags), are not checked.
+    The test of :mod:`faultwatch.frozen` on its own (the default detector,
+    :class:`faultwatch.DriftAwareMonitor`, has it built in): per tag, the
+    standard deviation of the first differences over the last ``window`` rows
+    is compared with its training value; the row alarms when it is below
+    ``ratio`` times that value on some tag. Tags that are constant in
+    training, or whose own training windows already fall below ``2 * ratio``
+    (quantised or mostly constant tags), are not checked.
 
     Parameters
     ----------
@@ -490,10 +500,6 @@ class FrozenTagCheck:
             raise DataError(f"window must be at least 3 rows, got {window}.")
         self.window = int(window)
         self.ratio = float(ratio)
-
-    def _diff_sd(self, values: np.ndarray) -> np.ndarray:
-        """Per window of ``window`` rows and tag: sd of the first differences."""
-        return np.diff(_windows(values, self.window), axis=2).std(axis=2, ddof=1)
 
     def fit(self, X: pd.DataFrame) -> FrozenTagCheck:
         """Record the training variation of every tag.
@@ -514,10 +520,8 @@ class FrozenTagCheck:
                 f"the frozen-tag check needs more than {self.window} training rows."
             )
         self.columns_ = list(X.columns)
-        self.diff_scale_ = np.diff(values, axis=0).std(axis=0, ddof=1)
-        unit = np.where(self.diff_scale_ > 0, self.diff_scale_, 1.0)
-        lowest = (self._diff_sd(values) / unit).min(axis=0)
-        self.checked_ = (self.diff_scale_ > 0) & (lowest >= 2.0 * self.ratio)
+        training = frozen_training([values], self.window)
+        self.diff_scale_, self.checked_ = frozen_scale(training, self.ratio)
         return self
 
     def evaluate(
@@ -538,17 +542,18 @@ class FrozenTagCheck:
         """
         raw = X[self.columns_].to_numpy(dtype=np.float64)
         tail = np.empty((0, raw.shape[1])) if state is None else state.tail
-        buffer = np.vstack([tail, raw])
-        alarm = np.zeros(len(buffer), dtype=bool)
+        alarm = np.zeros(len(raw), dtype=bool)
         frozen: list[str] = []
-        if len(buffer) >= self.window and self.checked_.any():
-            sd = self._diff_sd(buffer[:, self.checked_])
-            low = sd < self.ratio * self.diff_scale_[self.checked_]
-            alarm[self.window - 1 :] = low.any(axis=1)
-            names = [c for c, k in zip(self.columns_, self.checked_, strict=True) if k]
+        if self.checked_.any():
+            checked = self.checked_
+            spread, _ = increment_spread(raw[:, checked], self.window, tail[:, checked])
+            low = collapse(spread, self.diff_scale_[checked], self.ratio) > (
+                1.0 / self.ratio
+            )
+            alarm = low.any(axis=1)
+            names = [c for c, k in zip(self.columns_, checked, strict=True) if k]
             frozen = [names[j] for j in np.flatnonzero(low.any(axis=0))]
-        carried = buffer[max(0, len(buffer) - (self.window - 1)) :].copy()
-        return alarm[len(tail) :], frozen, FrozenTagState(carried)
+        return alarm, frozen, FrozenTagState(tail_after(tail, raw, self.window))
 
 
 @dataclass
