@@ -14,7 +14,8 @@ resemble them, in three groups:
   s) at low, middle and high levels, one with a set-point step during the drift,
   one at high noise;
 - ``motor-open-transients``: open-loop motor runs without faults, input steps of
-  0.25-5 V, levels between the suite's, input ramps of 1-20 V/s, short dwells;
+  0.25-5 V, levels between the suite's, input ramps of 1-20 V/s, short dwells, and
+  two records that start from rest;
 - ``motor-closed-small``: closed-loop motor faults at half and a quarter of the
   catalogue's sizes, at several speeds, also during set-point steps.
 
@@ -24,10 +25,14 @@ with the suite's scoring (:func:`~faultwatch.studies.scenarios.score_run`) and p
 per group (``plant`` column = group) and over all groups. These runs are
 development data: they were made to reproduce the symptoms and are used to choose.
 
-``python -m faultwatch.studies.gaps OUT [--quick] [--param name=value ...]``
+``python -m faultwatch.studies.gaps OUT [--quick] [--param name=value ...]``;
+with ``--sources`` also the suite (Kalman only) and the four families in both
+training settings (:func:`run_sources`: one row per source, the targets each meets,
+the table the session-10 rule of docs/detector.md is applied to).
 
 May import: NumPy, pandas, :mod:`faultwatch.plants`, :mod:`faultwatch.kalman`,
-:mod:`faultwatch.studies.scenarios` and :mod:`faultwatch.studies.suite`; never
+:mod:`faultwatch.studies.scenarios`, :mod:`faultwatch.studies.suite` and
+:mod:`faultwatch.studies.families`; never
 :mod:`faultwatch.cli`. Nothing in the library imports this module.
 """
 
@@ -43,10 +48,29 @@ import numpy as np
 import pandas as pd
 
 from .. import plants as P
-from .scenarios import Scenario, fault_catalogue, pooled_scores, run_scenario, score_run
+from .scenarios import (
+    TARGETS,
+    Scenario,
+    fault_catalogue,
+    pooled_scores,
+    run_scenario,
+    score_run,
+)
 from .suite import SPEED_LEVELS, training_runs
 
-__all__ = ["GROUPS", "gap_scenarios", "interpolated", "main", "run_gaps"]
+__all__ = [
+    "GROUPS",
+    "POOLED_DELAY_S",
+    "gap_scenarios",
+    "group_of",
+    "interpolated",
+    "main",
+    "meets",
+    "run_gaps",
+    "run_sources",
+    "run_suite_kalman",
+    "source_table",
+]
 
 #: The development groups, in order.
 GROUPS = ("tank-flow-drift", "motor-open-transients", "motor-closed-small")
@@ -139,7 +163,7 @@ def _motor_open_transients(seed: int) -> list[Scenario]:
         "ramps-4Vps": ramps((3.0, 5.5, 8.0), 4.0),
         "ramps-20Vps": ramps((3.0, 6.0, 8.0), 20.0),
     }
-    return [
+    runs = [
         Scenario(
             name=f"motor-open-free-{key}",
             plant="motor",
@@ -154,6 +178,27 @@ def _motor_open_transients(seed: int) -> list[Scenario]:
             zip(profiles.items(), (1.0, 1.0, 1.0, 1.4, 1.0, 0.7, 1.0), strict=True)
         )
     ]
+    # open-loop records that start from rest (the training's start-up is closed
+    # loop only)
+    for k, (key, profile) in enumerate(
+        (
+            ("rest-6V", P.constant(6.0)),
+            ("rest-steps", P.breakpoints([(0.0, 5.0), (3.0, 7.0), (6.0, 3.0)])),
+        )
+    ):
+        runs.append(
+            Scenario(
+                name=f"motor-open-free-{key}",
+                plant="motor",
+                loop="open",
+                duration=15.0,
+                profile=profile,
+                initial="rest",
+                seed=seed * 1000 + 650 + k,
+                description=f"open-loop input {key} from rest, no fault",
+            )
+        )
+    return runs
 
 
 def _motor_closed_small(seed: int) -> list[Scenario]:
@@ -305,6 +350,145 @@ def run_gaps(
     return {"table": table, "runs": runs}
 
 
+def run_suite_kalman(
+    params: dict[str, Any] | None = None,
+    *,
+    seed: int = 0,
+    quick: bool = False,
+    progress: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """The scenario suite (:func:`faultwatch.studies.suite.build_suite`, its
+    training runs and scoring) for the Kalman detector alone, with ``params`` over
+    the defaults: the ``recommended`` rows of ``faultwatch experiment suite``."""
+    from ..kalman import KalmanMonitor
+    from .suite import build_suite
+
+    training = training_runs(scale=0.5 if quick else 1.0)
+    models = {}
+    for plant in ("motor", "tank"):
+        progress(f"fitting the {plant}")
+        runs = [
+            r.data.drop(columns=["time", "setpoint"], errors="ignore")
+            for r in training[plant]["envelope"]
+        ]
+        models[plant] = KalmanMonitor(inputs=["u_cmd"], **dict(params or {})).fit(runs)
+    rows = []
+    scenarios = build_suite(seed, quick=quick)
+    for i, scenario in enumerate(scenarios, 1):
+        progress(f"[{i}/{len(scenarios)}] {scenario.name}")
+        run = run_scenario(scenario)
+        frame = run.data.drop(columns=["time", "setpoint"], errors="ignore")
+        alarm = models[scenario.plant].evaluate(frame).alarm
+        rows.append(
+            {
+                "run": scenario.name,
+                "plant": scenario.plant,
+                "loop": scenario.loop,
+                "detector": "kalman",
+                **score_run(run, alarm),
+            }
+        )
+    return {"table": pooled_scores(rows), "runs": pd.DataFrame(rows)}
+
+
+#: The pooled delay target of issue 24 (both plants), beside the per-plant ones.
+POOLED_DELAY_S = 0.5
+
+
+def meets(row: pd.Series) -> dict[str, bool]:
+    """Which of the six targets a pooled row meets (the ``all`` row: mean delay
+    at most :data:`POOLED_DELAY_S`; a plant's row: its own delay target)."""
+    delay = TARGETS["mean_delay_s"]
+    limit = delay.get(row["plant"], POOLED_DELAY_S)
+    mean_delay = row["mean_delay_s"]
+    return {
+        "far_transient": row["far_transient"] <= TARGETS["far_transient"],
+        "far_elsewhere": row["far_elsewhere"] <= TARGETS["far_elsewhere"],
+        "detection_rate": row["detection_rate"] >= TARGETS["detection_rate"],
+        "faults_without_alarm": row["faults_without_alarm"]
+        <= TARGETS["faults_without_alarm"],
+        "fragments_per_fault": row["fragments_per_fault"]
+        <= TARGETS["fragments_per_fault"],
+        "mean_delay_s": bool(
+            mean_delay is None or pd.isna(mean_delay) or mean_delay <= limit
+        ),
+    }
+
+
+def source_table(
+    suite_runs: pd.DataFrame | None,
+    family_runs: pd.DataFrame | None,
+    gap_runs: pd.DataFrame | None,
+) -> pd.DataFrame:
+    """One pooled row (both plants) per source: the suite, each family in each
+    training setting, the gap scenarios; with the targets each meets."""
+    parts = []
+    if suite_runs is not None:
+        parts.append(("suite", suite_runs))
+    if family_runs is not None:
+        for (family, training), group in family_runs.groupby(
+            ["family", "training"], sort=False
+        ):
+            parts.append((f"{family}/{training}", group))
+    if gap_runs is not None:
+        parts.append(("gaps", gap_runs))
+    out = []
+    for name, group in parts:
+        rows = group.assign(detector="kalman").to_dict("records")
+        table = pooled_scores(rows)
+        row = table[table.plant == "all"].iloc[0]
+        ok = meets(row)
+        out.append(
+            {
+                "source": name,
+                **{k: row[k] for k in ok},
+                "met": "".join("1" if v else "0" for v in ok.values()),
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def run_sources(
+    out: Any,
+    *,
+    params: dict[str, Any] | None = None,
+    quick: bool = False,
+    progress: Callable[[str], None] = print,
+) -> pd.DataFrame:
+    """Every source of the session-10 rule for one candidate (``params`` over the
+    Kalman defaults): the suite, the four families in both training settings
+    (:func:`faultwatch.studies.families.run_families`) and the gap scenarios.
+    Writes ``OUT/sources.csv`` and the per-run rows of each; returns the table of
+    :func:`source_table`."""
+    from .families import run_families
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = dict(params or {})
+    progress("the scenario suite (Kalman only)")
+    suite = run_suite_kalman(params, quick=quick, progress=progress)["runs"]
+    progress("the four families")
+    families = pd.DataFrame(
+        run_families(
+            out / "families",
+            detectors=("kalman",),
+            params={"kalman": params},
+            quick=quick,
+            progress=progress,
+        )["rows"]
+    )
+    progress("the gap scenarios")
+    gaps = run_gaps(out / "gaps", params=params, quick=quick, progress=progress)
+    table = source_table(suite, families, gaps["runs"])
+    for name, frame in (("suite_runs.csv", suite),):
+        frame.assign(
+            fragments=frame.fragments.map(str),
+            delays=frame.delays.map(lambda d: ";".join(f"{x:g}" for x in d)),
+        ).to_csv(out / name, index=False)
+    table.to_csv(out / "sources.csv", index=False)
+    return table
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Command line: ``python -m faultwatch.studies.gaps OUT``."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -317,11 +501,22 @@ def main(argv: Sequence[str] | None = None) -> None:
         default=[],
         help="a KalmanMonitor parameter as name=JSON value (repeatable)",
     )
+    parser.add_argument(
+        "--sources",
+        action="store_true",
+        help="also the suite (Kalman only) and the four families, both trainings: "
+        "OUT/sources.csv, one row per source with the targets met",
+    )
     args = parser.parse_args(argv)
     params = {}
     for item in args.param:
         name, value = item.split("=", 1)
         params[name] = json.loads(value)
+    if args.sources:
+        table = run_sources(args.out, params=params, quick=args.quick)
+        with pd.option_context("display.width", 200, "display.max_columns", 20):
+            print(table)
+        return
     result = run_gaps(
         args.out, params=params, groups=args.groups.split(","), quick=args.quick
     )
