@@ -74,6 +74,7 @@ def test_fit_monitor_contributions_flow(files, capsys):
         "dq_status",
         "dq_gap",
         "quality",
+        "new_state",
     ]
     assert len(results) == 600
     assert set(np.unique(results["alarm"])) <= {0, 1}

@@ -955,7 +955,8 @@ def _score_chained(
     :func:`faultwatch.scoring.score_table` continuing ``state`` (a
     :class:`~faultwatch.scoring.ScoringState`); write it; return the new state.
 
-    ``scoring`` holds the ``reference`` and ``max_gap`` of ``score_table``."""
+    ``scoring`` holds the ``reference``, ``max_gap`` and ``operating`` of
+    ``score_table``."""
     from .scoring import score_table
 
     trace = _Trace()
@@ -1105,7 +1106,7 @@ def score_partitions(
         ``output``.
     """
     from .io import SavedModel, load_model
-    from .scoring import gap_limit, model_reference
+    from .scoring import gap_limit, model_operating, model_reference
 
     if isinstance(model, str | Path):
         model = load_model(model)
@@ -1132,6 +1133,7 @@ def score_partitions(
     scoring = {
         "reference": reference,
         "max_gap": gap_limit(reference, max_gap),
+        "operating": model_operating(saved),
     }
     parts = _as_partitions(source)
     options = _read_options(

@@ -504,7 +504,13 @@ def _score_asset(
     events."""
     from .alarms import alarm_events
     from .io import load_model, time_stamps
-    from .scoring import default_max_gap, gap_limit, model_reference, score_table
+    from .scoring import (
+        default_max_gap,
+        gap_limit,
+        model_operating,
+        model_reference,
+        score_table,
+    )
 
     params = dict(scoring)
     ignore_extra = params.pop("ignore_extra", False)
@@ -544,6 +550,7 @@ def _score_asset(
             status=status,
             reference=reference,
             max_gap=gap,
+            operating=model_operating(saved),
         )
     except FaultwatchError as exc:
         return {"asset": asset, "failed": str(exc).splitlines()[0]}

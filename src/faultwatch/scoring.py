@@ -8,7 +8,10 @@ This module holds
   ``status``), the detector restarted after each gap in time longer than
   ``max_gap``, and, with a :class:`~faultwatch.quality.QualityReference`, the
   data-quality columns (``dq_frozen``, ``dq_range``, ``dq_status``, ``dq_gap``,
-  ``quality``). A :class:`ScoringState` carries everything a row depends on
+  ``quality``), and, with an :class:`~faultwatch.operating.OperatingReference`,
+  the accepted operating state subtracted before scoring and the
+  ``new_state`` column (alarmed rows where the plant is steady at a new
+  operating state). A :class:`ScoringState` carries everything a row depends on
   from the rows before it, so consecutive chunks (Dask partitions, a fleet's
   files, a watcher's lines) give the numbers of one call on the whole table.
 - :class:`ScoredTable`: what :func:`score_table` returns (the per-row frame,
@@ -24,7 +27,7 @@ This module holds
 the state in its checkpoint) score through :func:`score_table`.
 
 May import: NumPy, pandas, :mod:`faultwatch._base`, :mod:`faultwatch.exceptions`,
-:mod:`faultwatch.io`, :mod:`faultwatch.quality`.
+:mod:`faultwatch.io`, :mod:`faultwatch.operating`, :mod:`faultwatch.quality`.
 """
 
 from __future__ import annotations
@@ -37,6 +40,12 @@ import pandas as pd
 
 from ._base import Detector, Result
 from .io import time_stamps
+from .operating import (
+    OperatingReference,
+    OperatingState,
+    StateCheck,
+    new_state_events,
+)
 from .quality import (
     QualityCheck,
     QualityReference,
@@ -52,6 +61,7 @@ __all__ = [
     "ScoringState",
     "default_max_gap",
     "gap_limit",
+    "model_operating",
     "model_reference",
     "score_table",
 ]
@@ -73,12 +83,15 @@ class ScoringState:
     rows : int
         Rows scored before (the absolute row number of the next chunk's first
         row, for events).
+    operating : OperatingState or None
+        The new-operating-state test's last rows.
     """
 
     detector: Any = None
     quality: QualityState | None = None
     last_time: float | None = None
     rows: int = 0
+    operating: OperatingState | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The state as JSON-able data (for a checkpoint); :meth:`from_dict`
@@ -88,14 +101,15 @@ class ScoringState:
         -------
         dict
             ``detector`` (the detector state's ``to_dict()``, or None),
-            ``quality`` (:meth:`QualityState.to_dict`, or None), ``last_time``
-            and ``rows``.
+            ``quality`` (:meth:`QualityState.to_dict`, or None), ``last_time``,
+            ``rows`` and ``operating`` (:meth:`OperatingState.to_dict`, or None).
         """
         return {
             "detector": None if self.detector is None else self.detector.to_dict(),
             "quality": None if self.quality is None else self.quality.to_dict(),
             "last_time": self.last_time,
             "rows": int(self.rows),
+            "operating": None if self.operating is None else self.operating.to_dict(),
         }
 
     @classmethod
@@ -116,6 +130,7 @@ class ScoringState:
         detector = data.get("detector")
         quality = data.get("quality")
         last_time = data.get("last_time")
+        operating = data.get("operating")  # absent in checkpoints before it
         return cls(
             detector=None
             if detector is None
@@ -123,6 +138,9 @@ class ScoringState:
             quality=None if quality is None else QualityState.from_dict(quality),
             last_time=None if last_time is None else float(last_time),
             rows=int(data.get("rows", 0)),
+            operating=None
+            if operating is None
+            else OperatingState.from_dict(operating),
         )
 
 
@@ -147,6 +165,10 @@ class ScoredTable:
         Rows (in this chunk) at which the detector restarted after a gap.
     state : ScoringState
         To pass with the next chunk.
+    states : StateCheck or None
+        The new-operating-state test (None without an operating reference).
+    first_row : int
+        Absolute row number of the chunk's first row.
     """
 
     frame: pd.DataFrame | None
@@ -154,11 +176,26 @@ class ScoredTable:
     check: QualityCheck | None
     breaks: list[int]
     state: ScoringState = field(default_factory=ScoringState)
+    states: StateCheck | None = None
+    first_row: int = 0
 
     def quality_events(self) -> list[dict[str, Any]]:
         """The data-quality events (absolute rows; see
         :func:`faultwatch.quality.quality_events`)."""
         return [] if self.check is None else quality_events(self.check)
+
+    def new_state_events(self) -> list[dict[str, Any]]:
+        """The alarm events of this chunk that reached a new operating state
+        (absolute rows; see :func:`faultwatch.operating.new_state_events`)."""
+        if self.states is None:
+            return []
+        return new_state_events(
+            self.states.new_state,
+            self.states.moved,
+            self.result.alarm,
+            first_row=self.first_row,
+            window=self.states.window,
+        )
 
 
 def model_reference(
@@ -184,6 +221,13 @@ def model_reference(
     if max_gap is not None:
         reference.max_gap = max_gap
     return reference
+
+
+def model_operating(saved: Any) -> OperatingReference | None:
+    """The operating reference a saved model stores (``reading["operating"]``),
+    None when it stores none (a model fitted in Python or before it existed)."""
+    stored = (getattr(saved, "reading", None) or {}).get("operating")
+    return None if not stored else OperatingReference.from_dict(stored)
 
 
 def gap_limit(
@@ -238,6 +282,7 @@ def score_table(
     stamps: np.ndarray | None = None,
     raw: pd.DataFrame | None = None,
     frame: bool = True,
+    operating: OperatingReference | None = None,
 ) -> ScoredTable:
     """Score a table with a fitted detector, as ``faultwatch monitor`` does.
 
@@ -278,12 +323,22 @@ def score_table(
     frame : bool, default True
         Build :attr:`ScoredTable.frame`; False leaves it None (a caller that
         writes the rows from ``result`` and ``check`` itself).
+    operating : OperatingReference, optional
+        When every one of its tags is in ``data``: its accepted offset is
+        subtracted from ``data`` (and ``raw``) before anything is scored, and
+        the new-operating-state test adds the ``new_state`` column
+        (:func:`model_operating`).
 
     Returns
     -------
     ScoredTable
     """
     state = ScoringState() if state is None else state
+    if operating is not None and not all(c in data.columns for c in operating.names):
+        operating = None
+    if operating is not None:
+        data = operating.shift(data)
+        raw = None if raw is None else operating.shift(raw)
     if time is not None:
         stamps = time_stamps(time)
     breaks = _chunk_breaks(stamps, max_gap, state.last_time)
@@ -310,6 +365,11 @@ def score_table(
             for name, values in check.columns().items():
                 out[name] = values
         quality_state = check.state
+    states = None
+    if operating is not None:
+        states = operating.evaluate(data, result.alarm, state=state.operating)
+        if out is not None:
+            out["new_state"] = states.new_state.astype(np.int8)
     if time is not None and out is not None:
         out.insert(0, time_name or "time", time.reset_index(drop=True))
     last_time = state.last_time
@@ -322,7 +382,14 @@ def score_table(
         quality=quality_state,
         last_time=last_time,
         rows=state.rows + len(data),
+        operating=None if states is None else states.state,
     )
     return ScoredTable(
-        frame=out, result=result, check=check, breaks=breaks, state=carried
+        frame=out,
+        result=result,
+        check=check,
+        breaks=breaks,
+        state=carried,
+        states=states,
+        first_row=state.rows,
     )

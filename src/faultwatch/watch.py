@@ -223,7 +223,7 @@ class AssetStream:
     ) -> None:
         """Missing-value scoring, the data-quality reference of the model and
         the gap limit (:func:`faultwatch.scoring.gap_limit`)."""
-        from .scoring import ScoringState, gap_limit, model_reference
+        from .scoring import ScoringState, gap_limit, model_operating, model_reference
 
         self.nan_policy = nan_policy or "score"
         self.decimal = self.reading.get("decimal") or "."
@@ -240,6 +240,11 @@ class AssetStream:
         self.quality_reference = reference
         self.max_gap = gap_limit(reference, max_gap)
         self.scoring = ScoringState()
+        operating = model_operating(saved)
+        if operating is not None and not all(n in self.names for n in operating.names):
+            operating = None
+        self.operating = operating
+        self.in_new_state = False  # the open alarm event was said to be one
 
     @property
     def quality_state(self) -> Any:
@@ -422,6 +427,7 @@ class AssetStream:
             if denoiser is None
             else pd.DataFrame(X, columns=names, copy=False),
             frame=False,
+            operating=self.operating,
         )
         self.scoring = scored.state
         online = self.monitor.track(scored.result, values, time=times)
@@ -439,6 +445,7 @@ class AssetStream:
         )
         self.pending_events.extend(online.closed_events)
         self._keep_samples(online, values, times)
+        self._log_new_states(scored, first)
         quality = self._quality_columns(scored, first)
         if self.out is not None:
             columns = scored.result.columns
@@ -449,6 +456,33 @@ class AssetStream:
             self._write_out(
                 online, times, {**extra, **(quality or {})}, scored=scored.result.scored
             )
+
+    def _log_new_states(self, scored: Any, first: int) -> None:
+        """One log line per alarm event that reaches a new operating state
+        (:mod:`faultwatch.operating`): the tags that moved, at the input line
+        where it was first seen (an event said in an earlier batch is not said
+        again)."""
+        alarm = scored.result.alarm
+        events = scored.new_state_events()
+        for event in events:
+            row = event["start"] - first
+            if self.in_new_state and alarm[: row + 1].all():
+                continue  # the event said already, continued in this batch
+            moved = ", ".join(
+                f"'{tag}' ({z:+.1f} sd)" for tag, z in list(event["moved"].items())[:4]
+            )
+            bias = " (one tag alone: a sensor bias looks the same)"
+            self._log(
+                f"{self.input_name}: line {self._parsed_lines[row]}: {event['kind']}? "
+                f"the alarm persists while the plant is steady at new levels of {moved}"
+                + (bias if event["single_tag"] else "")
+                + "; if that is normal, 'faultwatch accept' moves the model's reference"
+            )
+        if not len(alarm):
+            return
+        continued = self.in_new_state and bool(alarm.all())
+        reached = bool(events) and events[-1]["end"] == first + len(alarm)
+        self.in_new_state = bool(alarm[-1]) and (continued or reached)
 
     def quality_rows(self) -> list[tuple]:
         """The pending data-quality events as ``events`` rows."""

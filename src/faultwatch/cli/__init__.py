@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on error")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
-    model.add_parser(commands)  # fit, monitor, contributions
+    model.add_parser(commands)  # fit, monitor, accept, contributions
     watch.add_parser(commands)  # watch
     lab.add_parser(commands)  # simulate, experiment, demo
     benchmark.add_parser(commands)  # benchmark tep (skab)

@@ -49,6 +49,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
     from .._base import detector_for_method
     from ..io import save_model
+    from ..operating import OperatingReference
 
     check_engine_options(args)
     if getattr(args, "report", None) and (args.engine == "dask" or args.out_of_core):
@@ -115,6 +116,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         reading.update(silent.to_reading())
     if complete:
         reading["incomplete_rows"] = complete.reading()
+    operating = OperatingReference.from_training(runs)
+    if operating is not None:
+        reading["operating"] = operating.to_dict()
     save_model(
         args.output,
         detector,
@@ -675,7 +679,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
 
     from ..alarms import alarm_events
     from ..io import load_model, write_table
-    from ..scoring import gap_limit, model_reference, score_table
+    from ..scoring import gap_limit, model_operating, model_reference, score_table
     from ._quality import print_summary, table_summary, write_monitor_report
 
     check_engine_options(args)
@@ -720,6 +724,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         status=status,
         reference=reference,
         max_gap=max_gap,
+        operating=model_operating(saved),
     )
     result, check, breaks = scored_table.result, scored_table.check, scored_table.breaks
     events_dq = scored_table.quality_events()
@@ -761,6 +766,10 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         print(f"  event rows {event.start}-{event.end - 1}, peak {event.peak:.4g}")
     if len(events) > 5:
         print(f"  ... {len(events) - 5} more")
+    for line in new_state_lines(
+        scored_table.new_state_events(), model=args.model, data=args.data
+    ):
+        print(line)
     if events_dq:
         kinds: dict[str, int] = {}
         for event in events_dq:
@@ -876,8 +885,102 @@ def _cmd_contributions(args: argparse.Namespace) -> int:
     return 0
 
 
+def _shifts(moved: dict[str, float], top: int = 4) -> str:
+    """``'a' (+12.3 sd), 'b' (-4.1 sd)``: the tags that moved, largest first."""
+    shown = [f"'{tag}' ({z:+.1f} sd)" for tag, z in list(moved.items())[:top]]
+    more = len(moved) - top
+    return ", ".join(shown) + (f" and {more} more" if more > 0 else "")
+
+
+def new_state_lines(
+    events: list[dict[str, Any]], *, model: str, data: str
+) -> list[str]:
+    """What ``monitor`` prints for the alarm events that reached a new
+    operating state: the tags that moved, and how to accept the state."""
+    lines = []
+    for event in events[:5]:
+        why = (
+            "one tag alone: a sensor bias looks the same"
+            if event["single_tag"]
+            else "several tags: more likely the process than one sensor"
+        )
+        rows = f"{event['accept_from']}:{event['last'] + 1}"
+        lines.append(
+            f"  {event['kind']}? alarm rows {event['start']}-{event['end'] - 1} "
+            f"are steady at new levels; at row {event['last']}: "
+            f"{_shifts(event['moved'])} ({why}); if this is normal operation: "
+            f"faultwatch accept {model} {data} --rows {rows} -o {model}"
+        )
+    if len(events) > 5:
+        lines.append(f"  ... {len(events) - 5} more new operating state(s)")
+    return lines
+
+
+def _cmd_accept(args: argparse.Namespace) -> int:
+    import datetime as dt
+
+    from ..io import load_model, save_model
+    from ..scoring import model_operating
+
+    saved = load_model(args.model)
+    operating = model_operating(saved)
+    if operating is None:
+        raise DataError(
+            f"{args.model} has no operating reference (fitted in Python or by an "
+            "older faultwatch): fit it again with 'faultwatch fit' to accept states."
+        )
+    if args.reset:
+        operating.reset()
+        print("back to the training reference (the history is kept)")
+    else:
+        if args.data is None or args.rows is None:
+            raise DataError("accept needs DATA and --rows START:END (or --reset).")
+        _scoring_defaults(args, saved)
+        table = _read_for_model(args, saved)
+        data = _prepare_monitor_data(saved, table, args.ignore_extra)
+        selected = range(len(data))[args.rows]
+        if len(selected) == 0:
+            raise DataError(
+                f"--rows {args.rows_text} selects no rows of the {len(data)} in "
+                f"{args.data}."
+            )
+        offsets = operating.accept(
+            data.iloc[selected.start : selected.stop],
+            rows=f"{selected.start}:{selected.stop}",
+            source=str(args.data),
+            note=args.note or "",
+            when=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        )
+        if offsets:
+            moved = {
+                tag: value / operating.scale[operating.names.index(tag)]
+                for tag, value in offsets.items()
+            }
+            print(
+                f"accepted rows {selected.start}-{selected.stop - 1} of {args.data} "
+                f"as normal: the reference of {_shifts(moved, top=len(moved))} "
+                "moves there (in training sd from the training mean)"
+            )
+        else:
+            print(
+                f"rows {selected.start}-{selected.stop - 1} are at the reference "
+                "already: nothing moved"
+            )
+    save_model(
+        args.output,
+        saved.monitor,
+        denoiser=saved.denoiser,
+        time_column=saved.time_column,
+        metadata=saved.metadata,
+        reading={**(saved.reading or {}), "operating": operating.to_dict()},
+    )
+    print(f"model written to {args.output}")
+    return 0
+
+
 def add_parser(commands: Any) -> None:
-    """Add ``fit``, ``monitor`` and ``contributions`` to the ``faultwatch`` command.
+    """Add ``fit``, ``monitor``, ``accept`` and ``contributions`` to the
+    ``faultwatch`` command.
 
     Parameters
     ----------
@@ -1023,6 +1126,36 @@ def add_parser(commands: Any) -> None:
     add_table_options(monitor, scoring=True)
     add_engine_options(monitor)
     monitor.set_defaults(handler=_cmd_monitor)
+
+    accept = commands.add_parser(
+        "accept",
+        help="accept a new operating state as normal",
+        description="Move the model's reference to the operating state of the "
+        "given rows (they must be steady), on the tags that moved: later data are "
+        "scored against it. 'monitor' names such states and prints this command.",
+    )
+    accept.add_argument("model", help="model file from 'faultwatch fit'")
+    accept.add_argument("data", nargs="?", help="data holding the new state")
+    accept.add_argument(
+        "--rows", type=parse_rows, help="rows START:END (0-based, END excluded)"
+    )
+    accept.add_argument(
+        "-o", "--output", required=True, help="model file to write (may be MODEL)"
+    )
+    accept.add_argument("--note", help="why (kept in the model's history)")
+    accept.add_argument(
+        "--reset",
+        action="store_true",
+        help="go back to the training reference instead",
+    )
+    accept.add_argument("--exclude", help="comma-separated columns to leave out")
+    accept.add_argument(
+        "--ignore-extra",
+        action="store_true",
+        help="ignore columns that are not in the model",
+    )
+    add_table_options(accept, scoring=True)
+    accept.set_defaults(handler=_cmd_accept)
 
     contributions = commands.add_parser(
         "contributions",
