@@ -120,6 +120,7 @@ MODULES: dict[str, str] = {
     "studies.families": "studies",
     "studies.fresh": "studies",
     "studies.gaps": "studies",
+    "studies.new_states": "studies",
     "studies.inject": "studies",
     "studies.scenarios": "studies",
     "studies.select": "studies",

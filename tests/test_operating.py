@@ -278,3 +278,24 @@ def test_a_model_without_the_reference_scores_as_before(tmp_path) -> None:
     new, before = pd.read_csv(tmp_path / "n.csv"), pd.read_csv(tmp_path / "o.csv")
     assert "new_state" not in before
     pd.testing.assert_frame_equal(new.drop(columns="new_state"), before)
+
+
+def test_new_states_study_counts_by_label(tmp_path) -> None:
+    from faultwatch.studies.new_states import count_folder
+
+    rng = np.random.default_rng(8)
+    n = 900
+    frame = pd.DataFrame(rng.normal(size=(n, 2)), columns=["a", "b"])
+    frame.loc[600:, "a"] += 8.0  # a labelled anomaly that settles
+    frame["anomaly"] = (np.arange(n) >= 600).astype(float)
+    frame["changepoint"] = 0.0
+    frame.index = pd.date_range("2020-01-01", periods=n, freq="s").astype(str)
+    frame.index.name = "datetime"
+    frame.to_csv(tmp_path / "0.csv", sep=";")
+    counts = count_folder(tmp_path)
+    assert counts["files"] == 1 and counts["rows"] == n - 400
+    assert counts["true_alarms"] > 250 and counts["false_alarms"] < 20
+    # windows holding the step (up to ~35 of the 300 rows) are not steady; the
+    # rest are, but for the odd white-noise window beyond the training's
+    assert 0.7 * 300 < counts["true_alarms_new_state"] <= 300 - 30
+    assert counts["false_alarms_new_state"] <= counts["false_alarms"]
