@@ -64,6 +64,48 @@ def test_no_eligible_candidate_chooses_nothing_but_names_the_best_worst():
     out = select.select_by_worst_source(table, TARGETS)
     assert out["chosen"] is None
     assert out["best_worst"] == "x"  # -0.125 against y's -2
+    assert out["fallback"] is None  # no "drift" default in this table
+
+
+def test_fallback_needs_every_source_the_default_meets_and_a_better_worst():
+    def row(f1: float, events: int) -> dict:
+        return {
+            "a": {"f1": f1, "far": 5.0},
+            "a2": {"f1": 0.9, "far": 1.0},
+            "b": {"alarm_events": events},
+        }
+
+    table = {
+        "drift": row(0.70, 1),  # meets a2 and b; worst a: -0.125
+        "better-but-loses-b": row(0.79, 4),  # worst b: -1/3
+        "loses-b": row(0.78, 5),
+        "step": row(0.75, 3),  # meets a2 and b; worst a: -0.0625
+        "bigger-step": row(0.78, 2),  # worst a: -0.025
+    }
+    out = select.select_by_worst_source(table, TARGETS)
+    assert out["chosen"] is None
+    assert out["fallback"] == "bigger-step"
+    table.pop("bigger-step")
+    table.pop("step")
+    assert select.select_by_worst_source(table, TARGETS)["fallback"] is None
+    # an eligible candidate leaves no room for the fall-back
+    table["all"] = row(0.85, 1)
+    out = select.select_by_worst_source(table, TARGETS)
+    assert out["chosen"] == "all" and out["fallback"] is None
+
+
+def test_round_three_grid_is_fixed():
+    grid = candidates.round_three_grid()
+    assert [c.name for c in grid] == [
+        "drift",
+        "drift-rq0.95",
+        "drift-rq1",
+        "drift-rq0.95-off10",
+        "drift-rq1-off10",
+        "drift-rq1-off30",
+        "drift-guarded-rq1-off10",
+    ]
+    assert grid[4].params == {"release_quantile": 1.0, "off_delay": 10}
 
 
 def test_a_missing_metric_fails_its_target():

@@ -88,6 +88,7 @@ __all__ = [
     "exceedance_ratio",
     "hold_alarm",
     "residual_ratio",
+    "round_three_grid",
     "round_two_grid",
 ]
 
@@ -993,4 +994,43 @@ def round_two_grid() -> list[Candidate]:
             confirm=40,
             hold=120,
         ),
+    ]
+
+
+def round_three_grid() -> list[Candidate]:
+    """Round 3 of issue 24 (session 10), the default first (``--round3``).
+
+    How the alarm clears: the default's on/off hysteresis releases the alarm
+    only once the index falls below the 80 % quantile of its held-out
+    training values (``release_quantile=0.8``), which holds it while a plant
+    settles a little off its training state after a fault. The candidates
+    release nearer the limit (``release_quantile`` 0.95 or 1: below the
+    largest held-out index), with an off-delay against chattering, and once
+    with guarded adaptation. The default includes the frozen-tag check since
+    session 10. Fixed before any round-3 run (``docs/selection.md``).
+
+    Returns
+    -------
+    list of Candidate
+    """
+    guarded = {"relearn_rate": 1.0 / 300.0, "relearn_hold": 60}
+
+    def released(quantile: float, off: int, extra: dict | None = None) -> Candidate:
+        params = {**(extra or {}), "release_quantile": quantile, "off_delay": off}
+        name = f"drift{'-guarded' if extra else ''}-rq{quantile:g}" + (
+            f"-off{off}" if off else ""
+        )
+        note = f"release below the {quantile:g} quantile, off-delay {off}" + (
+            ", guarded adaptation" if extra else ""
+        )
+        return Candidate(name, "drift", params, None, note)
+
+    return [
+        Candidate("drift", "drift", {}, None, "the default, DriftAwareMonitor()"),
+        released(0.95, 0),
+        released(1.0, 0),
+        released(0.95, 10),
+        released(1.0, 10),
+        released(1.0, 30),
+        released(1.0, 10, guarded),
     ]

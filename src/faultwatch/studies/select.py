@@ -58,7 +58,7 @@ import pandas as pd
 
 from ..exceptions import DataError
 from . import inject
-from .candidates import Candidate, candidate_grid, round_two_grid
+from .candidates import Candidate, candidate_grid, round_three_grid, round_two_grid
 from .skab import TRAIN_ROWS, discover_skab, score_predictions
 
 __all__ = [
@@ -120,6 +120,22 @@ HELD_OUT_TARGETS: dict[str, dict[str, tuple[str, float]]] = {
     "held-out-skab": dict(TARGETS["injected-skab"]),
     "held-out-tep": dict(TARGETS["injected-tep"]),
 }
+
+#: Round 3's fresh injected set (fixed before round 3 ran; the round-2
+#: held-out set was reported once, so it is no longer held out): another seed
+#: and sizes, every kind.
+FRESH_SEED = 3103
+
+#: Fault sizes of round 3's fresh set (sd).
+FRESH_SIZES_SD = (2.5, 5.0)
+
+#: Round 3's fall-back rule, fixed before it ran: used only when no candidate
+#: meets every source.
+FALLBACK_RULE = (
+    "when no candidate meets every source, a candidate replaces the default "
+    "only if it meets every source the default meets and has a larger "
+    "worst-source margin"
+)
 
 #: The data folder used when ``--skab`` is not given (the repository's sibling).
 DEFAULT_SKAB = Path(__file__).resolve().parents[4] / "shared" / "skab"
@@ -183,8 +199,10 @@ def source_margin(
 def select_by_worst_source(
     table: Mapping[str, Mapping[str, Mapping[str, Any]]],
     targets: Mapping[str, Mapping[str, tuple[str, float]]] = TARGETS,
+    default: str = "drift",
 ) -> dict[str, Any]:
-    """Apply :data:`SELECTION_RULE` to a candidate x source table of metrics.
+    """Apply :data:`SELECTION_RULE` (and :data:`FALLBACK_RULE`) to a
+    candidate x source table of metrics.
 
     Parameters
     ----------
@@ -192,6 +210,8 @@ def select_by_worst_source(
         ``candidate -> source -> metrics``.
     targets : mapping, default :data:`TARGETS`
         ``source -> metric -> (sign, bar)``; every source named here is needed.
+    default : str, default "drift"
+        The current default's name in ``table``, for :data:`FALLBACK_RULE`.
 
     Returns
     -------
@@ -199,8 +219,10 @@ def select_by_worst_source(
         ``candidates`` (per candidate: ``meets`` per source, ``margins`` per
         source, ``meets_all``, ``worst_margin``, ``worst_source``,
         ``sources_met``), ``chosen`` (a name or None), ``best_worst`` (the
-        candidate with the largest worst-source margin, eligible or not) and
-        ``rule``.
+        candidate with the largest worst-source margin, eligible or not),
+        ``fallback`` (with no eligible candidate: the one
+        :data:`FALLBACK_RULE` picks, or None; None when one is eligible),
+        ``rule`` and ``fallback_rule``.
     """
     rows: dict[str, Any] = {}
     for name, by_source in table.items():
@@ -220,11 +242,24 @@ def select_by_worst_source(
     eligible = [n for n, r in rows.items() if r["meets_all"]]
     chosen = max(eligible, key=lambda n: rows[n]["worst_margin"]) if eligible else None
     best_worst = max(rows, key=lambda n: rows[n]["worst_margin"]) if rows else None
+    fallback = None
+    if chosen is None and default in rows:
+        base = rows[default]
+        kept = [
+            n
+            for n, r in rows.items()
+            if n != default
+            and all(r["meets"][s] for s, ok in base["meets"].items() if ok)
+            and r["worst_margin"] > base["worst_margin"]
+        ]
+        fallback = max(kept, key=lambda n: rows[n]["worst_margin"]) if kept else None
     return {
         "candidates": rows,
         "chosen": chosen,
         "best_worst": best_worst,
+        "fallback": fallback,
         "rule": SELECTION_RULE,
+        "fallback_rule": FALLBACK_RULE,
     }
 
 
@@ -393,21 +428,25 @@ def _sources(skab_dir: Path, quick: bool) -> dict[str, Any]:
     }
 
 
-def _held_out_sources(skab_dir: Path) -> dict[str, Any]:
-    """The held-out injected cases (:data:`HELD_OUT_SEED`, sizes, kinds)."""
+def _held_out_sources(
+    skab_dir: Path,
+    seed: int = HELD_OUT_SEED,
+    sizes: Sequence[float] = HELD_OUT_SIZES_SD,
+) -> dict[str, Any]:
+    """The held-out injected cases (:data:`HELD_OUT_SEED` and its sizes, or
+    round 3's fresh :data:`FRESH_SEED` and sizes; every kind)."""
     normal = inject.skab_normal_recording(
         skab_dir / "anomaly-free" / "anomaly-free.csv"
     )
     tep = inject.tep_normal_recording()
     kinds = inject.ALL_KINDS
-    sizes = HELD_OUT_SIZES_SD
     return {
         "held-out-skab": inject.fault_cases(
             normal,
             inject.SKAB_LAYOUT,
             kinds=kinds,
             sizes=sizes,
-            seed=HELD_OUT_SEED,
+            seed=seed,
             source="skab",
         ),
         "held-out-tep": inject.fault_cases(
@@ -415,7 +454,7 @@ def _held_out_sources(skab_dir: Path) -> dict[str, Any]:
             inject.TEP_LAYOUT,
             kinds=kinds,
             sizes=sizes,
-            seed=HELD_OUT_SEED,
+            seed=seed,
             source="tep",
         ),
     }
@@ -428,6 +467,7 @@ def run_selection(
     candidates: Sequence[Candidate] | None = None,
     progress: Any = None,
     held_out: bool = False,
+    fresh: bool = False,
 ) -> dict[str, Any]:
     """Evaluate the grid on every source and apply the worst-source rule.
 
@@ -444,6 +484,9 @@ def run_selection(
     held_out : bool, default False
         Score the held-out sources (:data:`HELD_OUT_TARGETS`) instead of the
         development ones; report once, at the end.
+    fresh : bool, default False
+        With ``held_out``: round 3's fresh set (:data:`FRESH_SEED`,
+        :data:`FRESH_SIZES_SD`) instead of round 2's.
 
     Returns
     -------
@@ -456,7 +499,12 @@ def run_selection(
     skab_dir = Path(skab_dir)
     grid = list(candidate_grid(quick) if candidates is None else candidates)
     targets = HELD_OUT_TARGETS if held_out else TARGETS
-    data = _held_out_sources(skab_dir) if held_out else _sources(skab_dir, quick)
+    if held_out and fresh:
+        data = _held_out_sources(skab_dir, FRESH_SEED, FRESH_SIZES_SD)
+    elif held_out:
+        data = _held_out_sources(skab_dir)
+    else:
+        data = _sources(skab_dir, quick)
     table: dict[str, dict[str, Any]] = {}
     for candidate in grid:
         table[candidate.name] = {}
@@ -509,7 +557,7 @@ def run_selection(
                 for c in grid
             ],
             "sources": described,
-            "seed": HELD_OUT_SEED if held_out else SEED,
+            "seed": (FRESH_SEED if fresh else HELD_OUT_SEED) if held_out else SEED,
             "held_out": held_out,
             "quick": quick,
             "seconds": time.perf_counter() - started,
@@ -619,11 +667,13 @@ def markdown_tables(result: Mapping[str, Any]) -> dict[str, str]:
         for name, row in selection.items()
     ]
     chosen = result["selection"]["chosen"]
+    fallback = result["selection"].get("fallback")
     closing = (
         f"chosen: **{chosen}**"
         if chosen
         else "chosen: none (no candidate meets every source); best worst-source "
-        f"margin: {result['selection']['best_worst']}"
+        f"margin: {result['selection']['best_worst']}; fall-back rule "
+        f"({FALLBACK_RULE}): " + (f"**{fallback}**" if fallback else "none")
     )
     out["final"] = (
         "### final: margin per source (relative distance to the bar, > 0 met)\n\n"
@@ -663,15 +713,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="only the default and the round-2 candidates (round_two_grid)",
     )
     parser.add_argument(
+        "--round3",
+        action="store_true",
+        help="only the default and the round-3 candidates (round_three_grid)",
+    )
+    parser.add_argument(
         "--held-out",
         action="store_true",
         help="score the held-out injected sources (report once, at the end)",
     )
+    parser.add_argument(
+        "--fresh",
+        action="store_true",
+        help="with --held-out: round 3's fresh set (seed 3103, 2.5 and 5 sd)",
+    )
     args = parser.parse_args(argv)
-    grid = round_two_grid() if args.round2 else candidate_grid(args.quick)
+    grid = (
+        round_three_grid()
+        if args.round3
+        else round_two_grid()
+        if args.round2
+        else candidate_grid(args.quick)
+    )
     if args.candidates:
         names = args.candidates.split(",")
-        known = {c.name: c for c in candidate_grid(False)}
+        known = {c.name: c for c in [*candidate_grid(False), *round_three_grid()]}
         unknown = [n for n in names if n not in known]
         if unknown:
             parser.error(f"unknown candidate(s) {unknown}; known: {list(known)}")
@@ -682,6 +748,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         candidates=grid,
         progress=sys.stderr,
         held_out=args.held_out,
+        fresh=args.fresh,
     )
     tables = markdown_tables(result)
     text = "\n\n".join(tables[s] for s in (*result["targets"], "final")) + "\n"
