@@ -325,3 +325,18 @@ def test_a_candidate_ors_its_checks_then_confirms_then_holds():
     alarm = checked.alarm(frame)
     assert alarm[740:900].all() and not plain[740:900].all()
     assert checked.last_frozen == ["b"]
+
+
+def test_round_four_grid_is_fixed():
+    grid = candidates.round_four_grid()
+    assert [c.name for c in grid] == [
+        "drift",
+        "drift-level1",
+        "drift-level1-ns60-r0.5-mem",
+        "drift-level1-ns60-r0.25-mem",
+        "drift-level1-ns120-r0.5-mem",
+        "drift-level2-ns60-r0.5-mem",
+    ]
+    assert grid[2].params == {"level_factor": 1.0}
+    assert grid[2].new_state == {"window": 60, "recede": 0.5, "remember": True}
+    assert set(select.ROUNDS) == {2, 3, 4}

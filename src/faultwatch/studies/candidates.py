@@ -88,6 +88,7 @@ __all__ = [
     "exceedance_ratio",
     "hold_alarm",
     "residual_ratio",
+    "round_four_grid",
     "round_three_grid",
     "round_two_grid",
 ]
@@ -1033,4 +1034,49 @@ def round_three_grid() -> list[Candidate]:
         released(1.0, 10),
         released(1.0, 30),
         released(1.0, 10, guarded),
+    ]
+
+
+def round_four_grid() -> list[Candidate]:
+    """Round 4 of issue 24 (session 10), the default first (``--round 4``).
+
+    A static statistic with the new-steady-state rule, as the independent
+    feasibility probe quoted in issue 24 found promising: the level statistic
+    of :class:`faultwatch.DriftAwareMonitor` (a Mahalanobis distance of the
+    smoothed autoscaled levels with a cross-validated limit) alarming at its
+    own limit (``level_factor=1``, or 2), with the rule remembering the
+    training reference. Unlike the residual statistic, which spikes at a
+    transition and recedes while a valve stays closed, a static statistic
+    recedes only when the plant moves back part of the way, so the rule
+    should leave valve closures alone. Fixed before any round-4 run
+    (``docs/selection.md``).
+
+    Returns
+    -------
+    list of Candidate
+    """
+
+    def static(factor: float, window: int | None, recede: float = 0.5) -> Candidate:
+        rule = (
+            None
+            if window is None
+            else {"window": window, "recede": recede, "remember": True}
+        )
+        name = f"drift-level{factor:g}" + (
+            f"-ns{window}-r{recede:g}-mem" if window else ""
+        )
+        note = f"level statistic at {factor:g}x its limit" + (
+            f", new-steady-state rule (window {window}, recede {recede:g}, remembering)"
+            if window
+            else ""
+        )
+        return Candidate(name, "drift", {"level_factor": factor}, rule, note)
+
+    return [
+        Candidate("drift", "drift", {}, None, "the default, DriftAwareMonitor()"),
+        static(1.0, None),
+        static(1.0, 60),
+        static(1.0, 60, 0.25),
+        static(1.0, 120),
+        static(2.0, 60),
     ]

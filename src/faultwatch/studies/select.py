@@ -58,8 +58,18 @@ import pandas as pd
 
 from ..exceptions import DataError
 from . import inject
-from .candidates import Candidate, candidate_grid, round_three_grid, round_two_grid
+from .candidates import (
+    Candidate,
+    candidate_grid,
+    round_four_grid,
+    round_three_grid,
+    round_two_grid,
+)
 from .skab import TRAIN_ROWS, discover_skab, score_predictions
+
+#: The later rounds' grids by number (``--round N``); each starts with the
+#: default.
+ROUNDS = {2: round_two_grid, 3: round_three_grid, 4: round_four_grid}
 
 __all__ = [
     "HELD_OUT_SEED",
@@ -710,12 +720,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--round2",
         action="store_true",
-        help="only the default and the round-2 candidates (round_two_grid)",
+        help="only the default and the round-2 candidates (the same as --round 2)",
     )
     parser.add_argument(
-        "--round3",
-        action="store_true",
-        help="only the default and the round-3 candidates (round_three_grid)",
+        "--round",
+        type=int,
+        choices=sorted(ROUNDS),
+        default=None,
+        help="only the default and round N's candidates (round_two_grid, "
+        "round_three_grid, round_four_grid)",
     )
     parser.add_argument(
         "--held-out",
@@ -728,16 +741,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="with --held-out: round 3's fresh set (seed 3103, 2.5 and 5 sd)",
     )
     args = parser.parse_args(argv)
-    grid = (
-        round_three_grid()
-        if args.round3
-        else round_two_grid()
-        if args.round2
-        else candidate_grid(args.quick)
-    )
+    number = 2 if args.round2 else args.round
+    grid = candidate_grid(args.quick) if number is None else ROUNDS[number]()
     if args.candidates:
         names = args.candidates.split(",")
-        known = {c.name: c for c in [*candidate_grid(False), *round_three_grid()]}
+        everything = [*candidate_grid(False)] + [
+            c for make in ROUNDS.values() for c in make()
+        ]
+        known = {c.name: c for c in everything}
         unknown = [n for n in names if n not in known]
         if unknown:
             parser.error(f"unknown candidate(s) {unknown}; known: {list(known)}")
