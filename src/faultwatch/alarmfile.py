@@ -4,23 +4,35 @@
 ``faultwatch serve`` (:class:`faultwatch.live.store.AlarmStore`) reads it. This
 module is its only description:
 
-- ``events``: fault and data-quality events (``kind``), with their ``asset``
-  for a fleet; ``bad_rows``: rejected input lines with their reason;
+- ``events``: fault, data-quality and new-operating-state events (``kind``),
+  with their ``asset`` for a fleet; a new operating state
+  (:data:`NEW_STATE_KIND`, :mod:`faultwatch.operating`) is a row of its own:
+  ``start`` the stream row where it was first seen, ``top_variables`` the tags
+  that moved with their shift in training standard deviations, ``peak`` the
+  largest shift and ``fault_start`` the start row of the fault event it
+  belongs to; ``bad_rows``: rejected input lines with their reason;
 - ``samples``: one row per few stream rows for the dashboard (statistics,
   limits, alarm, variable means);
 - ``watch_info``: the model card; ``watch_state``: the checkpoint (rows
   scored, the input position, the detector state as JSON);
 - ``quality_state``: the data-quality state of ``watch``;
 - ``fleet_assets`` and ``fleet_unknown``: per asset of ``fleet watch``;
-- ``acknowledgements``: the one table the dashboard writes (created by it).
+- ``acknowledgements`` and ``state_acceptances``: the two tables the dashboard
+  writes (created by it: :func:`acknowledge`, :func:`accept_state`). An
+  acceptance is a request "this new operating state is normal"; ``watch``
+  applies it at its next commit, in the commit's transaction, and records the
+  outcome (``applied_at``, ``outcome`` ``'applied'`` with the reference
+  ``offsets``, or ``'refused'`` with the ``reason``: :func:`pending_acceptances`,
+  :attr:`Checkpoint.acceptances`).
 
 The layout carries a version (``PRAGMA user_version`` = :data:`SCHEMA_VERSION`).
 :func:`migrate` brings a file written by an earlier version (version 0: no
-``kind`` or ``asset`` column in ``events``, some tables missing) up to date;
-a file from a newer version is refused.
+``kind`` or ``asset`` column in ``events``, some tables missing; version 1: no
+``fault_start``) up to date; a file from a newer version is refused.
 
 Crash safety rests on :func:`write_checkpoint`: the events, bad rows, samples,
-data-quality state, per-asset states and the checkpoint of one commit are
+data-quality state, per-asset states, the outcomes of acceptances and the
+checkpoint of one commit are
 written in **one** transaction, so a restart resumes exactly where the last
 commit left off (:func:`load_checkpoint`).
 
@@ -43,9 +55,12 @@ from .exceptions import DataError
 __all__ = [
     "ACKNOWLEDGEMENTS_SCHEMA",
     "EVENT_COLUMNS",
+    "NEW_STATE_KIND",
     "SCHEMA",
     "SCHEMA_VERSION",
+    "STATE_ACCEPTANCES_SCHEMA",
     "Checkpoint",
+    "accept_state",
     "acknowledge",
     "connect",
     "connect_readonly",
@@ -54,6 +69,7 @@ __all__ = [
     "load_checkpoint",
     "load_quality_state",
     "migrate",
+    "pending_acceptances",
     "reset",
     "tables",
     "write_checkpoint",
@@ -61,8 +77,12 @@ __all__ = [
 ]
 
 #: Version of the layout below (``PRAGMA user_version``); 0 is a file written
-#: before the version was recorded.
-SCHEMA_VERSION = 1
+#: before the version was recorded; 1 had no ``events.fault_start``.
+SCHEMA_VERSION = 2
+
+#: The ``kind`` of a new-operating-state event (the value of
+#: :data:`faultwatch.operating.NEW_STATE_KIND`).
+NEW_STATE_KIND = "new operating state"
 
 #: Every table the watchers write (``CREATE TABLE IF NOT EXISTS``).
 SCHEMA = """
@@ -79,7 +99,8 @@ CREATE TABLE IF NOT EXISTS events (
     blame TEXT,
     top_variables TEXT,
     kind TEXT NOT NULL DEFAULT 'fault',
-    asset TEXT
+    asset TEXT,
+    fault_start INTEGER
 );
 CREATE TABLE IF NOT EXISTS bad_rows (
     id INTEGER PRIMARY KEY,
@@ -148,6 +169,22 @@ CREATE TABLE IF NOT EXISTS acknowledgements (
 );
 """
 
+#: The dashboard's requests to accept a new operating state (created by
+#: :func:`accept_state`; ``outcome`` NULL until ``watch`` applied or refused it).
+STATE_ACCEPTANCES_SCHEMA = """
+CREATE TABLE IF NOT EXISTS state_acceptances (
+    id INTEGER PRIMARY KEY,
+    event_id INTEGER NOT NULL,
+    who TEXT NOT NULL,
+    comment TEXT NOT NULL,
+    at TEXT NOT NULL,
+    applied_at TEXT,
+    outcome TEXT,
+    offsets TEXT,
+    reason TEXT
+);
+"""
+
 #: Columns of an ``events`` row as :func:`event_row` gives it.
 EVENT_COLUMNS = (
     "start",
@@ -162,12 +199,14 @@ EVENT_COLUMNS = (
     "top_variables",
     "kind",
     "asset",
+    "fault_start",
 )
 
 #: Columns added to ``events`` after version 0, with their definitions.
 _ADDED_EVENT_COLUMNS = (
     ("kind", "TEXT NOT NULL DEFAULT 'fault'"),
     ("asset", "TEXT"),
+    ("fault_start", "INTEGER"),
 )
 
 #: Tables emptied by :func:`reset` (everything but the dashboard's).
@@ -190,7 +229,8 @@ def migrate(db: sqlite3.Connection) -> None:
     """Bring an alarms file to :data:`SCHEMA_VERSION`.
 
     Creates the missing tables and adds the ``events`` columns that earlier
-    versions did not have (``kind``: ``'fault'`` for the old rows; ``asset``).
+    versions did not have (``kind``: ``'fault'`` for the old rows; ``asset``;
+    ``fault_start``, NULL for the old rows).
 
     Parameters
     ----------
@@ -272,14 +312,17 @@ def event_columns(con: sqlite3.Connection) -> str:
     """The ``SELECT`` list of an ``events`` row for a reader, any layout version.
 
     A file of version 0 that no current watcher has opened lacks ``kind``
-    (read as ``'fault'``) and ``asset`` (NULL).
+    (read as ``'fault'``) and ``asset`` (NULL), one of version 1
+    ``fault_start`` (NULL).
     """
     present = _columns(con, "events")
     kind = "kind" if "kind" in present else "'fault'"
     asset = "asset" if "asset" in present else "NULL"
+    fault_start = "fault_start" if "fault_start" in present else "NULL"
     return (
         'id, start, "end", start_time, end_time, statistic, peak, peak_row, '
-        f"n_rows, top_variables, {kind} AS kind, {asset} AS asset"
+        f"n_rows, top_variables, {kind} AS kind, {asset} AS asset, "
+        f"{fault_start} AS fault_start"
     )
 
 
@@ -292,7 +335,7 @@ def event_row(event: dict[str, Any], *, empty_top: list | None = None) -> tuple:
     event : dict
         ``start``, ``end``, ``start_time``, ``end_time``, ``statistic``,
         ``peak``, ``n_rows``; optionally ``peak_row``, ``blame``, ``top``,
-        ``kind`` (default ``'fault'``) and ``asset``.
+        ``kind`` (default ``'fault'``), ``asset`` and ``fault_start``.
     empty_top : list, optional
         Stored instead of a missing or empty ``top`` (None: ``top`` as it is).
 
@@ -314,6 +357,7 @@ def event_row(event: dict[str, Any], *, empty_top: list | None = None) -> tuple:
         json.dumps(blamed if blamed or empty_top is None else empty_top),
         event.get("kind", "fault"),
         event.get("asset"),
+        event.get("fault_start"),
     )
 
 
@@ -344,6 +388,9 @@ class Checkpoint:
         ``fleet_assets`` rows to store (in the column order of the table).
     unknown : sequence of tuple
         ``fleet_unknown`` rows (asset, rows, first line, reason).
+    acceptances : sequence of tuple
+        Outcomes of ``state_acceptances`` requests: (applied_at, outcome,
+        offsets as JSON or None, reason or None, request id).
     """
 
     rows_scored: int
@@ -360,6 +407,7 @@ class Checkpoint:
     quality_state: dict[str, Any] | None = None
     assets: Sequence[tuple] = ()
     unknown: Sequence[tuple] = ()
+    acceptances: Sequence[tuple] = ()
 
 
 def write_checkpoint(db: sqlite3.Connection, checkpoint: Checkpoint) -> None:
@@ -383,8 +431,8 @@ def write_checkpoint(db: sqlite3.Connection, checkpoint: Checkpoint) -> None:
             )
         db.executemany(
             'INSERT INTO events (start, "end", start_time, end_time, statistic, '
-            "peak, peak_row, n_rows, blame, top_variables, kind, asset) "
-            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "peak, peak_row, n_rows, blame, top_variables, kind, asset, "
+            "fault_start) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             c.events,
         )
         db.executemany(
@@ -419,6 +467,12 @@ def write_checkpoint(db: sqlite3.Connection, checkpoint: Checkpoint) -> None:
             "reason) VALUES (?, ?, ?, ?)",
             c.unknown,
         )
+        if c.acceptances:  # the table exists once the dashboard wrote one
+            db.executemany(
+                "UPDATE state_acceptances SET applied_at = ?, outcome = ?, "
+                "offsets = ?, reason = ? WHERE id = ?",
+                c.acceptances,
+            )
         db.execute(
             "INSERT OR REPLACE INTO watch_state (id, rows_scored, lines_consumed, "
             "input_offset, out_offset, last_time, monitor_state, updated_at) "
@@ -473,11 +527,43 @@ def load_quality_state(db: sqlite3.Connection) -> dict[str, Any] | None:
 
 def reset(db: sqlite3.Connection) -> None:
     """Forget the checkpoint and everything the watchers stored (one
-    transaction; the dashboard's acknowledgements stay)."""
+    transaction; the dashboard's acknowledgements and acceptances stay, and
+    an acceptance not applied yet is refused: its event is gone)."""
     db.execute("BEGIN IMMEDIATE")
     for table in _STATE_TABLES:
         db.execute(f"DELETE FROM {table}")
+    if "state_acceptances" in tables(db):
+        db.execute(
+            "UPDATE state_acceptances SET applied_at = ?, outcome = 'refused', "
+            "reason = 'the watcher started over (--reset) before applying it' "
+            "WHERE outcome IS NULL",
+            (datetime.now().isoformat(timespec="seconds"),),
+        )
     db.execute("COMMIT")
+
+
+def pending_acceptances(db: sqlite3.Connection) -> list[dict[str, Any]]:
+    """The dashboard's acceptance requests that ``watch`` has not applied or
+    refused yet, oldest first.
+
+    Parameters
+    ----------
+    db : sqlite3.Connection
+
+    Returns
+    -------
+    list of dict
+        ``id``, ``event_id``, ``who``, ``comment``, ``at`` (empty when the
+        dashboard never wrote one).
+    """
+    if "state_acceptances" not in tables(db):
+        return []
+    rows = db.execute(
+        "SELECT id, event_id, who, comment, at FROM state_acceptances "
+        "WHERE outcome IS NULL ORDER BY id"
+    ).fetchall()
+    keys = ("id", "event_id", "who", "comment", "at")
+    return [dict(zip(keys, tuple(row), strict=True)) for row in rows]
 
 
 def write_checkpoint_json(path: str | Path, document: dict[str, Any]) -> None:
@@ -502,7 +588,7 @@ def write_checkpoint_json(path: str | Path, document: dict[str, Any]) -> None:
 def acknowledge(
     path: str | Path, event_id: int, who: str, comment: str, at: str
 ) -> None:
-    """Store an acknowledgement of an event (the dashboard's one write).
+    """Store an acknowledgement of an event (one of the dashboard's two writes).
 
     Parameters
     ----------
@@ -517,26 +603,89 @@ def acknowledge(
     DataError
         No such event, or the file cannot be written.
     """
+    _dashboard_write(
+        path, ACKNOWLEDGEMENTS_SCHEMA, "acknowledgements", event_id, who, comment, at
+    )
+
+
+def accept_state(
+    path: str | Path, event_id: int, who: str, comment: str, at: str
+) -> int:
+    """Store a request to accept a new operating state as normal (the
+    dashboard's other write); ``watch`` applies it at its next commit.
+
+    Parameters
+    ----------
+    path : str or Path
+        An existing alarms file.
+    event_id : int
+        A new-operating-state event (``kind`` :data:`NEW_STATE_KIND`).
+    who, comment, at : str
+        Checked by the caller.
+
+    Returns
+    -------
+    int
+        The request's id.
+
+    Raises
+    ------
+    DataError
+        No such event, an event of another kind, or the file cannot be written.
+    """
+    return _dashboard_write(
+        path,
+        STATE_ACCEPTANCES_SCHEMA,
+        "state_acceptances",
+        event_id,
+        who,
+        comment,
+        at,
+        kind=NEW_STATE_KIND,
+    )
+
+
+def _dashboard_write(
+    path: str | Path,
+    schema: str,
+    table: str,
+    event_id: int,
+    who: str,
+    comment: str,
+    at: str,
+    *,
+    kind: str | None = None,
+) -> int:
+    """Insert (event_id, who, comment, at) into the dashboard's ``table``
+    (created by ``schema``), for an existing event (of ``kind``, if given);
+    the new row's id."""
     con = sqlite3.connect(str(path), timeout=10, isolation_level=None)
     try:
-        con.executescript(ACKNOWLEDGEMENTS_SCHEMA)
+        con.executescript(schema)
         con.execute("BEGIN IMMEDIATE")
         try:
             found = con.execute(
-                "SELECT 1 FROM events WHERE id = ?", (int(event_id),)
+                f"SELECT kind FROM (SELECT {event_columns(con)} FROM events) "
+                "WHERE id = ?",
+                (int(event_id),),
             ).fetchone()
             if found is None:
                 raise DataError(f"event {event_id} does not exist.")
-            con.execute(
-                "INSERT INTO acknowledgements (event_id, who, comment, at) "
-                "VALUES (?, ?, ?, ?)",
+            if kind is not None and found[0] != kind:
+                raise DataError(
+                    f"event {event_id} is a {found[0]} event, not a {kind}."
+                )
+            cursor = con.execute(
+                f"INSERT INTO {table} (event_id, who, comment, at) VALUES (?, ?, ?, ?)",
                 (int(event_id), who, comment, at),
             )
             con.execute("COMMIT")
+            return int(cursor.lastrowid)
         except BaseException:
             con.execute("ROLLBACK")
             raise
     except sqlite3.OperationalError as exc:
-        raise DataError(f"{path}: cannot store the acknowledgement ({exc}).") from None
+        what = table.replace("_", " ").rstrip("s")
+        raise DataError(f"{path}: cannot store the {what} ({exc}).") from None
     finally:
         con.close()

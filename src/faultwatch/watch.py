@@ -53,6 +53,19 @@ the ``samples`` table (one row per ``sample_rows`` rows: statistics, limits,
 alarm, variable means; the newest ``keep_samples`` kept) that ``faultwatch
 serve`` draws (``docs/live.md``).
 
+New operating states (:mod:`faultwatch.operating`). An alarm event that
+reaches a new operating state is logged once and stored as an ``events`` row
+of its own kind (``'new operating state'``: the tags that moved, the start of
+the fault event it belongs to). The dashboard may ask to accept it as normal
+(``state_acceptances``, :func:`faultwatch.alarmfile.accept_state`); the
+watcher applies each pending request at its next commit, in that commit's
+transaction: :meth:`faultwatch.operating.OperatingReference.accept` on the
+last ``window`` rows scored (refused, with the reason, when they are not
+steady), and scores against the moved reference from then on. The reference
+is part of the stream's checkpoint state (:meth:`AssetStream.state_dict`), so
+a restart continues with it; ``faultwatch accept`` on the model file carries
+a state into the model itself.
+
 A tag that ``fit`` left out as dead (all empty) or frozen is named in one log
 line when it comes alive (:meth:`faultwatch.io.SilentTags.revived`); it is
 still not scored.
@@ -60,8 +73,9 @@ still not scored.
 May import: the standard library, NumPy, pandas (inside a method),
 :mod:`faultwatch.exceptions`, :mod:`faultwatch.alarmfile`,
 :mod:`faultwatch.lines`, :mod:`faultwatch.io` (and :mod:`faultwatch.io.checks`),
-:mod:`faultwatch.streaming`, :mod:`faultwatch.scoring`, :mod:`faultwatch.wavelets`
-and :mod:`faultwatch.quality` (the last four inside methods).
+:mod:`faultwatch.streaming`, :mod:`faultwatch.scoring`, :mod:`faultwatch.wavelets`,
+:mod:`faultwatch.operating` and :mod:`faultwatch.quality` (the last five inside
+methods).
 """
 
 from __future__ import annotations
@@ -71,6 +85,7 @@ import json
 import os
 import sys
 from collections.abc import Callable
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -81,6 +96,7 @@ from .alarmfile import (
     connect,
     event_row,
     load_quality_state,
+    pending_acceptances,
     write_checkpoint,
     write_checkpoint_json,
 )
@@ -244,7 +260,14 @@ class AssetStream:
         if operating is not None and not all(n in self.names for n in operating.names):
             operating = None
         self.operating = operating
+        # the model file's accepted offsets: a checkpoint's reference is used
+        # on resume only while the model file still has these
+        self.model_offset = None if operating is None else operating.offset.tolist()
         self.in_new_state = False  # the open alarm event was said to be one
+        self.state_fault_start: int | None = None  # the fault event said last
+        self.pending_states: list[dict[str, Any]] = []  # new-state events
+        # the last rows scored (before the accepted offset), for an acceptance
+        self.recent = np.empty((0, len(self.names)))
 
     @property
     def quality_state(self) -> Any:
@@ -273,8 +296,25 @@ class AssetStream:
         """The JSON-able stream state of a checkpoint: the online monitor's
         (:meth:`~faultwatch.streaming.OnlineMonitor.state_dict`) plus
         ``scoring``, the :class:`~faultwatch.scoring.ScoringState` (detector
-        state, data-quality state, last time, rows)."""
-        return {**self.monitor.state_dict(), "scoring": self.scoring.to_dict()}
+        state, data-quality state, last time, rows), and, with an operating
+        reference, ``operating``: the reference with the states accepted on
+        the dashboard (:meth:`faultwatch.operating.OperatingReference.to_dict`),
+        the model file's offsets it started from, whether the open alarm
+        event was said to be a new operating state, and the last ``window``
+        rows scored (what an acceptance takes)."""
+        state = {**self.monitor.state_dict(), "scoring": self.scoring.to_dict()}
+        if self.operating is not None:
+            state["operating"] = {
+                "reference": self.operating.to_dict(),
+                "model_offset": self.model_offset,
+                "in_new_state": self.in_new_state,
+                "fault_start": self.state_fault_start,
+                "recent": [
+                    [float(v) if np.isfinite(v) else None for v in row]
+                    for row in self.recent
+                ],
+            }
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Continue from :meth:`state_dict` output. A checkpoint written before
@@ -296,8 +336,36 @@ class AssetStream:
             }
         try:
             self.scoring = ScoringState.from_dict(stored, model=model)
+            self._load_operating(state.get("operating"))
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"Corrupt checkpoint ({exc!r}).") from None
+
+    def _load_operating(self, stored: dict[str, Any] | None) -> None:
+        """Continue with the operating reference of a checkpoint (the states
+        accepted on the dashboard) while the model file's reference is the
+        one it started from; after ``faultwatch accept`` changed the model
+        file, the file's reference is used (said in one line). A checkpoint
+        without one (written before it, or by a model without a reference)
+        keeps the model's."""
+        from .operating import OperatingReference
+
+        if stored is None or self.operating is None:
+            return
+        self.in_new_state = bool(stored["in_new_state"])
+        self.state_fault_start = stored.get("fault_start")
+        recent = np.array(
+            [[np.nan if v is None else v for v in row] for row in stored["recent"]],
+            dtype=np.float64,
+        )
+        self.recent = recent.reshape(len(stored["recent"]), len(self.names))
+        if stored["model_offset"] != self.model_offset:
+            self._log(
+                "the model file's operating reference changed since the checkpoint "
+                "('faultwatch accept'): scoring against the model file's; states "
+                "accepted on the dashboard before are not carried over"
+            )
+            return
+        self.operating = OperatingReference.from_dict(stored["reference"])
 
     def watch_columns(self, columns: list[str], time_name: str | None) -> None:
         """The input's columns are known: where its time and the tags fit left
@@ -445,7 +513,10 @@ class AssetStream:
         )
         self.pending_events.extend(online.closed_events)
         self._keep_samples(online, values, times)
-        self._log_new_states(scored, first)
+        self._log_new_states(scored, first, online, times)
+        if self.operating is not None:
+            keep = self.operating.window
+            self.recent = np.vstack([self.recent, values])[-keep:]
         quality = self._quality_columns(scored, first)
         if self.out is not None:
             columns = scored.result.columns
@@ -457,32 +528,145 @@ class AssetStream:
                 online, times, {**extra, **(quality or {})}, scored=scored.result.scored
             )
 
-    def _log_new_states(self, scored: Any, first: int) -> None:
-        """One log line per alarm event that reaches a new operating state
+    def _log_new_states(
+        self, scored: Any, first: int, online: Any, times: list[str]
+    ) -> None:
+        """One log line and one ``events`` row (kept for the next commit) per
+        alarm event that reaches a new operating state
         (:mod:`faultwatch.operating`): the tags that moved, at the input line
-        where it was first seen (an event said in an earlier batch is not said
-        again)."""
+        and stream row where it was first seen, with their shifts there (so
+        the row does not depend on where batches end); an event said in an
+        earlier batch is not said again, nor a second one within the same
+        fault event (the online monitor's, after the alarm delays: the
+        detector's alarm may drop for a row while the plant sits there)."""
         alarm = scored.result.alarm
         events = scored.new_state_events()
         for event in events:
             row = event["start"] - first
             if self.in_new_state and alarm[: row + 1].all():
                 continue  # the event said already, continued in this batch
-            moved = ", ".join(
-                f"'{tag}' ({z:+.1f} sd)" for tag, z in list(event["moved"].items())[:4]
+            record = self._new_state_event(
+                event["start"], scored.states.moved[row], online, times, row
+            )
+            fault_start = record["fault_start"]
+            if fault_start is not None and fault_start == self.state_fault_start:
+                continue  # this fault event has its new state already
+            self.state_fault_start = fault_start
+            moved = scored.states.moved[row]
+            shifts = ", ".join(
+                f"'{tag}' ({z:+.1f} sd)" for tag, z in list(moved.items())[:4]
             )
             bias = " (one tag alone: a sensor bias looks the same)"
             self._log(
                 f"{self.input_name}: line {self._parsed_lines[row]}: {event['kind']}? "
-                f"the alarm persists while the plant is steady at new levels of {moved}"
-                + (bias if event["single_tag"] else "")
-                + "; if that is normal, 'faultwatch accept' moves the model's reference"
+                f"the alarm persists while the plant is steady at new levels of "
+                f"{shifts}" + (bias if len(moved) == 1 else "") + "; if that is "
+                "normal, accept it on the dashboard or with 'faultwatch accept'"
             )
+            self.pending_states.append(record)
         if not len(alarm):
             return
         continued = self.in_new_state and bool(alarm.all())
         reached = bool(events) and events[-1]["end"] == first + len(alarm)
         self.in_new_state = bool(alarm[-1]) and (continued or reached)
+
+    def _new_state_event(
+        self,
+        start: int,
+        moved: dict[str, float],
+        online: Any,
+        times: list[str],
+        row: int,
+    ) -> dict[str, Any]:
+        """A new operating state first seen at stream row ``start`` (``row``
+        of the batch) as an ``events`` row's fields: the tags that moved and
+        their shifts (training sd) as the blamed variables, the largest as
+        the peak, and the start of the fault event it belongs to (open, or
+        closed in this batch; None while the alarm delay holds it back)."""
+        from .operating import NEW_STATE_KIND
+
+        candidates = [*online.closed_events, self.monitor.open_event]
+        fault = next(
+            (
+                e
+                for e in candidates
+                if e is not None
+                and e["start"] <= start
+                and (e["end"] is None or start < e["end"])
+            ),
+            None,
+        )
+        when = times[row] if self.time_index is not None and times else None
+        return {
+            "start": start,
+            "end": start + 1,
+            "start_time": when,
+            "end_time": when,
+            "statistic": "steady shift (sd)",
+            "peak": max(abs(z) for z in moved.values()),
+            "peak_row": start,
+            "n_rows": 1,
+            "top": [[tag, z] for tag, z in moved.items()],
+            "kind": NEW_STATE_KIND,
+            "fault_start": None if fault is None else int(fault["start"]),
+        }
+
+    def accept_state(self, request: dict[str, Any]) -> tuple[str, dict, str]:
+        """Apply a dashboard request to accept the current operating state
+        (:func:`faultwatch.alarmfile.pending_acceptances`): the reference moves
+        to the mean of the last ``window`` rows scored
+        (:meth:`faultwatch.operating.OperatingReference.accept`), and later
+        rows are scored against it.
+
+        Parameters
+        ----------
+        request : dict
+            ``id``, ``event_id``, ``who``, ``comment``, ``at``.
+
+        Returns
+        -------
+        outcome : {"applied", "refused"}
+        offsets : dict
+            Tag -> {"offset": accepted mean minus training mean, "sd": the
+            same in training standard deviations}, the tags that moved
+            (empty when refused).
+        reason : str
+            Why it was refused (empty when applied).
+        """
+        import pandas as pd
+
+        operating = self.operating
+        if operating is None:
+            return "refused", {}, "the model has no operating reference"
+        if len(self.recent) < operating.window:
+            return (
+                "refused",
+                {},
+                f"fewer than {operating.window} rows scored (the steadiness window)",
+            )
+        names = self.monitor.model.variables_
+        last = self.scoring.rows
+        before = operating.offset.copy()
+        try:
+            offsets = operating.accept(
+                pd.DataFrame(self.recent, columns=names),
+                rows=f"{last - len(self.recent)}:{last}",
+                source=f"dashboard, event {request['event_id']}",
+                note=f"{request['who']}: {request['comment']}".rstrip(": "),
+                when=str(request["at"]),
+            )
+        except DataError as exc:
+            return "refused", {}, str(exc)
+        if self.scoring.operating is not None:  # the test's window, moved too
+            self.scoring.operating.tail = self.scoring.operating.tail - (
+                operating.offset - before
+            )
+        scale = dict(zip(operating.names, operating.scale, strict=True))
+        return (
+            "applied",
+            {t: {"offset": o, "sd": o / float(scale[t])} for t, o in offsets.items()},
+            "",
+        )
 
     def quality_rows(self) -> list[tuple]:
         """The pending data-quality events as ``events`` rows."""
@@ -499,6 +683,7 @@ class AssetStream:
                 None,
                 json.dumps([] if event["tag"] is None else [[event["tag"], None]]),
                 "data-quality",
+                None,
                 None,
             )
             for event in self.pending_quality
@@ -820,10 +1005,12 @@ class Watcher(LineWatcher):
             out_offset = stream.out.tell()
         else:
             out_offset = 0
+        acceptances = self._apply_acceptances()
         state = stream.state_dict()
         events = [event_row(event) for event in stream.pending_events]
         events += self._outage_rows()
         events += stream.quality_rows()
+        events += [event_row(event) for event in stream.pending_states]
         write_checkpoint(
             self.db,
             Checkpoint(
@@ -841,12 +1028,14 @@ class Watcher(LineWatcher):
                 quality_state=None
                 if stream.quality_state is None
                 else stream.quality_state.to_dict(),
+                acceptances=acceptances,
             ),
         )
         self.model_card = None
         stream.pending_samples = []
         stream.pending_quality = []
         stream.pending_events = []
+        stream.pending_states = []
         self._committed(len(events))
         if self.checkpoint_path is not None:
             write_checkpoint_json(
@@ -860,6 +1049,40 @@ class Watcher(LineWatcher):
                     "monitor": state,
                 },
             )
+
+    def _apply_acceptances(self) -> list[tuple]:
+        """Apply the dashboard's pending acceptances of a new operating state
+        (:meth:`AssetStream.accept_state`), each logged in one line; their
+        outcomes for this commit's transaction
+        (:attr:`faultwatch.alarmfile.Checkpoint.acceptances`)."""
+        outcomes = []
+        for request in pending_acceptances(self.db):
+            outcome, offsets, reason = self.stream.accept_state(request)
+            who = f"event {request['event_id']}, by {request['who']}"
+            if outcome == "applied":
+                moved = ", ".join(
+                    f"'{tag}' ({o['sd']:+.1f} sd)" for tag, o in offsets.items()
+                )
+                self._log(
+                    f"{self.input_name}: new operating state accepted as normal "
+                    f"({who}) after {self.stream.scoring.rows} scored row(s): the "
+                    f"reference moved on {moved or 'no tag (already there)'}"
+                )
+            else:
+                self._log(
+                    f"{self.input_name}: acceptance of a new operating state "
+                    f"({who}) refused: {reason}"
+                )
+            outcomes.append(
+                (
+                    datetime.now().isoformat(timespec="seconds"),
+                    outcome,
+                    json.dumps(offsets) if outcome == "applied" else None,
+                    reason or None,
+                    request["id"],
+                )
+            )
+        return outcomes
 
     def _outage_rows(self) -> list[tuple]:
         """The live source's outages that ended, logged, as ``events`` rows."""
@@ -883,6 +1106,7 @@ class Watcher(LineWatcher):
                     None,
                     json.dumps([[name, None] for name in self.names]),
                     "data-quality",
+                    None,
                     None,
                 )
             )

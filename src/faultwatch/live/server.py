@@ -12,16 +12,21 @@ watch`` (:class:`faultwatch.live.store.AlarmStore`):
 ``GET /api/events``                        events, newest first, with acknowledgements
 ``GET /api/events/{id}``                   one event, its blame and the signals around
 ``POST /api/events/{id}/ack``              ``{"who": ..., "comment": ...}`` (JSON only)
+``POST /api/events/{id}/accept``           accept a new operating state as normal:
+                                           ``{"who": ..., "comment": ...}`` (JSON only;
+                                           ``watch`` applies it at its next commit)
 ``GET /api/stream``                        server-sent events: ``update`` whenever the
-                                           watcher commits or an acknowledgement lands
+                                           watcher commits or an acknowledgement or
+                                           acceptance lands
 ``GET /static/...``                        the page's script and style, uPlot
 =========================================  ==========================================
 
 Security: the server binds to 127.0.0.1 unless told otherwise; on any other
 address a token is required (``Authorization: Bearer T``, or ``?token=T`` once,
-which sets an HttpOnly cookie). Everything is read-only but the acknowledgement,
-which accepts only ``application/json`` from the page's own origin (so a form on
-another site cannot post one). Text from the file (tag names, comments) reaches
+which sets an HttpOnly cookie). Everything is read-only but the acknowledgement
+and the acceptance of a new operating state, which accept only
+``application/json`` from the page's own origin (so a form on another site
+cannot post one). Text from the file (tag names, comments) reaches
 the page only escaped (``html.escape`` here, ``textContent`` in the script);
 the Content-Security-Policy allows scripts from the server only.
 
@@ -93,13 +98,14 @@ class _Broadcaster:
         self.task: asyncio.Task[None] | None = None
 
     def message(self) -> str:
-        rows, event, ack, sample = self.version
+        rows, event, ack, sample, accepted = self.version
         return json.dumps(
             {
                 "rows_scored": rows,
                 "last_event": event,
                 "last_ack": ack,
                 "last_sample": sample,
+                "last_acceptance": accepted,
             }
         )
 
@@ -179,19 +185,34 @@ def _cell(value: Any) -> str:
     return "" if value is None else html.escape(str(value))
 
 
+#: How the page names the events of each kind (others: the kind itself).
+KIND_LABELS = {"new operating state": "new operating state?"}
+
+
+def _acknowledged(e: dict[str, Any]) -> str:
+    """The event list's last cell: acknowledged, and a new state's acceptance."""
+    marks = ["yes"] if e["acknowledgements"] else []
+    status = (e.get("new_state") or {}).get("status")
+    if status is not None:
+        marks.append({"applied": "accepted"}.get(status, f"acceptance {status}"))
+    return ", ".join(marks)
+
+
 def _event_rows(events: list[dict[str, Any]]) -> str:
     rows = []
     for e in events:
         blamed = ", ".join(str(name) for name, _ in e["blame"][:3])
         peak = "" if e["peak"] is None else f"{float(e['peak']):.4g}"
+        kind = KIND_LABELS.get(e["kind"], e["kind"])
+        css = str(e["kind"]).replace(" ", "-")
         rows.append(
-            f'<tr data-id="{int(e["id"])}" class="kind-{_cell(e["kind"])}">'
-            f"<td>{int(e['id'])}</td><td>{_cell(e['kind'])}</td>"
+            f'<tr data-id="{int(e["id"])}" class="kind-{_cell(css)}">'
+            f"<td>{int(e['id'])}</td><td>{_cell(kind)}</td>"
             f"<td>{_cell(e['asset'])}</td><td>{_cell(e['start_time'] or e['start'])}"
             f"</td><td>{_cell(e['end_time'] or e['end'])}</td>"
             f"<td>{_cell(e['statistic'])}</td><td>{peak}</td>"
             f"<td>{_cell(blamed)}</td>"
-            f"<td>{'yes' if e['acknowledgements'] else ''}</td></tr>"
+            f"<td>{_cell(_acknowledged(e))}</td></tr>"
         )
     return "\n".join(rows) or '<tr class="empty"><td colspan="9">no events</td></tr>'
 
@@ -298,11 +319,13 @@ def create_app(
             return _json({"error": f"event {event_id} does not exist"}, 404)
         return _json(event)
 
-    async def api_ack(request: Request) -> Response:
+    async def _write(request: Request, what: str, action: Any) -> Response:
+        """One of the two writes: JSON from the page's own origin only,
+        ``{"who": ..., "comment": ...}`` passed to ``action``."""
         origin = request.headers.get("origin")
         host = request.headers.get("host", "")
         if origin is not None and origin.split("://", 1)[-1] != host:
-            return _json({"error": "acknowledgements only from this page"}, 403)
+            return _json({"error": f"{what} only from this page"}, 403)
         if request.headers.get("content-type", "").split(";")[0] != "application/json":
             return _json({"error": "send application/json"}, 415)
         try:
@@ -310,8 +333,8 @@ def create_app(
             body = json.loads(await request.body())
             if not isinstance(body, dict):
                 raise ValueError
-            ack = await run_in_threadpool(
-                store.acknowledge,
+            stored = await run_in_threadpool(
+                action,
                 event_id,
                 str(body.get("who", "")),
                 str(body.get("comment", "")),
@@ -321,7 +344,13 @@ def create_app(
             return _json({"error": str(exc)}, status)
         except ValueError:
             return _json({"error": 'expected {"who": ..., "comment": ...}'}, 400)
-        return _json(ack, 201)
+        return _json(stored, 201)
+
+    async def api_ack(request: Request) -> Response:
+        return await _write(request, "acknowledgements", store.acknowledge)
+
+    async def api_accept(request: Request) -> Response:
+        return await _write(request, "acceptances", store.accept_state)
 
     async def api_stream(request: Request) -> Response:
         queue: asyncio.Queue[str | None] = asyncio.Queue(maxsize=8)
@@ -368,6 +397,7 @@ def create_app(
             Route("/api/events", api_events),
             Route("/api/events/{event_id}", api_event),
             Route("/api/events/{event_id}/ack", api_ack, methods=["POST"]),
+            Route("/api/events/{event_id}/accept", api_accept, methods=["POST"]),
             Route("/api/stream", api_stream),
             Mount("/static", StaticFiles(directory=STATIC), name="static"),
         ],

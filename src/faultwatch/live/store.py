@@ -6,11 +6,14 @@
 ``samples`` (the statistics, limits, alarm and variable means, one row per few
 stream rows), ``watch_state`` (the checkpoint, with the open event) and
 ``watch_info`` (the model card). :class:`AlarmStore` reads them through
-short-lived read-only connections, and writes only the ``acknowledgements``
-table (``event_id``, ``who``, ``comment``, ``at``), which it creates
-(:func:`faultwatch.alarmfile.acknowledge`). A file of an older layout that no
-current watcher has opened is read as it is (an ``events`` row without
-``kind`` is a fault: :func:`faultwatch.alarmfile.event_columns`).
+short-lived read-only connections, and writes only two tables, which it
+creates: ``acknowledgements`` (``event_id``, ``who``, ``comment``, ``at``;
+:func:`faultwatch.alarmfile.acknowledge`) and ``state_acceptances``, the
+requests to accept a new operating state as normal, which ``watch`` applies
+or refuses at its next commit (:func:`faultwatch.alarmfile.accept_state`). A
+file of an older layout that no current watcher has opened is read as it is
+(an ``events`` row without ``kind`` is a fault:
+:func:`faultwatch.alarmfile.event_columns`).
 
 Every function returns plain JSON-able values; nothing here renders HTML.
 
@@ -73,20 +76,22 @@ class AlarmStore:
     def _tables(self, con: sqlite3.Connection) -> set[str]:
         return alarmfile.tables(con)
 
-    def version(self) -> tuple[int, int, int, int]:
-        """A cheap fingerprint that changes when ``watch`` commits or an ack lands.
+    def version(self) -> tuple[int, int, int, int, int]:
+        """A cheap fingerprint that changes when ``watch`` commits or an ack or
+        an acceptance lands or is applied.
 
         Returns
         -------
         tuple of int
-            (rows scored, last event id, last acknowledgement id, last sample row).
+            (rows scored, last event id, last acknowledgement id, last sample
+            row, acceptances stored plus acceptances decided).
         """
         con = self._read()
         if con is None:
-            return (-1, -1, -1, -1)
+            return (-1, -1, -1, -1, -1)
         try:
             tables = self._tables(con)
-            rows = events = acks = sample = -1
+            rows = events = acks = sample = accepted = -1
             if "watch_state" in tables:
                 got = con.execute("SELECT rows_scored FROM watch_state").fetchone()
                 rows = -1 if got is None else int(got[0])
@@ -102,7 +107,11 @@ class AlarmStore:
                 sample = con.execute(
                     'SELECT COALESCE(MAX("row"), -1) FROM samples'
                 ).fetchone()[0]
-            return (rows, int(events), int(acks), int(sample))
+            if "state_acceptances" in tables:
+                accepted = con.execute(
+                    "SELECT COUNT(*) + COUNT(outcome) FROM state_acceptances"
+                ).fetchone()[0]
+            return (rows, int(events), int(acks), int(sample), int(accepted))
         finally:
             con.close()
 
@@ -221,7 +230,8 @@ class AlarmStore:
         return out
 
     def events(self, *, limit: int = 500) -> list[dict[str, Any]]:
-        """The newest events first, with their acknowledgements."""
+        """The newest events first, with their acknowledgements (and, for a
+        new operating state, ``new_state``: see :func:`_event`)."""
         con = self._read()
         if con is None:
             return []
@@ -234,10 +244,14 @@ class AlarmStore:
                 "ORDER BY id DESC LIMIT ?",
                 (max(1, min(int(limit), 10_000)),),
             ).fetchall()
-            acks = self._acks(con, tables, [r["id"] for r in rows])
+            ids = [r["id"] for r in rows]
+            acks = self._acks(con, tables, ids)
+            accepted = self._acceptances(con, tables, ids)
         finally:
             con.close()
-        return [_event(r, acks.get(r["id"], [])) for r in rows]
+        return [
+            _event(r, acks.get(r["id"], []), accepted.get(r["id"], [])) for r in rows
+        ]
 
     def event(
         self, event_id: int, *, margin: int | None = None
@@ -271,7 +285,8 @@ class AlarmStore:
             if row is None:
                 return None
             acks = self._acks(con, tables, [row["id"]])
-            event = _event(row, acks.get(row["id"], []))
+            accepted = self._acceptances(con, tables, [row["id"]])
+            event = _event(row, acks.get(row["id"], []), accepted.get(row["id"], []))
             span = max(200, int(row["end"]) - int(row["start"]))
             span = span if margin is None else int(margin)
             signals: dict[str, Any] = {"row": [], "time": [], "variables": []}
@@ -313,7 +328,49 @@ class AlarmStore:
             )
         return out
 
-    # -- the one write ----------------------------------------------------------------
+    def _acceptances(
+        self, con: sqlite3.Connection, tables: set[str], ids: list[int]
+    ) -> dict[int, list[dict[str, Any]]]:
+        if "state_acceptances" not in tables or not ids:
+            return {}
+        marks = ",".join("?" * len(ids))
+        out: dict[int, list[dict[str, Any]]] = {}
+        for r in con.execute(
+            "SELECT id, event_id, who, comment, at, applied_at, outcome, offsets, "
+            f"reason FROM state_acceptances WHERE event_id IN ({marks}) ORDER BY id",
+            ids,
+        ):
+            try:
+                offsets = json.loads(r["offsets"]) if r["offsets"] else {}
+            except ValueError:
+                offsets = {}
+            out.setdefault(int(r["event_id"]), []).append(
+                {
+                    "id": int(r["id"]),
+                    "who": r["who"],
+                    "comment": r["comment"],
+                    "at": r["at"],
+                    "status": r["outcome"] or "pending",
+                    "applied_at": r["applied_at"],
+                    "offsets": offsets if isinstance(offsets, dict) else {},
+                    "reason": r["reason"],
+                }
+            )
+        return out
+
+    # -- the two writes ---------------------------------------------------------------
+    @staticmethod
+    def _fields(who: str, comment: str) -> tuple[str, str, str]:
+        """``who`` and ``comment`` checked, and the time now (ISO-8601, UTC)."""
+        who = str(who).strip()
+        comment = str(comment).strip()
+        if not who or len(who) > MAX_WHO:
+            raise DataError(f"'who' must have 1 to {MAX_WHO} characters.")
+        if len(comment) > MAX_COMMENT:
+            raise DataError(f"'comment' may have at most {MAX_COMMENT} characters.")
+        at = datetime.now(UTC).replace(tzinfo=None).isoformat(timespec="seconds")
+        return who, comment, at
+
     def acknowledge(self, event_id: int, who: str, comment: str) -> dict[str, str]:
         """Store an acknowledgement of event ``event_id``.
 
@@ -335,17 +392,49 @@ class AlarmStore:
         DataError
             For an unknown event or fields that are empty or too long.
         """
-        who = str(who).strip()
-        comment = str(comment).strip()
-        if not who or len(who) > MAX_WHO:
-            raise DataError(f"'who' must have 1 to {MAX_WHO} characters.")
-        if len(comment) > MAX_COMMENT:
-            raise DataError(f"'comment' may have at most {MAX_COMMENT} characters.")
+        who, comment, at = self._fields(who, comment)
         if not self.path.exists():
             raise DataError(f"event {event_id} does not exist.")
-        at = datetime.now(UTC).replace(tzinfo=None).isoformat(timespec="seconds")
         alarmfile.acknowledge(self.path, event_id, who, comment, at)
         return {"who": who, "comment": comment, "at": at}
+
+    def accept_state(self, event_id: int, who: str, comment: str) -> dict[str, Any]:
+        """Ask ``watch`` to accept the new operating state of event
+        ``event_id`` as normal (applied, or refused with the reason, at the
+        watcher's next commit).
+
+        Parameters
+        ----------
+        event_id : int
+            A new-operating-state event.
+        who : str
+            The operator's name (1-80 characters).
+        comment : str
+            Free text (up to 2000 characters; may be empty).
+
+        Returns
+        -------
+        dict
+            ``id`` (of the request), ``who``, ``comment``, ``at`` (ISO-8601,
+            UTC), ``status`` (``'pending'``).
+
+        Raises
+        ------
+        DataError
+            For an unknown event, an event of another kind, or fields that are
+            empty or too long.
+        """
+        who, comment, at = self._fields(who, comment)
+        if not self.path.exists():
+            raise DataError(f"event {event_id} does not exist.")
+        request = alarmfile.accept_state(self.path, event_id, who, comment, at)
+        return {
+            "id": request,
+            "who": who,
+            "comment": comment,
+            "at": at,
+            "status": "pending",
+        }
 
 
 def _open_event(event: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -361,12 +450,39 @@ def _open_event(event: dict[str, Any] | None) -> dict[str, Any] | None:
     }
 
 
-def _event(row: sqlite3.Row, acks: list[dict[str, str]]) -> dict[str, Any]:
+def _event(
+    row: sqlite3.Row,
+    acks: list[dict[str, str]],
+    acceptances: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """An ``events`` row as JSON-able data. A new operating state
+    (:data:`faultwatch.alarmfile.NEW_STATE_KIND`) also has ``new_state``:
+    ``moved`` (the tags that moved, with their shift in training sd, largest
+    first), ``single_tag``, ``fault_start`` (the start row of the fault event
+    it belongs to), ``acceptances`` (requests with their ``status``:
+    ``pending``, ``applied`` with ``offsets``, or ``refused`` with the
+    ``reason``) and ``status`` (the newest request's, or None); other events
+    have ``new_state`` None."""
     try:
         top = json.loads(row["top_variables"]) if row["top_variables"] else []
     except ValueError:
         top = []
     top = top if isinstance(top, list) else []
+    blame = [
+        [str(item[0]), item[1]]
+        for item in top
+        if isinstance(item, list | tuple) and len(item) == 2
+    ]
+    new_state = None
+    if row["kind"] == alarmfile.NEW_STATE_KIND:
+        acceptances = acceptances or []
+        new_state = {
+            "moved": blame,
+            "single_tag": len(blame) == 1,
+            "fault_start": row["fault_start"],
+            "acceptances": acceptances,
+            "status": acceptances[-1]["status"] if acceptances else None,
+        }
     return {
         "id": int(row["id"]),
         "kind": row["kind"] or "fault",
@@ -379,10 +495,7 @@ def _event(row: sqlite3.Row, acks: list[dict[str, str]]) -> dict[str, Any]:
         "peak": row["peak"],
         "peak_row": row["peak_row"],
         "n_rows": int(row["n_rows"]),
-        "blame": [
-            [str(item[0]), item[1]]
-            for item in top
-            if isinstance(item, list | tuple) and len(item) == 2
-        ],
+        "blame": blame,
         "acknowledgements": acks,
+        "new_state": new_state,
     }

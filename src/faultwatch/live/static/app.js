@@ -14,11 +14,13 @@
     zoomed: false,
     lastEvent: null,
     lastAck: null,
+    lastAcceptance: null,
     selected: null,
     signalCharts: [],
     windowSeconds: "3600",
   };
   const COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2"];
+  const KIND_LABELS = { "new operating state": "new operating state?" };
 
   const $ = (id) => document.getElementById(id);
 
@@ -184,19 +186,22 @@
   function eventRow(e) {
     const tr = document.createElement("tr");
     tr.dataset.id = String(e.id);
-    tr.className = "kind-" + String(e.kind).replace(/[^a-z-]/g, "");
+    tr.className = "kind-" + String(e.kind).replace(/ /g, "-").replace(/[^a-z-]/g, "");
     if (state.selected === e.id) tr.classList.add("selected");
     const blamed = e.blame.slice(0, 3).map((b) => b[0]).join(", ");
+    const marks = e.acknowledgements.length ? ["yes"] : [];
+    const status = e.new_state ? e.new_state.status : null;
+    if (status) marks.push(status === "applied" ? "accepted" : "acceptance " + status);
     const cells = [
       e.id,
-      e.kind,
+      KIND_LABELS[e.kind] || e.kind,
       e.asset,
       e.start_time || e.start,
       e.end_time || e.end,
       e.statistic,
       fmt(e.peak),
       blamed,
-      e.acknowledgements.length ? "yes" : "",
+      marks.join(", "),
     ];
     for (const cell of cells) tr.appendChild(el("td", cell));
     return tr;
@@ -283,6 +288,38 @@
     }
   }
 
+  // a new operating state: the tags that moved, the acceptances, the form
+  function showNewState(e) {
+    const box = $("new-state");
+    box.hidden = !e.new_state;
+    $("blame-title").textContent = e.new_state ? "Tags that moved (training sd)" : "To blame";
+    if (!e.new_state) return;
+    const s = e.new_state;
+    const moved = s.moved.map((m) => m[0] + " (" + (m[1] >= 0 ? "+" : "") + fmt(m[1]) + " sd)");
+    $("new-state-text").textContent =
+      "The alarm persists while the plant is steady at new levels of " + moved.join(", ") +
+      (s.single_tag ? " (one tag alone: a sensor bias looks the same)" : "") +
+      (s.fault_start !== null ? "; it belongs to the alarm that began at row " + s.fault_start : "") +
+      ". If this is normal, accept it: the watcher moves its reference to where the plant is " +
+      "now at its next commit (refused if the plant is not steady then).";
+    const list = $("acceptances");
+    list.textContent = "";
+    for (const a of s.acceptances) {
+      let text = a.at + " · " + a.who + (a.comment ? ": " + a.comment : "") + " · ";
+      if (a.status === "applied") {
+        const shifts = Object.entries(a.offsets).map(
+          ([tag, o]) => tag + " " + (o.sd >= 0 ? "+" : "") + fmt(o.sd) + " sd"
+        );
+        text += "accepted at " + a.applied_at + (shifts.length ? " (reference moved: " + shifts.join(", ") + ")" : "");
+      } else if (a.status === "refused") {
+        text += "refused: " + a.reason;
+      } else {
+        text += "pending: the watcher applies it at its next commit";
+      }
+      list.appendChild(el("li", text, "acceptance-" + a.status));
+    }
+  }
+
   async function showEvent(id) {
     const e = await getJSON("api/events/" + encodeURIComponent(id));
     state.selected = e.id;
@@ -293,6 +330,7 @@
     for (const tr of $("events").tBodies[0].rows) {
       tr.classList.toggle("selected", tr.dataset.id === String(e.id));
     }
+    showNewState(e);
     blameBars(e);
     showAcks(e);
     signalCharts(e);
@@ -311,6 +349,26 @@
     $("ack-result").textContent = response.ok ? "acknowledged at " + answer.at : answer.error;
     if (response.ok) {
       $("ack-comment").value = "";
+      await showEvent(state.selected);
+      await loadEvents();
+    }
+  }
+
+  async function acceptState(event) {
+    event.preventDefault();
+    if (state.selected === null) return;
+    const response = await fetch("api/events/" + state.selected + "/accept", {
+      method: "POST",
+      credentials: "same-origin",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify({ who: $("accept-who").value, comment: $("accept-comment").value }),
+    });
+    const answer = await response.json();
+    $("accept-result").textContent = response.ok
+      ? "asked at " + answer.at + ": the watcher applies it at its next commit"
+      : answer.error;
+    if (response.ok) {
+      $("accept-comment").value = "";
       await showEvent(state.selected);
       await loadEvents();
     }
@@ -380,10 +438,17 @@
         if (v.last_sample > state.lastRow || v.last_sample < state.lastRow) {
           await loadSamples(v.last_sample < state.lastRow);
         }
-        if (v.last_event !== state.lastEvent || v.last_ack !== state.lastAck) {
+        if (
+          v.last_event !== state.lastEvent ||
+          v.last_ack !== state.lastAck ||
+          v.last_acceptance !== state.lastAcceptance
+        ) {
+          const accepted = v.last_acceptance !== state.lastAcceptance;
           state.lastEvent = v.last_event;
           state.lastAck = v.last_ack;
+          state.lastAcceptance = v.last_acceptance;
           await loadEvents();
+          if (accepted && state.selected !== null) await showEvent(state.selected);
         }
       } catch (err) {
         $("link").textContent = "error: " + err.message;
@@ -401,6 +466,7 @@
       if (tr && tr.dataset.id) showEvent(tr.dataset.id);
     });
     $("ack-form").addEventListener("submit", acknowledge);
+    $("accept-form").addEventListener("submit", acceptState);
     $("window").addEventListener("change", () => {
       state.windowSeconds = $("window").value;
       state.zoomed = false;
