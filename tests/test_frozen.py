@@ -17,6 +17,7 @@ from faultwatch.frozen import (
     frozen_training,
     increment_spread,
     merge_frozen_training,
+    spread_kernel,
 )
 from faultwatch.studies.candidates import FrozenTagCheck
 from faultwatch.testing import fit_partitioned
@@ -50,6 +51,20 @@ def test_increment_spread_is_the_std_of_the_differences_of_each_window():
     for t, steps in ((3, [1, 2, 0]), (4, [2, 0, -1]), (5, [0, -1, 4])):
         assert spread[t, 0] == pytest.approx(np.std(steps, ddof=1), rel=1e-15)
     assert tail.tolist() == [[3.0], [2.0], [6.0]]
+
+
+def test_the_kernel_matches_numpy_on_sliding_windows():
+    rng = np.random.default_rng(2)
+    values = rng.normal(size=(300, 3)) * [1.0, 1e-4, 1e4] + [0.0, 5.0, -1e6]
+    spread, _ = increment_spread(values, WINDOW)
+    windows = np.lib.stride_tricks.sliding_window_view(values, WINDOW, axis=0)
+    reference = np.diff(windows, axis=2).std(axis=2, ddof=1)  # (n - 29, 3)
+    np.testing.assert_allclose(spread[WINDOW - 1 :], reference, rtol=1e-12)
+    steps = np.ascontiguousarray(np.diff(values, axis=0).T[:, : 10 + WINDOW - 2])
+    compiled, plain = np.empty((3, 10)), np.empty((3, 10))
+    spread_kernel(steps, WINDOW - 1, compiled)
+    spread_kernel.py_func(steps, WINDOW - 1, plain)
+    assert np.array_equal(compiled, plain)
 
 
 def test_increment_spread_chunked_equals_batch_exactly():

@@ -760,13 +760,21 @@ def _frozen_part(
     the carried tail into its state."""
     n, m = array.shape
     window, ratio = params["frozen_window"], params["frozen_ratio"]
-    statistic, terms = np.zeros(n), np.zeros((n, m))
+    statistic, terms = np.zeros(n), None
     checked = detector.frozen_checked_
     if checked.any() and n:
-        spread, _ = increment_spread(array[:, checked], window, tail[:, checked])
+        every = bool(checked.all())
+        spread, _ = increment_spread(
+            array if every else array[:, checked],
+            window,
+            tail if every else tail[:, checked],
+        )
         values = collapse(spread, detector.frozen_scale_[checked], ratio)
         statistic = values.max(axis=1)
-        terms[:, checked] = np.where(values > 1.0 / ratio, ratio * values, 0.0)
+        frozen = values > 1.0 / ratio
+        if frozen.any():
+            terms = np.zeros((n, m))
+            terms[:, checked] = np.where(frozen, ratio * values, 0.0)
     scored.frozen, scored.frozen_terms = statistic, terms
     scored.state.frozen_tail = tail_after(tail, array, window)
 

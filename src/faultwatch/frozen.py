@@ -41,7 +41,7 @@ U.S. Integrated Ocean Observing System, *Manual for Real-Time Quality Control
 of In-situ Temperature and Salinity Data* (QARTOD), 2015/2020 (the flat line
 test: repeated, unchanging values from a stuck sensor).
 
-May import: NumPy.
+May import: NumPy, :mod:`faultwatch._kernels`.
 """
 
 from __future__ import annotations
@@ -50,6 +50,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from ._kernels import kernel
 
 __all__ = [
     "FrozenTraining",
@@ -60,8 +62,32 @@ __all__ = [
     "frozen_training",
     "increment_spread",
     "merge_frozen_training",
+    "spread_kernel",
     "tail_after",
 ]
+
+
+@kernel
+def spread_kernel(steps: np.ndarray, k: int, out: np.ndarray) -> None:
+    """``out[j, i]``: the ``ddof=1`` standard deviation of ``steps[j, i : i + k]``.
+
+    Two passes per window, each adding the ``k`` values in order (the mean,
+    then the centred squares): the floats of a window do not depend on the
+    others, so any chunking of a stream gives the same values. ``steps`` is
+    ``(m, rows + k - 1)``, ``out`` ``(m, rows)``, both C-contiguous float64.
+    """
+    m, rows = out.shape
+    for j in range(m):
+        for i in range(rows):
+            total = 0.0
+            for lag in range(k):
+                total += steps[j, i + lag]
+            mean = total / k
+            squares = 0.0
+            for lag in range(k):
+                delta = steps[j, i + lag] - mean
+                squares += delta * delta
+            out[j, i] = np.sqrt(squares / (k - 1))
 
 
 def tail_after(tail: np.ndarray, values: np.ndarray, window: int) -> np.ndarray:
@@ -79,8 +105,9 @@ def tail_after(tail: np.ndarray, values: np.ndarray, window: int) -> np.ndarray:
     -------
     ndarray of shape (min(k + n, window - 1), m)
     """
-    joined = np.vstack([tail, values])
-    return joined[max(0, joined.shape[0] - (window - 1)) :].copy()
+    keep = window - 1
+    joined = np.vstack([tail, values[max(0, values.shape[0] - keep) :]])
+    return joined[max(0, joined.shape[0] - keep) :].copy()
 
 
 def increment_spread(
@@ -111,27 +138,26 @@ def increment_spread(
     Notes
     -----
     The window's mean is the sum of its differences added in order, divided
-    by ``window - 1``; the centred squares are added in order too, so a value
-    depends only on its own window's rows, not on where the stream was cut.
+    by ``window - 1``; the centred squares are added in order too
+    (:func:`spread_kernel`), so a value depends only on its own window's rows,
+    not on where the stream was cut.
     """
     values = np.asarray(values, dtype=np.float64)
     n, m = values.shape
     carried = np.zeros((0, m)) if tail is None else np.asarray(tail, dtype=np.float64)
-    joined = np.vstack([carried, values])
     k = window - 1
-    start = max(carried.shape[0], k)  # the first joined row with a full window
-    count = joined.shape[0] - start
+    held = carried.shape[0]
+    start = max(held, k)  # the first row of [carried; values] with a full window
+    count = held + n - start
     spread = np.full((n, m), np.nan)
-    if count > 0:
-        steps = np.diff(joined[start - k :], axis=0)  # (count + k - 1, m)
-        total = steps[0:count].copy()
-        for lag in range(1, k):
-            total += steps[lag : lag + count]
-        mean = total / k
-        squares = (steps[0:count] - mean) ** 2
-        for lag in range(1, k):
-            squares += (steps[lag : lag + count] - mean) ** 2
-        spread[n - count :] = np.sqrt(squares / (k - 1))
+    if count > 0 and m:
+        joined = np.empty((m, held + n))  # variable-major: each window contiguous
+        joined[:, :held] = carried.T
+        joined[:, held:] = values.T
+        steps = np.diff(joined[:, start - k :], axis=1)
+        out = np.empty((m, count))
+        spread_kernel(steps, int(k), out)
+        spread[n - count :] = out.T
     return spread, tail_after(carried, values, window)
 
 
