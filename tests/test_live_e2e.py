@@ -8,7 +8,9 @@
 - the OPC UA source on its own: browse names, a map file, wrong maps;
 - the page in headless Chromium (Playwright, Debian's chromium): the chart
   advances, the alarm appears within seconds of the fault, the blamed variable
-  is shown, the event is acknowledged; screenshots are saved.
+  is shown, the event is acknowledged; screenshots are saved;
+- a new operating state in Chromium: listed, its moved tag named, "accept as
+  normal" asked from the page and the watcher's answer shown live.
 """
 
 from __future__ import annotations
@@ -445,3 +447,83 @@ def test_opcua_rows_are_assembled_by_source_timestamp():
     lines = source.read(10)
     assert [line.split(b",")[1] for line in lines] == [b"0.0", b"1.0"]
     assert all(line.endswith(b",\n") for line in lines)
+
+
+def _stepped_rows(n: int, seed: int, step: bool = True):
+    """Three noise tags; 'a' moves by 8 training sd at row 200 and stays."""
+    import numpy as np
+    import pandas as pd
+
+    X = np.random.default_rng(seed).normal(size=(n, 3))
+    if step:
+        X[200:, 0] += 8.0
+    frame = pd.DataFrame(X, columns=["a", "b", "c"])
+    frame.insert(0, "time", pd.date_range("2026-01-01", periods=n, freq="s"))
+    return frame
+
+
+@pytest.mark.slow
+def test_accept_a_new_operating_state_in_chromium(processes, tmp_path):
+    """The page names a new operating state, "accept as normal" is asked from
+    it, and the watcher's answer (applied at its next commit) appears live."""
+    _chromium_or_skip()
+    from playwright.sync_api import sync_playwright
+
+    from faultwatch import PCAMonitor
+    from faultwatch.io import save_model
+    from faultwatch.operating import OperatingReference
+    from faultwatch.watch import Watcher
+
+    train = _stepped_rows(600, 0, step=False).drop(columns="time")
+    reference = OperatingReference.from_training([train], window=40)
+    model = tmp_path / "model.json"
+    save_model(
+        model,
+        PCAMonitor(n_components=2).fit(train),
+        time_column="time",
+        reading={"operating": reference.to_dict()},
+    )
+    data, db = tmp_path / "live.csv", tmp_path / "alarms.sqlite"
+    _stepped_rows(500, 1).to_csv(data, index=False)
+    Watcher(model, str(data), db, off_delay=20, log=lambda _: None).run()
+    web_port = free_port()
+    serve = processes(
+        ["serve", "--alarms", str(db), "--port", str(web_port)], tmp_path / "serve.log"
+    )
+    serve.wait_for("dashboard on")
+    errors: list[str] = []
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=CHROMIUM, args=CHROMIUM_ARGS
+        )
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 1000})
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.goto(f"http://127.0.0.1:{web_port}/")
+            page.wait_for_selector("#link.on")
+            row = page.wait_for_selector("#events tr.kind-new-operating-state")
+            assert "new operating state?" in row.text_content()
+            row.click()
+            page.wait_for_selector("#new-state:not([hidden])")
+            text = page.locator("#new-state-text").text_content()
+            assert "levels of a (+" in text and "sensor bias" in text
+            page.fill("#accept-who", "operator 1")
+            page.fill("#accept-comment", "new load <b>normal</b>")
+            page.click("#accept-button")
+            page.wait_for_selector("#acceptances li:has-text('pending')")
+            assert "<b>normal</b>" in page.locator("#acceptances").text_content()
+            # the watcher resumes, applies it at its next commit; the page follows
+            _stepped_rows(700, 1).to_csv(data, index=False)
+            Watcher(model, str(data), db, off_delay=20, log=lambda _: None).run()
+            page.wait_for_selector("#acceptances li:has-text('accepted at')")
+            assert "reference moved: a +" in page.locator("#acceptances").text_content()
+            page.wait_for_selector(
+                "#events tr.kind-new-operating-state:has-text('accepted')"
+            )
+            page.screenshot(path=tmp_path / "state-accepted.png", full_page=True)
+        finally:
+            browser.close()
+    assert errors == []
+    assert query(db, "SELECT who, outcome FROM state_acceptances") == [
+        ("operator 1", "applied")
+    ]

@@ -1,9 +1,11 @@
 """Live operations: the dashboard, the industrial sources of ``watch``, a plant server.
 
 - :mod:`faultwatch.live.server`  the ``faultwatch serve`` web application
-  (Starlette + uvicorn): page, JSON API, server-sent events, acknowledgements;
+  (Starlette + uvicorn): page, JSON API, server-sent events, acknowledgements,
+  acceptances of new operating states;
 - :mod:`faultwatch.live.store`   read access to the SQLite file that ``watch``
-  writes (events, samples, checkpoint) and the ``acknowledgements`` table;
+  writes (events, samples, checkpoint) and the ``acknowledgements`` and
+  ``state_acceptances`` tables;
 - :mod:`faultwatch.live.sources` OPC UA (asyncua) and MQTT (paho-mqtt) record
   sources that :class:`faultwatch.watch.Watcher` reads like a growing file;
 - :mod:`faultwatch.live.plant`   a simulated plant (:mod:`faultwatch.plants`)
