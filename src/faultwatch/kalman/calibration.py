@@ -344,7 +344,7 @@ class Calibration:
                     )
                 self.models_ = fold_models
                 try:
-                    state = self._initial_state(u[a])
+                    state = self._initial_state(u[a], y[a])
                     eps = self._filter(u[a:b], y[a:b], state).eps
                 finally:
                     self.models_ = full_models

@@ -132,6 +132,14 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         cannot vouch for normal operation (a vessel overfilled while its level
         sensor read zero looks self-consistent once the sensor is back). None
         switches the check off.
+    rest_start : bool, default False
+        True: a record whose first measured outputs are nearer the plant at rest
+        (the steady state of zero commands) than the first command's steady
+        state starts the filter at rest, as a step from zero commands (an
+        open-loop start-up: the state does not jump to a measurement far from
+        the first command's steady state and then follow the wrong dynamics).
+        An option, not the default (docs/detector.md, "Session 10: plant gaps");
+        models saved before it load with it off.
 
     Attributes
     ----------
@@ -185,6 +193,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         n_folds: int = 5,
         envelope_margin: float | None = 0.1,
         region_bins: int | None = 8,
+        rest_start: bool = False,
     ) -> None:
         self.inputs = inputs
         self.exclude = exclude
@@ -207,6 +216,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         self.envelope_margin = envelope_margin
         self.n_folds = n_folds
         self.region_bins = region_bins
+        self.rest_start = rest_start
 
     def _split_fit(self, frame: pd.DataFrame) -> tuple[list[str], list[str]]:
         """The commands present in a training run, and its outputs."""
@@ -318,6 +328,10 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         if not isinstance(self.cusum_hold, bool | np.bool_):
             raise DataError(
                 f"cusum_hold must be True or False; got {self.cusum_hold!r}."
+            )
+        if not isinstance(self.rest_start, bool | np.bool_):
+            raise DataError(
+                f"rest_start must be True or False; got {self.rest_start!r}."
             )
         if self.cusum_drift is not None and not float(self.cusum_drift) > 0:
             raise DataError(f"cusum_drift must be > 0 or None; got {self.cusum_drift}.")
@@ -488,7 +502,9 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         if state is None:
             if n == 0:
                 raise DataError("Empty record.")
-            state = self._initial_state(u[0])
+            state = self._initial_state(
+                u[0], y[0] if skip is None else np.where(skip[0], np.nan, y[0])
+            )
         filtered = self._filter(u, y, state, skip)
         eps, innov = filtered.eps, filtered.innov
         if skip is not None:
@@ -708,6 +724,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
                 "smooth_protect": None,
                 "step_hold": None,
                 "cusum_hold": False,
+                "rest_start": False,
                 **cls.current_params(data["params"]),
             }
             monitor = cls(**params)

@@ -124,7 +124,22 @@ class Filtering:
             out[:, j] = pred
         return out
 
-    def _initial_state(self, u0: np.ndarray) -> KalmanState:
+    def _initial_state(
+        self, u0: np.ndarray, y0: np.ndarray | None = None
+    ) -> KalmanState:
+        """The filter's start: the steady state of the first command ``u0`` or,
+        with ``rest_start`` and the first measured outputs ``y0`` closer to the
+        plant at rest (the steady state of zero commands; distances in units of
+        each output's training range, NaN outputs left out), the plant at rest
+        with zero commands before the record: a record that starts from rest is
+        then a step from rest, which the models know, instead of a jump of the
+        state to a measurement far from the first command's steady state."""
+        if (
+            y0 is not None
+            and self.rest_start
+            and self._starts_at_rest(u0, np.asarray(y0, dtype=np.float64))
+        ):
+            u0 = np.zeros_like(u0)
         phi0 = self._phi(u0[None, :])[0]
         xs, Ps = [], []
         steady = self._steady_output(u0)
@@ -151,6 +166,19 @@ class Filtering:
             loop=[],
             z_hist=[list(z0) for _ in range(FIR_MAX)],
         )
+
+    def _starts_at_rest(self, u0: np.ndarray, y0: np.ndarray) -> bool:
+        """Whether the first measured outputs are nearer the steady state of zero
+        commands than that of the first command (range-scaled squared distance
+        over the outputs measured)."""
+        seen = np.isfinite(y0)
+        if not seen.any() or not np.any(u0 != 0):
+            return False
+        low, high = self.output_range_
+        span = np.maximum(high - low, 1e-12)
+        near_u0 = ((y0 - self._steady_output(u0)) / span)[seen]
+        near_rest = ((y0 - self._steady_output(np.zeros_like(u0))) / span)[seen]
+        return bool(np.sum(near_rest**2) < np.sum(near_u0**2))
 
     def _filter(
         self,
