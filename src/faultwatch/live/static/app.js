@@ -325,8 +325,9 @@
     state.selected = e.id;
     $("detail").hidden = false;
     $("detail-id").textContent = "#" + e.id + " (" + e.kind + ", " + e.statistic + ")";
-    $("detail-when").textContent =
-      (e.start_time || e.start) + " to " + (e.end_time || e.end) + ", " + e.n_rows + " rows";
+    $("detail-when").textContent = e.new_state
+      ? "first seen at " + (e.start_time || "row " + e.start)
+      : (e.start_time || e.start) + " to " + (e.end_time || e.end) + ", " + e.n_rows + " rows";
     for (const tr of $("events").tBodies[0].rows) {
       tr.classList.toggle("selected", tr.dataset.id === String(e.id));
     }
