@@ -770,7 +770,9 @@ def _frozen_part(
             tail if every else tail[:, checked],
         )
         values = collapse(spread, detector.frozen_scale_[checked], ratio)
-        statistic = values.max(axis=1)
+        statistic = values[:, 0].copy()  # the row maximum, column by column
+        for j in range(1, values.shape[1]):  # (faster than max(axis=1) on few)
+            np.maximum(statistic, values[:, j], out=statistic)
         frozen = values > 1.0 / ratio
         if frozen.any():
             terms = np.zeros((n, m))
