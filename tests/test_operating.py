@@ -39,8 +39,8 @@ def test_reference_by_hand() -> None:
     assert ref.shift_limit[0] == pytest.approx(5.0)
     assert ref.mean[0] == pytest.approx(values.mean())
     assert ref.scale[0] == pytest.approx(values.std(ddof=1))
-    # first differences: nine 1s, one -4, nine 0s: median of |d| is 1
-    assert ref.diff_scale[0] == pytest.approx(1.0)
+    # first differences: nine 1s, one -4, nine 0s: mean of |d| is 13/19
+    assert ref.diff_scale[0] == pytest.approx(13 / 19)
 
 
 def test_short_training_shortens_the_window_or_gives_none() -> None:

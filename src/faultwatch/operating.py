@@ -13,9 +13,11 @@ operating point. This module holds
   on alarmed rows. A row is in a new operating state when the alarm is on, the
   last ``window`` rows are *steady* on every tag -- the means of the window's
   two halves differ by at most the largest such difference seen in training,
-  and the median absolute first difference is within a factor
+  and the mean absolute first difference is within a factor
   ``noise_ratio`` of its training value (so a frozen, noisy or oscillating tag
-  is not steady, and neither is a ramp still developing) -- and at least one
+  is not steady, and neither is a ramp still developing; the mean absolute
+  difference, not the standard deviation, because one jump inside a frozen
+  stretch makes the latter look alive) -- and at least one
   tag's window mean lies more than ``moved_sd`` training standard deviations
   from its reference. The alarm itself is not changed (no fault is missed
   for it); the event is told apart, naming the tags that moved and by how
@@ -34,7 +36,7 @@ nothing. Each window's statistics are computed from its own rows, so chunks
 scored one after the other with the carried :class:`OperatingState` give the
 rows of one call on the whole table.
 
-May import: NumPy, pandas, :mod:`faultwatch.exceptions`.
+May import: NumPy, pandas, :mod:`faultwatch._kernels`, :mod:`faultwatch.exceptions`.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ._kernels import kernel
 from .exceptions import DataError
 
 __all__ = [
@@ -61,36 +64,60 @@ NEW_STATE_KIND = "new operating state"
 #: Windows of the training data looked at for the shift limit: at most this
 #: many, evenly spaced (a long training record needs no more).
 _MAX_TRAINING_WINDOWS = 20_000
-#: Alarmed rows whose windows are evaluated at once (bounds the memory).
-_BLOCK = 2048
+
+
+@kernel
+def steady_window_kernel(
+    values: np.ndarray,
+    ends: np.ndarray,
+    window: int,
+    shift: np.ndarray,
+    spread: np.ndarray,
+    mean: np.ndarray,
+) -> None:
+    """Per window ending at ``ends[k]`` (inclusive) and tag ``j`` of ``values``
+    (``(n, m)``): ``shift[k, j]``, the mean of the second half minus the mean
+    of the first (the first ``window // 2`` rows); ``spread[k, j]``, the mean
+    absolute first difference; ``mean[k, j]``, the window mean. Each sum adds
+    the window's own values in order, so a window's numbers do not depend on
+    the rows around it (any chunking gives the same floats); a missing value
+    makes its windows NaN.
+    """
+    half = window // 2
+    m = values.shape[1]
+    for k in range(ends.shape[0]):
+        first = ends[k] - window + 1
+        for j in range(m):
+            low = 0.0
+            for r in range(first, first + half):
+                low += values[r, j]
+            high = 0.0
+            for r in range(first + half, first + window):
+                high += values[r, j]
+            steps = 0.0
+            for r in range(first + 1, first + window):
+                steps += abs(values[r, j] - values[r - 1, j])
+            shift[k, j] = high / (window - half) - low / half
+            spread[k, j] = steps / (window - 1)
+            mean[k, j] = (low + high) / window
 
 
 def _window_statistics(
     values: np.ndarray, ends: np.ndarray, window: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per window ending at each of ``ends`` (inclusive) and per tag: the
-    difference of the two half-window means, the standard deviation of the
-    median absolute first difference and the window mean (a robust scale of
-    the noise: one jump inside a frozen stretch does not make it look
-    alive). Each window's numbers
-    come from its own rows."""
-    m = values.shape[1]
-    shift = np.empty((len(ends), m))
-    diff_sd = np.empty((len(ends), m))
-    mean = np.empty((len(ends), m))
-    if not len(ends):
-        return shift, diff_sd, mean
-    views = np.lib.stride_tricks.sliding_window_view(values, window, axis=0)
-    half = window // 2
-    for start in range(0, len(ends), _BLOCK):
-        block = views[ends[start : start + _BLOCK] - window + 1]  # (k, m, window)
-        stop = start + len(block)
-        shift[start:stop] = block[..., half:].mean(axis=-1) - block[..., :half].mean(
-            axis=-1
+    """:func:`steady_window_kernel` of the windows ending at ``ends``."""
+    shape = (len(ends), values.shape[1])
+    shift, spread, mean = np.empty(shape), np.empty(shape), np.empty(shape)
+    if len(ends):
+        steady_window_kernel(
+            np.ascontiguousarray(values, dtype=np.float64),
+            np.ascontiguousarray(ends, dtype=np.int64),
+            int(window),
+            shift,
+            spread,
+            mean,
         )
-        diff_sd[start:stop] = np.median(np.abs(np.diff(block, axis=-1)), axis=-1)
-        mean[start:stop] = block.mean(axis=-1)
-    return shift, diff_sd, mean
+    return shift, spread, mean
 
 
 @dataclass
@@ -162,13 +189,12 @@ class OperatingReference:
         Largest absolute difference of the two half-window means over the
         training windows (within runs).
     diff_scale : ndarray of shape (m,)
-        Median absolute first difference in training (within runs); 0 for a
-        tag that mostly repeats its value (a quantised or slow tag), whose noise
-        is then not checked.
+        Mean absolute first difference in training (within runs); 0 for a
+        tag that never changes, whose noise is then not checked.
     window : int, default 60
         Rows that must be steady.
     noise_ratio : float, default 3.0
-        Allowed factor between a window's and the training's median absolute
+        Allowed factor between a window's and the training's mean absolute
         first difference.
     moved_sd : float, default 3.0
         A tag has moved when its window mean is more than this many training
@@ -233,11 +259,20 @@ class OperatingReference:
         window = int(min(window, longest // 2))
         if window < 10:
             return None
-        pooled = np.vstack(arrays)
-        mean = np.nanmean(pooled, axis=0)
-        scale = np.nanstd(pooled, axis=0, ddof=1)
-        diffs = np.vstack([np.diff(a, axis=0) for a in arrays if len(a) > 1])
-        diff_scale = np.nanmedian(np.abs(diffs), axis=0)
+        pooled = arrays[0] if len(arrays) == 1 else np.vstack(arrays)
+        holes = bool(np.isnan(pooled).any())
+        mean = (np.nanmean if holes else np.mean)(pooled, axis=0)
+        scale = (np.nanstd if holes else np.std)(pooled, axis=0, ddof=1)
+        steps = np.zeros(len(names))
+        counted = np.zeros(len(names))
+        for values in arrays:  # first differences within each run
+            step = np.abs(np.diff(values, axis=0))
+            present = ~np.isnan(step)
+            steps += np.where(present, step, 0.0).sum(axis=0) if holes else step.sum(0)
+            counted += present.sum(axis=0)
+        diff_scale = np.divide(
+            steps, counted, out=np.zeros(len(names)), where=counted > 0
+        )
         shift_limit = np.zeros(len(names))
         count = sum(max(len(a) - window + 1, 0) for a in arrays)
         stride = max(1, -(-count // _MAX_TRAINING_WINDOWS))
@@ -254,7 +289,7 @@ class OperatingReference:
             mean=mean,
             scale=np.where(scale > 0, scale, 1.0),
             shift_limit=shift_limit,
-            diff_scale=np.nan_to_num(diff_scale, nan=0.0),
+            diff_scale=diff_scale,
             window=window,
             noise_ratio=float(noise_ratio),
             moved_sd=float(moved_sd),
@@ -294,8 +329,8 @@ class OperatingReference:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Per window and tag: the mean is calm (half-window means within the
         training's largest difference), and the noise is as in training
-        (median absolute first difference within ``noise_ratio``; not checked
-        for a tag whose training median is 0)."""
+        (mean absolute first difference within ``noise_ratio``; not checked
+        for a tag that never changes in training)."""
         calm = np.abs(shift) <= self.shift_limit
         low = self.diff_scale / self.noise_ratio
         high = self.diff_scale * self.noise_ratio
