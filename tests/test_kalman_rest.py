@@ -88,3 +88,33 @@ def test_a_warm_start_is_filtered_exactly_as_before(motor, level):
         np.asarray(model.evaluate(frame).t2),
         np.asarray(_without_rest(model).evaluate(frame).t2),
     )
+
+
+def test_the_release_quantile_default_and_models_saved_with_the_old_one(motor):
+    """The default release quantile is 0.98 (session 10); a model saved with 0.99
+    keeps its fitted release level and hold (release_quantile is used by fit
+    only), so it loads and scores as it did."""
+    model, plant = motor
+    assert KalmanMonitor().release_quantile == 0.98
+    assert model.release_quantile == 0.98
+    runs = family_training(FAMILY, "motor", scale=0.25)["envelope"]
+    old = KalmanMonitor(inputs=["u_cmd"], release_quantile=0.99).fit(
+        [_frame(r) for r in runs]
+    )
+    assert old.release_ > model.release_  # a higher quantile, a higher level
+    saved = old.to_dict()
+    loaded = KalmanMonitor.from_dict(saved)
+    assert loaded.release_quantile == 0.99 and loaded.release_ == old.release_
+    assert loaded.cusum_level_ == old.cusum_level_
+    run = P.simulate(
+        plant,
+        8.0,
+        setpoint=1000.0,
+        faults=[P.SensorBias(signal="speed", bias=40.0, start=3.0, duration=3.0)],
+        initial="steady",
+        rng=11,
+    )
+    frame = _frame(run)
+    np.testing.assert_array_equal(
+        np.asarray(loaded.evaluate(frame).alarm), np.asarray(old.evaluate(frame).alarm)
+    )

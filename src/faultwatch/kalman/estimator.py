@@ -105,8 +105,12 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         5 % until the alarm logic on the cross-validated training statistics alarms
         on at most ``target_alarm_rate`` of the samples.
     target_alarm_rate : float, default 0.001
-    release_quantile : float, default 0.99
-        Quantile of the cross-validated T² below which an alarm may end.
+    release_quantile : float, default 0.98
+        Quantile of the cross-validated T² below which an alarm may end (and of
+        the CUSUM hold level; it sets the CUSUM reference too). 0.99 until
+        2026-12-25 (docs/detector.md, "Session 10: plant gaps": a slow drift
+        growing through the limit gave fewer alarms with 0.98); models saved
+        before keep their fitted release level and hold.
     on_delay : int, optional
         Extra samples above the limit before an alarm starts; default
         ``round(1/lam)`` (the MEWMA's time constant).
@@ -187,7 +191,7 @@ class KalmanMonitor(Identification, Calibration, Filtering, Detector):
         quantile: float = 0.999,
         margin: float = 1.0,
         target_alarm_rate: float = 0.001,
-        release_quantile: float = 0.99,
+        release_quantile: float = 0.98,
         on_delay: int | None = None,
         off_delay: int | None = None,
         n_folds: int = 5,
