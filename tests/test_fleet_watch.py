@@ -350,7 +350,14 @@ def test_the_dashboard_lists_the_fleet_events_with_their_asset(plant, tmp_path):
     assert page.status_code == 200
     assert all(f"<td>{asset}</td>" in page.text for asset in SETPOINTS)
     listed = client.get("/api/events", params={"limit": 1000}).json()
-    counts = pd.Series([e["asset"] for e in listed]).value_counts().to_dict()
+    faults = [e for e in listed if e["kind"] == "fault"]
+    counts = pd.Series([e["asset"] for e in faults]).value_counts().to_dict()
+    # a new operating state is an event of its own kind, with its asset
+    states = [e for e in listed if e["kind"] == "new operating state"]
+    # (the 2 s speed-sensor biases of M2 and M4 hold their alarm while the
+    # loop sits steady at a new command: named as a new state of those assets)
+    assert states and {e["asset"] for e in states} <= set(FAULTS)
+    assert all(e["new_state"] for e in states)
     wanted = expected.summary.set_index("asset")["events"].to_dict()
     assert all(counts[a] in (wanted[a], wanted[a] - 1) for a in SETPOINTS)
     assert client.get("/api/status").json()["card"]["kind"] == "fleet"

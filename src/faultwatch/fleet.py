@@ -28,7 +28,8 @@ only when complete (written under a temporary name, then renamed).
   restart. Unknown and silent assets are reported, not fatal.
 
 May import: NumPy, pandas and the faultwatch library below the CLI (``io``,
-``alarms``, ``_base``, ``scoring``, ``streaming``, ``lines`` (the line input
+``alarms``, ``_base``, ``operating``, ``quality``, ``scoring``, ``streaming``,
+``lines`` (the line input
 and the watchers' read loop), ``watch`` (the per-asset stream), ``wavelets``);
 dask only inside the functions, for ``engine="dask"``.
 """
@@ -230,6 +231,7 @@ def _fit_asset(
     """Fit one asset's model and write it; an index row (failures recorded)."""
     from ._base import detector_for_method
     from .io import save_model
+    from .operating import OperatingReference
     from .quality import QualityReference
 
     row: dict[str, Any] = {"asset": asset, "method": method, "model": Path(target).name}
@@ -245,6 +247,10 @@ def _fit_asset(
         reference = QualityReference.from_training(
             runs, step=float(np.median(steps)) if steps else None
         )
+        reading = {"quality": reference.to_dict()}
+        operating = OperatingReference.from_training(runs)  # as fit stores it
+        if operating is not None:
+            reading["operating"] = operating.to_dict()
         _write_json_atomic(
             Path(target),
             lambda p: save_model(
@@ -258,7 +264,7 @@ def _fit_asset(
                     "train_rows": n_rows,
                     "excluded_columns": list(options.exclude),
                 },
-                reading={"quality": reference.to_dict()},
+                reading=reading,
             ),
         )
     except FaultwatchError as exc:
@@ -1400,7 +1406,8 @@ class FleetWatcher(LineWatcher):
                     stamps = check.stamps[good]
                 else:
                     stamps = np.asarray([numbers[r] for r in rows], float)[good]
-                self._score(stream, check.values[good], times, stamps)
+                lines = [numbers[rows[r]] for r in np.flatnonzero(good)]
+                self._score(stream, check.values[good], times, stamps, lines)
             start = stop
 
     def _score(
@@ -1409,17 +1416,24 @@ class FleetWatcher(LineWatcher):
         X: np.ndarray,
         times: list[str] | None,
         stamps: np.ndarray,
+        lines: list[int],
     ) -> None:
-        """One asset's good rows through its stream (as ``fleet monitor`` scores
-        them, the detector restarted after a gap in time; no data-quality
-        flags); summary counters."""
+        """One asset's good rows (input lines ``lines``) through its stream (as
+        ``fleet monitor`` scores them, the detector restarted after a gap in
+        time; no data-quality flags; new operating states recorded); summary
+        counters."""
         asset = stream.asset
         if self.stream_start is None:
             self.stream_start = float(stamps[0])
         self._silences(stream, times, stamps)
-        online, _, _ = stream.score_chunk(
+        first = stream.scoring.rows
+        online, scored, _ = stream.score_chunk(
             X, times, stamps=None if times is None else stamps, quality=False
         )
+        stream.record_new_states(scored, first, online, times, lines)
+        for state in stream.pending_states:
+            self.pending_events.append({**state, "asset": asset})
+        stream.pending_states = []
         alarm = np.asarray(online.alarm, dtype=bool)
         if alarm.any():
             if stream.first_alarm_row is None:

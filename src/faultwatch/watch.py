@@ -513,7 +513,9 @@ class AssetStream:
         )
         self.pending_events.extend(online.closed_events)
         self._keep_samples(online, values, times)
-        self._log_new_states(scored, first, online, times)
+        self.record_new_states(
+            scored, first, online, times if self.time_index is not None else None
+        )
         if self.operating is not None:
             keep = self.operating.window
             self.recent = np.vstack([self.recent, values])[-keep:]
@@ -528,8 +530,13 @@ class AssetStream:
                 online, times, {**extra, **(quality or {})}, scored=scored.result.scored
             )
 
-    def _log_new_states(
-        self, scored: Any, first: int, online: Any, times: list[str]
+    def record_new_states(
+        self,
+        scored: Any,
+        first: int,
+        online: Any,
+        times: list[str] | None,
+        lines: list[int] | None = None,
     ) -> None:
         """One log line and one ``events`` row (kept for the next commit) per
         alarm event that reaches a new operating state
@@ -538,7 +545,10 @@ class AssetStream:
         the row does not depend on where batches end); an event said in an
         earlier batch is not said again, nor a second one within the same
         fault event (the online monitor's, after the alarm delays: the
-        detector's alarm may drop for a row while the plant sits there)."""
+        detector's alarm may drop for a row while the plant sits there).
+        ``lines``: the input line of each scored row (default the lines of
+        :meth:`score`)."""
+        lines = self._parsed_lines if lines is None else lines
         alarm = scored.result.alarm
         events = scored.new_state_events()
         for event in events:
@@ -558,7 +568,7 @@ class AssetStream:
             )
             bias = " (one tag alone: a sensor bias looks the same)"
             self._log(
-                f"{self.input_name}: line {self._parsed_lines[row]}: {event['kind']}? "
+                f"{self.input_name}: line {lines[row]}: {event['kind']}? "
                 f"the alarm persists while the plant is steady at new levels of "
                 f"{shifts}" + (bias if len(moved) == 1 else "") + "; if that is "
                 "normal, accept it on the dashboard or with 'faultwatch accept'"
@@ -596,7 +606,7 @@ class AssetStream:
             ),
             None,
         )
-        when = times[row] if self.time_index is not None and times else None
+        when = times[row] if times else None
         return {
             "start": start,
             "end": start + 1,
