@@ -52,8 +52,6 @@ from .scenarios import (
     Scenario,
     ScenarioRun,
     fault_catalogue,
-    fault_regions,
-    observable_mask,
     plant_noise,
     pooled_scores,
     run_scenario,
@@ -526,34 +524,12 @@ def family_run(family: Family, scenario: Scenario, instance: P.Plant) -> Scenari
     """Simulate a family's scenario on its plant instance with the family's
     simulator settings (:attr:`Family.simulation`), and its fault-free twin.
 
-    Without settings this is :func:`~faultwatch.studies.scenarios.run_scenario`;
-    with them, the same recipe with the settings passed to ``plants.simulate``.
+    :func:`~faultwatch.studies.scenarios.run_scenario` with the settings passed
+    to ``plants.simulate``.
     """
-    options = family.simulation.get(scenario.plant, {})
-    if not options:
-        return run_scenario(scenario, instance)
-    noise = plant_noise(instance, scenario.noise_scale)
-    loop = (
-        {"setpoint": scenario.profile}
-        if scenario.loop == "closed"
-        else {"u": scenario.profile}
+    return run_scenario(
+        scenario, instance, simulation=family.simulation.get(scenario.plant)
     )
-    run = P.simulate(
-        instance,
-        scenario.duration,
-        faults=scenario.faults,
-        noise=noise,
-        initial=scenario.initial,
-        rng=scenario.seed,
-        **loop,
-        **options,
-    )
-    if not scenario.faults:
-        return ScenarioRun(scenario, run, None, np.zeros(len(run.data), dtype=bool))
-    twin = run.fault_free()
-    observable = observable_mask(run, twin, noise)
-    regions = fault_regions(run, observable, scenario.plant)
-    return ScenarioRun(scenario, run, twin, observable, regions)
 
 
 # ---------------------------------------------------------------------------

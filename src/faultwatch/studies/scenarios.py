@@ -111,10 +111,14 @@ def plant_noise(plant: P.Plant, scale: float) -> dict[str, float]:
 
 
 def simulate_scenario(
-    scenario: Scenario, plant: P.Plant | None = None
+    scenario: Scenario,
+    plant: P.Plant | None = None,
+    *,
+    simulation: dict[str, Any] | None = None,
 ) -> P.SimulationResult:
     """Simulate a scenario (deterministic for its seed) on ``plant`` (default:
-    the nominal plant of ``scenario.plant``)."""
+    the nominal plant of ``scenario.plant``); ``simulation``: further keywords
+    of ``plants.simulate`` (a family's DAQ card, coloured noise)."""
     plant = nominal_plant(scenario.plant) if plant is None else plant
     loop = (
         {"setpoint": scenario.profile}
@@ -129,6 +133,7 @@ def simulate_scenario(
         initial=scenario.initial,
         rng=scenario.seed,
         **loop,
+        **(simulation or {}),
     )
 
 
@@ -172,10 +177,16 @@ def fault_regions(
     return merge_intervals(regions)
 
 
-def run_scenario(scenario: Scenario, plant: P.Plant | None = None) -> ScenarioRun:
+def run_scenario(
+    scenario: Scenario,
+    plant: P.Plant | None = None,
+    *,
+    simulation: dict[str, Any] | None = None,
+) -> ScenarioRun:
     """Simulate a scenario and, if it has faults, its fault-free twin (on
-    ``plant``, default the nominal plant)."""
-    run = simulate_scenario(scenario, plant)
+    ``plant``, default the nominal plant; ``simulation`` as in
+    :func:`simulate_scenario`)."""
+    run = simulate_scenario(scenario, plant, simulation=simulation)
     plant = run.plant
     if not scenario.faults:
         return ScenarioRun(scenario, run, None, np.zeros(len(run.data), dtype=bool), [])
