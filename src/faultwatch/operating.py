@@ -53,13 +53,18 @@ from .exceptions import DataError
 
 __all__ = [
     "NEW_STATE_KIND",
+    "SINGLE_TAG_NOTE",
     "OperatingReference",
     "OperatingState",
     "StateCheck",
+    "describe_moved",
     "new_state_events",
 ]
 
 NEW_STATE_KIND = "new operating state"
+
+#: What a steady shift of one tag alone may also be (said with such a state).
+SINGLE_TAG_NOTE = "one tag alone: a sensor bias looks the same"
 
 #: Windows of the training data looked at for the shift limit: at most this
 #: many, evenly spaced (a long training record needs no more).
@@ -577,3 +582,14 @@ def new_state_events(
             }
         )
     return events
+
+
+def describe_moved(moved: dict[str, float], top: int | None = 4) -> str:
+    """``'a' (+12.3 sd), 'b' (-4.1 sd)``: tags and their shifts (training sd),
+    in the order given (largest first from :meth:`OperatingReference.evaluate`),
+    at most ``top`` of them (None: all) and how many more."""
+    items = list(moved.items())
+    shown = items if top is None else items[:top]
+    text = ", ".join(f"'{tag}' ({z:+.1f} sd)" for tag, z in shown)
+    more = len(items) - len(shown)
+    return text + (f" and {more} more" if more > 0 else "")

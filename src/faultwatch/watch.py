@@ -548,6 +548,8 @@ class AssetStream:
         detector's alarm may drop for a row while the plant sits there).
         ``lines``: the input line of each scored row (default the lines of
         :meth:`score`)."""
+        from .operating import SINGLE_TAG_NOTE, describe_moved
+
         lines = self._parsed_lines if lines is None else lines
         alarm = scored.result.alarm
         events = scored.new_state_events()
@@ -563,14 +565,11 @@ class AssetStream:
                 continue  # this fault event has its new state already
             self.state_fault_start = fault_start
             moved = scored.states.moved[row]
-            shifts = ", ".join(
-                f"'{tag}' ({z:+.1f} sd)" for tag, z in list(moved.items())[:4]
-            )
-            bias = " (one tag alone: a sensor bias looks the same)"
+            bias = f" ({SINGLE_TAG_NOTE})" if len(moved) == 1 else ""
             self._log(
                 f"{self.input_name}: line {lines[row]}: {event['kind']}? "
                 f"the alarm persists while the plant is steady at new levels of "
-                f"{shifts}" + (bias if len(moved) == 1 else "") + "; if that is "
+                f"{describe_moved(moved, top=4)}{bias}; if that is "
                 "normal, accept it on the dashboard or with 'faultwatch accept'"
             )
             self.pending_states.append(record)

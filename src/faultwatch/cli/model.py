@@ -885,22 +885,17 @@ def _cmd_contributions(args: argparse.Namespace) -> int:
     return 0
 
 
-def _shifts(moved: dict[str, float], top: int = 4) -> str:
-    """``'a' (+12.3 sd), 'b' (-4.1 sd)``: the tags that moved, largest first."""
-    shown = [f"'{tag}' ({z:+.1f} sd)" for tag, z in list(moved.items())[:top]]
-    more = len(moved) - top
-    return ", ".join(shown) + (f" and {more} more" if more > 0 else "")
-
-
 def new_state_lines(
     events: list[dict[str, Any]], *, model: str, data: str
 ) -> list[str]:
     """What ``monitor`` prints for the alarm events that reached a new
     operating state: the tags that moved, and how to accept the state."""
+    from ..operating import SINGLE_TAG_NOTE, describe_moved
+
     lines = []
     for event in events[:5]:
         why = (
-            "one tag alone: a sensor bias looks the same"
+            SINGLE_TAG_NOTE
             if event["single_tag"]
             else "several tags: more likely the process than one sensor"
         )
@@ -908,7 +903,7 @@ def new_state_lines(
         lines.append(
             f"  {event['kind']}? alarm rows {event['start']}-{event['end'] - 1} "
             f"are steady at new levels; at row {event['last']}: "
-            f"{_shifts(event['moved'])} ({why}); if this is normal operation: "
+            f"{describe_moved(event['moved'])} ({why}); if this is normal operation: "
             f"faultwatch accept {model} {data} --rows {rows} -o {model}"
         )
     if len(events) > 5:
@@ -920,6 +915,7 @@ def _cmd_accept(args: argparse.Namespace) -> int:
     import datetime as dt
 
     from ..io import load_model, save_model
+    from ..operating import describe_moved
     from ..scoring import model_operating
 
     saved = load_model(args.model)
@@ -958,7 +954,7 @@ def _cmd_accept(args: argparse.Namespace) -> int:
             }
             print(
                 f"accepted rows {selected.start}-{selected.stop - 1} of {args.data} "
-                f"as normal: the reference of {_shifts(moved, top=len(moved))} "
+                f"as normal: the reference of {describe_moved(moved, top=None)} "
                 "moves there (in training sd from the training mean)"
             )
         else:
